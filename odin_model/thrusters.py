@@ -1,0 +1,104 @@
+"""ODIN's eight thrusters: the thruster matrix, saturation and allocation.
+
+``tau = T @ thrust`` with T (6 x 8) of DESIGN.md section 2: thrusters 1-4 are
+horizontal, on the equator, 5-8 vertical at 90 deg spacing, arms d_h and d_v.
+The paper gives no geometry; this layout matches an ODIN thruster map published
+in an open-source vehicle simulator and is an *assumption* (docs/model.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+N_THRUSTERS = 8
+
+
+def thruster_matrix(d_h: float, d_v: float) -> np.ndarray:
+    """The 6 x 8 thruster configuration matrix T (DESIGN.md section 2).
+
+    Rows X, Y, Z, K, M, N; columns thrusters 1..8. Positive vertical thrust
+    pushes the vehicle up (towards negative z in NED).
+    """
+    return np.array(
+        [
+            [1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, -1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, -1.0, -1.0, -1.0, -1.0],
+            [0.0, 0.0, 0.0, 0.0, d_v, 0.0, -d_v, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, -d_v, 0.0, d_v],
+            [d_h, d_h, -d_h, -d_h, 0.0, 0.0, 0.0, 0.0],
+        ]
+    )
+
+
+def saturate(thrust: np.ndarray, max_thrust: float) -> np.ndarray:
+    """Clip every thruster force to [-max_thrust, max_thrust] [N]."""
+    return np.clip(np.asarray(thrust, dtype=float), -max_thrust, max_thrust)
+
+
+def weighted_pinv(T: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Weighted pseudo-inverse T_W^+ = W^-1 T^T (T W^-1 T^T)^-1 (Fossen 2011, eq. 12.252).
+
+    It minimizes ``thrust^T W thrust`` subject to ``T thrust = tau``. ``weights`` is the
+    diagonal of W (all ones: the plain Moore-Penrose pseudo-inverse).
+    """
+    w_inv = np.ones(T.shape[1]) if weights is None else 1.0 / np.asarray(weights, dtype=float)
+    TW = T * w_inv  # T @ diag(w_inv)
+    return TW.T @ np.linalg.inv(TW @ T.T)
+
+
+def allocate(
+    tau: np.ndarray,
+    T: np.ndarray,
+    max_thrust: float,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """Saturation-aware thruster allocation (redistributed weighted pseudo-inverse).
+
+    Solve ``T thrust = tau`` with the weighted pseudo-inverse; every thruster that
+    would exceed ``max_thrust`` is fixed at its limit and the residual force is
+    redistributed over the remaining thrusters, repeatedly (the "redistributed
+    pseudo-inverse", Bodson 2002). When nothing saturates the result reproduces
+    ``tau`` exactly; it never exceeds the saturation.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (6,)
+        Commanded generalized force [N, N m].
+    T : ndarray, shape (6, 8)
+        Thruster matrix (:func:`thruster_matrix`).
+    max_thrust : float
+        Saturation of each thruster [N], > 0.
+    weights : ndarray, shape (8,), optional
+        Positive allocation weights (diagonal of W).
+
+    Returns
+    -------
+    thrust : ndarray, shape (8,)
+        Thruster forces [N], |thrust_i| <= max_thrust.
+    """
+    tau = np.asarray(tau, dtype=float)
+    n = T.shape[1]
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    thrust = np.zeros(n)
+    free = np.ones(n, dtype=bool)
+    for _ in range(n):
+        residual = tau - T[:, ~free] @ thrust[~free]
+        Tf = T[:, free]
+        # Minimum-weighted-norm least-squares solution on the free thrusters
+        # (pinv handles the rank loss once several thrusters are fixed).
+        # thrust = W^-1/2 pinv(T W^-1/2) residual.
+        sqrt_w_inv = np.sqrt(1.0 / w[free])
+        sol = sqrt_w_inv * (np.linalg.pinv(Tf * sqrt_w_inv) @ residual)
+        over = np.abs(sol) > max_thrust
+        if not over.any():
+            thrust[free] = sol
+            break
+        idx = np.flatnonzero(free)
+        worst = idx[over]
+        # Fix the offending thrusters at their limit; keep the others free.
+        thrust[worst] = np.sign(sol[over]) * max_thrust
+        free[worst] = False
+        if not free.any():
+            break
+    return np.clip(thrust, -max_thrust, max_thrust)

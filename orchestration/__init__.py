@@ -1,0 +1,1 @@
+"""Co-simulation orchestration: the master algorithm over fmpy, systems, scenarios, results, CLI."""

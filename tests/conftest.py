@@ -1,0 +1,36 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from fmus import FMU_SOURCES
+from fmus.build import build_all
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """Build every FMU of the project (exactly as ``odin-cosim build`` does)."""
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def fmu_paths(fmu_dir) -> dict[str, Path]:
+    return {name: fmu_dir / f"{name}.fmu" for name in FMU_SOURCES}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fmu_dir_env(fmu_dir):
+    """Make the master and the CLI find the session's FMUs."""
+    old = os.environ.get("ODIN_COSIM_FMU_DIR")
+    os.environ["ODIN_COSIM_FMU_DIR"] = str(fmu_dir)
+    yield
+    if old is None:
+        os.environ.pop("ODIN_COSIM_FMU_DIR", None)
+    else:
+        os.environ["ODIN_COSIM_FMU_DIR"] = old
