@@ -18,4 +18,5 @@ FMUS_DIR = Path(os.environ.get("ODIN_COSIM_FMU_DIR", PROJECT_ROOT / "build" / "f
 #: Model name -> slave script. Later components add their line here.
 FMU_SOURCES: dict[str, Path] = {
     "OdinPlant": HERE / "plant" / "odin_plant.py",
+    "OceanCurrent": HERE / "current" / "ocean_current.py",
 }

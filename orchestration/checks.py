@@ -16,6 +16,7 @@ INTERFACES: dict[str, tuple[tuple[names.Vector, ...], tuple[names.Vector, ...]]]
         (names.THRUST, names.CURRENT_NED, names.DISTURBANCE),
         (names.ETA, names.NU, names.TAU, names.THRUST_APPLIED),
     ),
+    "OceanCurrent": ((), (names.CURRENT_NED, names.DISTURBANCE)),
 }
 
 

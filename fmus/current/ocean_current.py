@@ -1,0 +1,106 @@
+"""``OceanCurrent`` FMU: bounded unidirectional ocean current and random disturbance.
+
+A thin adapter over :mod:`odin_model.current` (the equations and the
+discretization are documented there and in docs/current.md). No inputs.
+Outputs ``current_ned[1..3]`` (m/s, NED), ``disturbance[1..6]`` (N, N m, body
+frame) and ``current_speed`` (m/s).
+
+Both processes live on the internal grid t_j = t0 + j dt (t0 the start time of
+``fmi2SetupExperiment``), sampled with the exact discretization; ``doStep(t, h)``
+advances the grid to the last t_j <= t + h and the outputs hold that sample
+(zero-order hold), so the sample path does not depend on the communication step.
+After initialization the outputs are the state at t0.
+
+Run standalone (``fmpy simulate``) with its defaults: a 0.1 m/s mean current,
+30 degrees from north, horizontal, speed varying within [0.05, 0.2] m/s with
+correlation time 1/mu = 20 s, and a disturbance of 2 N / 0.5 N m standard
+deviation low-pass filtered with T_f = 1 s.
+"""
+
+from __future__ import annotations
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+from odin_model import names
+from odin_model.current import CurrentParameters, OceanGenerator
+from odin_model.fmu_support import OdinSlave
+
+#: Standard deviations of the disturbance, one per generalized force component.
+DISTURBANCE_STD = names.Vector(
+    "disturbance_std", names.FORCE_UNITS, names.FORCE_LABELS,
+    "standard deviation of the random disturbance (>= 0)",
+)
+
+#: Real parameters: (field of CurrentParameters, unit, description).
+REAL_PARAMETERS = (
+    ("speed0", "m/s", "initial current speed V_c(t0), in [speed_min, speed_max]"),
+    ("speed_mean", "m/s", "mean current speed V_mean of the Gauss-Markov process"),
+    ("speed_min", "m/s", "lower bound V_min of the current speed (>= 0)"),
+    ("speed_max", "m/s", "upper bound V_max of the current speed (>= speed_min)"),
+    ("mu", "1/s", "inverse correlation time of the current speed (> 0)"),
+    ("speed_noise_intensity", "m2/s3",
+     "spectral density q of the white noise driving the speed (>= 0); "
+     "stationary std sqrt(q/(2 mu))"),
+    ("beta_c", "rad", "horizontal current direction, from north about z"),
+    ("alpha_c", "rad", "vertical current direction, positive down"),
+    ("dt", "s", "internal sampling step of both processes (> 0)"),
+    ("disturbance_time_constant", "s",
+     "low-pass time constant T_f of the disturbance (>= 0; 0: white samples held over dt)"),
+)
+
+
+class OceanCurrent(OdinSlave):
+    """Ocean current and disturbance generator (see the module docstring)."""
+
+    description = (
+        "Bounded unidirectional ocean current (first-order Gauss-Markov speed, Fossen 2011 "
+        "ch. 8, exact discretization) and band-limited random generalized disturbance; seeded."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        d = CurrentParameters()
+        self._t0 = 0.0
+        self.add_boolean_parameter("current_enabled", d.current_enabled, "output the ocean current")
+        for field, unit, text in REAL_PARAMETERS:
+            self.add_parameter(field, getattr(d, field), unit, text)
+        self.add_integer_parameter(
+            "seed", d.seed, "seed of the random streams (>= 0); same seed, same outputs"
+        )
+        self.add_boolean_parameter(
+            "disturbance_enabled", d.disturbance_enabled, "output the random disturbance"
+        )
+        self.disturbance_std = self.add_vector(
+            DISTURBANCE_STD, "parameter", start=d.disturbance_std
+        )
+
+        self.current_ned = self.add_vector(names.CURRENT_NED, "output")
+        self.disturbance = self.add_vector(names.DISTURBANCE, "output")
+        self.add_output(
+            "current_speed", lambda: self.generator.current_speed, "m/s", "ocean current speed V_c"
+        )
+        self.configure()
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+
+    def parameters(self) -> CurrentParameters:
+        return CurrentParameters(
+            current_enabled=bool(self.current_enabled),
+            **{f: getattr(self, f) for f, _, _ in REAL_PARAMETERS},
+            seed=int(self.seed),
+            disturbance_enabled=bool(self.disturbance_enabled),
+            disturbance_std=tuple(float(s) for s in self.disturbance_std),
+        )
+
+    def configure(self) -> None:
+        self.generator = OceanGenerator(self.parameters(), self._t0)  # validates
+
+    def step(self, t: float, h: float) -> bool:
+        self.generator.advance_to(t + h)
+        return True
+
+    def compute_outputs(self) -> None:
+        self.current_ned[:] = self.generator.current_ned
+        self.disturbance[:] = self.generator.disturbance

@@ -1,0 +1,350 @@
+"""Bounded ocean current and random generalized disturbance: pure functions.
+
+The environment of the paper's test ("random disturbances and bounded ocean
+current", unidirectional). Two independent random processes, both sampled on one
+internal fixed time grid ``t_j = t0 + j dt`` (``t0`` the start time of the
+experiment, ``dt`` a parameter), which does not depend on any communication step.
+
+Current speed (Fossen 2011, Handbook of Marine Craft Hydrodynamics and Motion
+Control, section 8.3, first-order Gauss-Markov process)::
+
+    dV_c/dt + mu (V_c - V_mean) = w(t),     E[w(t) w(s)] = q delta(t - s)
+
+with mu [1/s] > 0, q [m^2/s^3] the (two-sided) spectral density of the white
+noise w, and the integration stopped when V_c would leave [V_min, V_max]. Fossen
+writes the zero-mean form dV/dt + mu V = w; we apply it to x = V_c - V_mean so the
+speed reverts to V_mean. The unbounded process has the stationary mean V_mean,
+variance q / (2 mu) and autocorrelation exp(-mu |tau|), correlation time 1/mu.
+
+Discretization: *exact* (the transition of the linear SDE over dt)::
+
+    x_{j+1} = exp(-mu dt) x_j + sigma_d xi_j,
+    sigma_d^2 = q / (2 mu) (1 - exp(-2 mu dt)),       xi_j ~ N(0, 1) i.i.d.
+
+so every sample has exactly the distribution of the continuous process at t_j
+whatever dt is: the mean, variance and autocorrelation at the grid times do not
+depend on dt (an Euler step, as in Fossen's MSS code, would give the variance
+q dt / (1 - (1 - mu dt)^2) and depend on dt). Bounds as Fossen: a proposed
+sample outside [V_min, V_max] is rejected and the previous value kept (the
+integration is stopped for that step).
+
+Current direction: constant horizontal angle beta_c (from north, about the NED z
+axis) and vertical angle alpha_c (positive: the current points down, NED z)::
+
+    v_c = V_c [cos(alpha_c) cos(beta_c), cos(alpha_c) sin(beta_c), sin(alpha_c)]   [m/s]
+
+Disturbance: per body axis i = 1..6 a zero-mean Gaussian generalized force
+(N for X, Y, Z; N m for K, M, N) with standard deviation sigma_i. With a low-pass
+time constant T_f > 0 it is the Ornstein-Uhlenbeck process
+T_f dd/dt + d = sqrt(2 T_f) sigma_i w' (w' unit white noise), discretized exactly::
+
+    d_{j+1} = phi d_j + sigma_i sqrt(1 - phi^2) zeta_j,     phi = exp(-dt / T_f)
+
+whose stationary standard deviation is sigma_i for every T_f and dt; it starts in
+its stationary distribution (d_0 = sigma_i zeta_0). T_f = 0 gives phi = 0: white
+samples sigma_i zeta_j, held over each internal step.
+
+Between grid times both outputs are held (zero-order hold): the value at time t
+is the sample at the last grid time t_j <= t. A communication step that is not a
+multiple of dt is therefore fine; the outputs only change at grid times.
+
+Random numbers: ``numpy.random.Generator(PCG64)`` seeded from
+``SeedSequence(seed).spawn(2)``: one stream for the current, one for the
+disturbance, so switching one process off, or changing its parameters, leaves
+the other's sample path unchanged. One normal draw per grid step for the speed
+and six for the disturbance, in grid order: the sample path depends on the seed
+and the grid only, never on how the time is cut into communication steps.
+
+Only numpy and the standard library are used (this package ships inside every FMU).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+#: Number of generalized disturbance components (X, Y, Z, K, M, N).
+N_DISTURBANCE = 6
+
+
+@dataclass(frozen=True)
+class CurrentParameters:
+    """Parameters of the current and disturbance generator.
+
+    The field names are the FMU parameter names (fmus/current/ocean_current.py),
+    so a validation error names the parameter the user set.
+
+    Attributes
+    ----------
+    current_enabled : bool
+        Output the current (False: ``current_ned`` and the speed are zero).
+    speed0 : float
+        Initial speed V_c(t0) [m/s], in [speed_min, speed_max].
+    speed_mean : float
+        Mean speed V_mean [m/s] the process reverts to, in [speed_min, speed_max].
+    speed_min, speed_max : float
+        Bounds of the speed [m/s], 0 <= speed_min <= speed_max (a non-negative speed
+        keeps the direction fixed).
+    mu : float
+        Inverse correlation time of the speed [1/s], > 0.
+    speed_noise_intensity : float
+        Spectral density q of the white noise w [m^2/s^3], >= 0; the stationary
+        standard deviation of the unbounded speed is sqrt(q / (2 mu)). q = 0 gives a
+        deterministic speed relaxing from speed0 to speed_mean (constant if equal).
+    beta_c : float
+        Horizontal direction of the current, from north about z [rad].
+    alpha_c : float
+        Vertical direction of the current, positive down [rad].
+    dt : float
+        Internal sampling step of both processes [s], > 0.
+    seed : int
+        Seed of the random streams, 0 <= seed.
+    disturbance_enabled : bool
+        Output the disturbance (False: zero).
+    disturbance_std : tuple of 6 floats
+        Standard deviation sigma_i of each disturbance component [N, N, N, N m, N m, N m], >= 0.
+    disturbance_time_constant : float
+        Low-pass time constant T_f [s], >= 0 (0: white samples held over dt).
+    """
+
+    current_enabled: bool = True
+    speed0: float = 0.1
+    speed_mean: float = 0.1
+    speed_min: float = 0.05
+    speed_max: float = 0.2
+    mu: float = 0.05
+    speed_noise_intensity: float = 5.0e-5
+    beta_c: float = math.radians(30.0)
+    alpha_c: float = 0.0
+    dt: float = 0.01
+    seed: int = 1
+    disturbance_enabled: bool = True
+    disturbance_std: tuple[float, ...] = (2.0, 2.0, 2.0, 0.5, 0.5, 0.5)
+    disturbance_time_constant: float = 1.0
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad parameter."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "disturbance_std":
+                if len(value) != N_DISTURBANCE:
+                    raise ValueError(
+                        f"parameter disturbance_std must have {N_DISTURBANCE} elements, "
+                        f"got {len(value)}"
+                    )
+                for i, s in enumerate(value):
+                    name = f"disturbance_std[{i + 1}]"
+                    if not math.isfinite(s):
+                        raise ValueError(f"parameter {name} must be finite, got {s!r}")
+                    if s < 0.0:
+                        raise ValueError(f"parameter {name} must be >= 0, got {s!r}")
+            elif isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"parameter {f.name} must be finite, got {value!r}")
+        if self.speed_min < 0.0:
+            raise ValueError(f"parameter speed_min must be >= 0, got {self.speed_min!r}")
+        if self.speed_min > self.speed_max:
+            raise ValueError(
+                f"parameter speed_min ({self.speed_min!r}) must be <= speed_max "
+                f"({self.speed_max!r})"
+            )
+        for name in ("speed0", "speed_mean"):
+            v = getattr(self, name)
+            if not self.speed_min <= v <= self.speed_max:
+                raise ValueError(
+                    f"parameter {name} = {v!r} must lie in [speed_min, speed_max] = "
+                    f"[{self.speed_min!r}, {self.speed_max!r}]"
+                )
+        if not self.mu > 0.0:
+            raise ValueError(f"parameter mu must be > 0, got {self.mu!r}")
+        if self.speed_noise_intensity < 0.0:
+            raise ValueError(
+                f"parameter speed_noise_intensity must be >= 0, got {self.speed_noise_intensity!r}"
+            )
+        if not self.dt > 0.0:
+            raise ValueError(f"parameter dt must be > 0, got {self.dt!r}")
+        if self.disturbance_time_constant < 0.0:
+            raise ValueError(
+                "parameter disturbance_time_constant must be >= 0, got "
+                f"{self.disturbance_time_constant!r}"
+            )
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"parameter seed must be an integer >= 0, got {self.seed!r}")
+
+    @property
+    def speed_std(self) -> float:
+        """Stationary standard deviation of the unbounded speed, sqrt(q / (2 mu)) [m/s]."""
+        return stationary_std(self.mu, self.speed_noise_intensity)
+
+
+# ----------------------------------------------------------------- pure functions
+def stationary_std(mu: float, q: float) -> float:
+    """Stationary std sqrt(q / (2 mu)) [m/s] of dx/dt = -mu x + w, E[w w'] = q delta."""
+    return math.sqrt(q / (2.0 * mu))
+
+
+def gauss_markov_coefficients(mu: float, q: float, dt: float) -> tuple[float, float]:
+    """Exact transition of dx/dt = -mu x + w over dt: (phi, sigma_d).
+
+    phi = exp(-mu dt) [-], sigma_d = sqrt(q / (2 mu) (1 - exp(-2 mu dt))) [m/s]
+    (``expm1`` keeps it accurate for mu dt << 1).
+    """
+    phi = math.exp(-mu * dt)
+    sigma_d = math.sqrt(q / (2.0 * mu) * -math.expm1(-2.0 * mu * dt))
+    return phi, sigma_d
+
+
+def low_pass_coefficients(
+    std: np.ndarray, time_constant: float, dt: float
+) -> tuple[float, np.ndarray]:
+    """Exact transition of the Ornstein-Uhlenbeck disturbance over dt: (phi, s).
+
+    phi = exp(-dt / T_f) (0 for T_f = 0) and s = std sqrt(1 - phi^2), shape (6,),
+    so that d_{j+1} = phi d_j + s zeta_j keeps the stationary std ``std``.
+    """
+    if time_constant > 0.0:
+        phi = math.exp(-dt / time_constant)
+        gain = math.sqrt(-math.expm1(-2.0 * dt / time_constant))  # sqrt(1 - phi^2)
+    else:
+        phi, gain = 0.0, 1.0
+    return phi, np.asarray(std, dtype=float) * gain
+
+
+def current_direction(beta_c: float, alpha_c: float) -> np.ndarray:
+    """Unit direction [cos a cos b, cos a sin b, sin a] of the current in NED, shape (3,)."""
+    ca = math.cos(alpha_c)
+    return np.array([ca * math.cos(beta_c), ca * math.sin(beta_c), math.sin(alpha_c)])
+
+
+def current_velocity_ned(speed: float, beta_c: float, alpha_c: float) -> np.ndarray:
+    """v_c = V_c [cos a cos b, cos a sin b, sin a] [m/s], shape (3,)."""
+    return speed * current_direction(beta_c, alpha_c)
+
+
+def bounded_gauss_markov(
+    v0: float, xi: np.ndarray, phi: float, sigma_d: float,
+    v_mean: float, v_min: float, v_max: float,
+) -> np.ndarray:
+    """Speeds V_1 .. V_n from V_0 = v0 and the unit normals xi (shape (n,)) [m/s].
+
+    V_{j+1} = V_mean + phi (V_j - V_mean) + sigma_d xi_j, unless that leaves
+    [v_min, v_max]: then V_{j+1} = V_j (integration stopped, Fossen 2011 sec. 8.3).
+    """
+    out = np.empty(len(xi))
+    v = float(v0)
+    noise = (sigma_d * np.asarray(xi, dtype=float)).tolist()
+    for j, e in enumerate(noise):
+        proposed = v_mean + phi * (v - v_mean) + e
+        if v_min <= proposed <= v_max:
+            v = proposed
+        out[j] = v
+    return out
+
+
+def low_pass_noise(d0: np.ndarray, zeta: np.ndarray, phi: float, s: np.ndarray) -> np.ndarray:
+    """Disturbance samples d_1 .. d_n from d_0 and unit normals zeta (n, 6): shape (n, 6).
+
+    d_{j+1} = phi d_j + s zeta_j (see :func:`low_pass_coefficients`).
+    """
+    zeta = np.asarray(zeta, dtype=float)
+    noise = zeta * s
+    if phi == 0.0:
+        return noise
+    out = np.empty_like(noise)
+    for i in range(noise.shape[1]):
+        d = float(d0[i])
+        col = out[:, i]
+        for j, e in enumerate(noise[:, i].tolist()):
+            d = phi * d + e
+            col[j] = d
+    return out
+
+
+class OceanGenerator:
+    """State of both processes on the grid t_j = t0 + j dt, advanced in grid order.
+
+    Parameters
+    ----------
+    params : CurrentParameters
+        Validated here (``ValueError`` naming the parameter).
+    t0 : float
+        Start time [s]: the grid origin, where the speed is ``speed0`` and the
+        disturbance its first (stationary) sample.
+    """
+
+    def __init__(self, params: CurrentParameters, t0: float = 0.0):
+        params.validate()
+        self.params = params
+        self.t0 = float(t0)
+        p = params
+        current_seq, disturbance_seq = np.random.SeedSequence(int(p.seed)).spawn(2)
+        self._rng_current = np.random.Generator(np.random.PCG64(current_seq))
+        self._rng_disturbance = np.random.Generator(np.random.PCG64(disturbance_seq))
+        self.phi_c, self.sigma_d = gauss_markov_coefficients(p.mu, p.speed_noise_intensity, p.dt)
+        self._std = np.array(p.disturbance_std, dtype=float)
+        self.phi_d, self.s_d = low_pass_coefficients(self._std, p.disturbance_time_constant, p.dt)
+        self.direction = current_direction(p.beta_c, p.alpha_c)
+        #: index j of the grid time of the present samples
+        self.j = 0
+        self.speed = float(p.speed0)
+        self.dist = self._std * self._rng_disturbance.standard_normal(N_DISTURBANCE)
+
+    def grid_index(self, t: float) -> int:
+        """Index of the last grid time <= t (with a 1e-10 relative tolerance for rounding)."""
+        k = (t - self.t0) / self.params.dt
+        return math.floor(k + 1e-10 * max(1.0, abs(k)))
+
+    def advance(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Advance n grid steps; returns the new speeds (n,) and disturbances (n, 6)."""
+        p = self.params
+        if n <= 0:
+            return np.empty(0), np.empty((0, N_DISTURBANCE))
+        if p.current_enabled:
+            xi = self._rng_current.standard_normal(n)
+            speeds = bounded_gauss_markov(
+                self.speed, xi, self.phi_c, self.sigma_d, p.speed_mean, p.speed_min, p.speed_max
+            )
+            self.speed = float(speeds[-1])
+        else:
+            speeds = np.zeros(n)
+        if p.disturbance_enabled:
+            zeta = self._rng_disturbance.standard_normal((n, N_DISTURBANCE))
+            dists = low_pass_noise(self.dist, zeta, self.phi_d, self.s_d)
+            self.dist = dists[-1].copy()
+        else:
+            dists = np.zeros((n, N_DISTURBANCE))
+        self.j += n
+        return speeds, dists
+
+    def advance_to(self, t: float) -> None:
+        """Advance to the last grid time <= t (zero-order hold in between)."""
+        self.advance(self.grid_index(t) - self.j)
+
+    @property
+    def current_speed(self) -> float:
+        """V_c at the present grid time [m/s] (0 when the current is off)."""
+        return self.speed if self.params.current_enabled else 0.0
+
+    @property
+    def current_ned(self) -> np.ndarray:
+        """v_c in NED [m/s], shape (3,)."""
+        return self.current_speed * self.direction
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """Generalized disturbance [N, N m], shape (6,) (zero when off)."""
+        if not self.params.disturbance_enabled:
+            return np.zeros(N_DISTURBANCE)
+        return self.dist.copy()
+
+
+def sample_series(params: CurrentParameters, n: int, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Speeds (n + 1,) [m/s] and disturbances (n + 1, 6) at t_0 .. t_n.
+
+    Exactly the samples the FMU outputs at those grid times for the same parameters.
+    """
+    gen = OceanGenerator(params, t0)
+    v0, d0 = gen.current_speed, gen.disturbance
+    speeds, dists = gen.advance(n)
+    return np.concatenate([[v0], speeds]), np.vstack([d0, dists])
