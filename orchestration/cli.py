@@ -75,6 +75,48 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _default_out(scenario_name: str) -> Path:
+    from fmus import PROJECT_ROOT
+
+    return PROJECT_ROOT / "results" / scenario_name
+
+
+def cmd_run(args) -> int:
+    from orchestration.run import run_scenario
+    from orchestration.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set)
+    out = Path(args.out) if args.out else _default_out(scenario.name)
+    result = run_scenario(scenario, out, csv=args.csv, progress=not args.quiet)
+    if result.status != "complete":
+        raise CliError(f"run {result.status} after {result.steps} steps (t = {result.end_time:g} s): "
+                       f"{result.error}; partial results in {out}")
+    if not args.quiet:
+        rtf = result.steps * scenario.step / result.wall_time if result.wall_time else float("inf")
+        print(f"{scenario.name}: {result.steps} steps to t = {result.end_time:g} s in "
+              f"{result.wall_time:.2f} s ({rtf:.1f}x real time) -> {out}")
+    return 0
+
+
+def cmd_list(args) -> int:
+    from fmus import FMU_SOURCES, FMUS_DIR
+    from orchestration.scenario import SYSTEM_DIR, list_scenarios, load_scenario
+
+    print("scenarios:")
+    for name in list_scenarios():
+        s = load_scenario(name)
+        first = s.description.strip().splitlines()[0] if s.description.strip() else ""
+        print(f"  {name:20s} {first}")
+    print("systems:")
+    for p in sorted(SYSTEM_DIR.glob("*.ssd")):
+        print(f"  {p.stem}")
+    print(f"FMUs (in {FMUS_DIR}):")
+    for name in FMU_SOURCES:
+        path = Path(FMUS_DIR) / f"{name}.fmu"
+        print(f"  {name:28s} {'built' if path.is_file() else 'not built (odin-cosim build)'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from fmus import FMUS_DIR
 
@@ -90,6 +132,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("fmus", nargs="*", help="FMU files (default: every built FMU)")
     p.set_defaults(func=cmd_validate)
 
+    p = sub.add_parser("run", help="run a scenario (shipped name or TOML path)")
+    p.add_argument("scenario")
+    p.add_argument("--out", help="run directory (default: results/<scenario>)")
+    p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
+    p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="override the coupling scheme")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("list", help="shipped scenarios, systems and FMUs")
+    p.set_defaults(func=cmd_list)
+
     p = sub.add_parser("info", help="describe one FMU (file or model name)")
     p.add_argument("fmu")
     p.set_defaults(func=cmd_info)
@@ -100,10 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from fmus.build import BuildError
+    from orchestration.master import MasterError
+    from orchestration.scenario import ScenarioError
 
     try:
         return args.func(args)
-    except (CliError, BuildError) as exc:
+    except (CliError, BuildError, MasterError, ScenarioError) as exc:
         print(f"odin-cosim {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
