@@ -139,8 +139,12 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     status, error, steps = "failed", None, 0
     t_wall = time.perf_counter()
 
+    # The handler only sets a flag, checked between steps: raising from it could land
+    # inside an FMU's Python code, which must never see an exception.
+    received: list[str] = []
+
     def on_signal(signum, frame):
-        raise RunInterrupted(signal.Signals(signum).name)
+        received.append(signal.Signals(signum).name)
 
     old_handlers = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -164,12 +168,16 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                        mininterval=0.5, leave=False)
         every = scenario.record_every
         for k in range(n):
+            if received:
+                raise RunInterrupted(received[0])
             master.step()
             steps = k + 1
             if steps % every == 0 or steps == n:
                 writer.append(master.time, master.values[sel])
             if bar is not None and steps % 100 == 0:
                 bar.update(100)
+        if received:
+            raise RunInterrupted(received[0])
         status = "complete"
     except RunInterrupted as exc:
         status, error = "interrupted", f"received {exc}"
