@@ -23,7 +23,9 @@ HOVER = WB / 4.0  # each vertical thruster's share of W - B
 
 @pytest.fixture
 def plant(fmu_paths):
+    # Communication step 0.05 s below, 5 RK4 substeps: dt = 10 ms.
     fmu = DirectFmu(fmu_paths["OdinPlant"])
+    fmu.set(substeps=5)
     yield fmu
     fmu.close()
 

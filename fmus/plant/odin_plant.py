@@ -65,7 +65,9 @@ class OdinPlant(OdinSlave):
         for field, unit, text in THRUSTER_PARAMETERS:
             self.add_parameter(field, getattr(tdefaults, field), unit, text)
         self.add_integer_parameter(
-            "substeps", 4, "RK4 steps per communication step (>= 1)"
+            "substeps", 1,
+            "RK4 steps per communication step (>= 1); keep h / substeps <= 10 ms, half the "
+            "fastest time constant I / -d_r2 = 20 ms",
         )
         self.add_boolean_parameter(
             "restoring", True, "include the restoring forces g(eta) (switch off for tests)"
