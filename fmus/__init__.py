@@ -18,5 +18,8 @@ FMUS_DIR = Path(os.environ.get("ODIN_COSIM_FMU_DIR", PROJECT_ROOT / "build" / "f
 #: Model name -> slave script. Later components add their line here.
 FMU_SOURCES: dict[str, Path] = {
     "OdinPlant": HERE / "plant" / "odin_plant.py",
+    "LawnmowerReference": HERE / "reference" / "lawnmower_reference.py",
+    "RegionHinfController": HERE / "controller" / "region_hinf_controller.py",
+    "RegionTrackingController": HERE / "controller" / "region_tracking_controller.py",
     "OceanCurrent": HERE / "current" / "ocean_current.py",
 }

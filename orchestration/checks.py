@@ -16,6 +16,18 @@ INTERFACES: dict[str, tuple[tuple[names.Vector, ...], tuple[names.Vector, ...]]]
         (names.THRUST, names.CURRENT_NED, names.DISTURBANCE),
         (names.ETA, names.NU, names.TAU, names.THRUST_APPLIED),
     ),
+    "LawnmowerReference": (
+        (),
+        (names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
+    ),
+    "RegionHinfController": (
+        (names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
+        (names.THRUST, names.TAU, names.E_B, names.R_FILTERED),
+    ),
+    "RegionTrackingController": (
+        (names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
+        (names.THRUST, names.TAU, names.E_B, names.R_FILTERED),
+    ),
     "OceanCurrent": ((), (names.CURRENT_NED, names.DISTURBANCE)),
 }
 

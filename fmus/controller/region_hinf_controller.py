@@ -1,0 +1,77 @@
+"""``RegionHinfController`` FMU: region-based nonlinear H-infinity control, eqs. (8)-(12).
+
+A thin adapter over :func:`odin_model.control.region_hinf_control` (the shared
+interface, nominal model and allocation are in
+:class:`odin_model.control_fmu.RegionControllerSlave`). Inputs ``eta``, ``nu``,
+``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``; outputs ``thrust[1..8]``,
+the commanded ``tau[1..6]``, ``region_f``, ``inside_region``, ``e_B[1..6]``, the
+filtered error ``r[1..6]`` (10) and ``potential``.
+
+State: the integral of the region error in (9), reset at the end of
+initialization and advanced once per communication step,
+``integral(t + h) = integral(t) + h e_B(t)`` (explicit update with the inputs held
+during the step). FMU-state saving is not offered (pythonfmu would not save the
+integral).
+
+If alpha^2 > 2 beta (Remark 1) does not hold, a warning is logged at
+initialization; it is not an error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+
+from odin_model.control import (
+    RegionHinfGains,
+    integrate_region_error,
+    region_hinf_control,
+    remark1_warning,
+)
+from odin_model.control_fmu import RegionControllerSlave
+
+
+class RegionHinfController(RegionControllerSlave):
+    """Region-based nonlinear H-infinity controller (see the module docstring)."""
+
+    description = (
+        "Region-based nonlinear H-infinity optimal control of ODIN (Ismail & Dunnigan 2013, "
+        "eqs. 8-12) with a nominal model and saturation-aware thruster allocation."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_parameter(
+            "beta", 0.2, "1/s",
+            "weight of the integral of e_B in v_r (eq. 9), > 0; unit 1/s^2 with e_B as a "
+            "pure number (the unit attribute says 1/s: no 1/s2 unit is defined); "
+            "Remark 1 asks alpha^2 > 2 beta",
+        )
+        self.add_parameter(
+            "kappa", 1.0, "1", "L2 attenuation gain kappa: K_v = K + I/kappa^2 (eq. 11), > 0"
+        )
+        self.integral = np.zeros(6)
+
+    def configure_gains(self) -> None:
+        self.gains = RegionHinfGains(
+            alpha=self.alpha, beta=self.beta, K=tuple(self.K), kappa=self.kappa,
+            k_p=self.k_p, kappa_r=self.kappa_r,
+        )
+        self.gains.validate()
+        message = remark1_warning(self.alpha, self.beta)
+        if message is not None:
+            self.warn(message)
+
+    def reset_state(self) -> None:
+        self.integral = np.zeros(6)
+
+    def law(self):
+        return region_hinf_control(
+            self.eta, self.nu, self.eta_d, self.eta_d_dot, self.eta_d_ddot,
+            self.region_scale, self.integral, self.gains, self.model,
+            self.damping_compensation,
+        )
+
+    def advance(self, result, h: float) -> None:
+        self.integral = integrate_region_error(self.integral, result.e_B, h)

@@ -1,0 +1,52 @@
+"""``RegionTrackingController`` FMU: the conventional region tracking baseline.
+
+Region reaching / region tracking control after Li, Hou & Cheah (2010) with a
+nominal model in place of the adaptive one (:func:`odin_model.control.region_tracking_control`)::
+
+    v_r = J^-1 (eta_d_dot - alpha e_B),   s = nu - v_r
+    tau = -K s - J^T k_p e_B + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)
+
+With ``setpoint_mode`` the plain pose error delta_eta replaces e_B: point
+tracking, the paper's Table 1 "set-point tracking control" (kappa_r -> 0 would
+instead give an error cubic in delta_eta). Same inputs and outputs as
+``RegionHinfController``; the ``r[1..6]`` output carries the sliding vector s.
+Stateless.
+"""
+
+from __future__ import annotations
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+from odin_model.control import RegionTrackingGains, region_tracking_control
+from odin_model.control_fmu import RegionControllerSlave
+
+
+class RegionTrackingController(RegionControllerSlave):
+    """Conventional region tracking controller (see the module docstring)."""
+
+    description = (
+        "Conventional region tracking control of ODIN (Li, Hou & Cheah 2010) with a nominal "
+        "model, optional set-point (point tracking) mode, thruster allocation."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_boolean_parameter(
+            "setpoint_mode", False,
+            "use the plain pose error delta_eta instead of the region error e_B "
+            "(point tracking, the paper's set-point tracking control)",
+        )
+
+    def configure_gains(self) -> None:
+        self.gains = RegionTrackingGains(
+            alpha=self.alpha, K=tuple(self.K), k_p=self.k_p, kappa_r=self.kappa_r,
+            setpoint_mode=self.setpoint_mode,
+        )
+        self.gains.validate()
+
+    def law(self):
+        return region_tracking_control(
+            self.eta, self.nu, self.eta_d, self.eta_d_dot, self.eta_d_ddot,
+            self.region_scale, self.gains, self.model, self.damping_compensation,
+        )

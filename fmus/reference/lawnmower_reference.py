@@ -1,0 +1,98 @@
+"""``LawnmowerReference`` FMU: the desired trajectory of the paper's Fig. 2.
+
+A thin adapter over :mod:`odin_model.reference`: no inputs; outputs
+``eta_d[1..6]``, ``eta_d_dot[1..6]``, ``eta_d_ddot[1..6]`` (analytic derivatives)
+and ``region_scale[1..6]`` (diagonal of B(t), eq. 4). A lawnmower pattern at
+constant depth starting at the paper's [1.5, 0, -1.2] m, legs along x joined by
+circular arcs (bounded eta_d_ddot), smooth start and stop ramps, attitude zero,
+the final point held after the end.
+
+Timing: after initialization the outputs are the values at the start time of
+``setupExperiment``; after ``doStep(t, h)`` they are the values at ``t + h``,
+computed from doStep's arguments (time is never accumulated by repeated addition).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+
+from odin_model import names
+from odin_model.fmu_support import OdinSlave
+from odin_model.reference import Lawnmower, LawnmowerParameters, region_scale
+
+#: Real parameters: (field, unit, description).
+PATH_PARAMETERS = (
+    ("x0", "m", "start x (north) of the path (paper: 1.5)"),
+    ("y0", "m", "start y (east) of the path (paper: 0)"),
+    ("depth", "m", "constant z_d in NED (paper: -1.2, used literally)"),
+    ("leg_length", "m", "length of each leg along x, >= 2 corner_radius"),
+    ("spacing", "m", "distance between legs along +y, > 0"),
+    ("speed", "m/s", "cruise speed along the path, > 0"),
+    ("corner_radius", "m", "radius of the corner arcs, 0 < corner_radius <= spacing/2"),
+    ("ramp_time", "s", "duration of the smooth start and stop ramps, > 0"),
+    ("scale_amplitude", "1", "a of s_i(t) = s_i (1 + a sin(2 pi t / T)), |a| < 1 (0: constant B)"),
+    ("scale_period", "s", "T of the region scaling variation, > 0"),
+)
+SCALE = names.Vector(
+    "s", names.REGION_SCALE.units, names.POSE_LABELS,
+    "region scaling s_i (diagonal of B, eq. 4), > 0 (paper: 1)",
+)
+
+
+class LawnmowerReference(OdinSlave):
+    """Lawnmower reference trajectory (see the module docstring)."""
+
+    description = (
+        "Lawnmower reference (Ismail & Dunnigan 2013, Fig. 2) at constant depth with corner "
+        "arcs and smooth ramps: eta_d and its analytic derivatives, region scaling B(t)."
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = LawnmowerParameters()
+        for field, unit, text in PATH_PARAMETERS:
+            self.add_parameter(field, getattr(defaults, field), unit, text)
+        self.add_integer_parameter("n_legs", defaults.n_legs, "number of legs, >= 1")
+        self.s = self.add_vector(SCALE, "parameter", start=defaults.s)
+        self.eta_d = self.add_vector(names.ETA_D, "output", start=defaults_start(defaults))
+        self.eta_d_dot = self.add_vector(names.ETA_D_DOT, "output")
+        self.eta_d_ddot = self.add_vector(names.ETA_D_DDOT, "output")
+        self.region_scale = self.add_vector(names.REGION_SCALE, "output", start=defaults.s)
+        self.start_time = 0.0
+        self.time = 0.0
+        self.path = None
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.start_time = float(start_time)
+
+    def configure(self) -> None:
+        params = LawnmowerParameters(
+            **{f: getattr(self, f) for f, _, _ in PATH_PARAMETERS},
+            n_legs=self.n_legs, s=tuple(float(v) for v in self.s),
+        )
+        try:
+            self.path = Lawnmower.from_params(params)
+        except ValueError as exc:
+            raise ValueError(f"LawnmowerReference: parameter {exc}") from None
+        self.params = params
+        self.time = self.start_time
+
+    def step(self, t: float, h: float) -> bool:
+        self.time = t + h
+        return True
+
+    def compute_outputs(self) -> None:
+        if self.path is None:
+            return
+        ref = self.path.sample(self.time)
+        self.eta_d[:] = ref.eta_d
+        self.eta_d_dot[:] = ref.eta_d_dot
+        self.eta_d_ddot[:] = ref.eta_d_ddot
+        self.region_scale[:] = region_scale(self.time, self.params)
+
+
+def defaults_start(p: LawnmowerParameters) -> np.ndarray:
+    """eta_d at t = 0 for the default parameters: the start point at depth."""
+    return np.array([p.x0, p.y0, p.depth, 0.0, 0.0, 0.0])

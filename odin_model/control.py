@@ -1,0 +1,353 @@
+"""Control laws as pure functions: the region-based nonlinear H-infinity law (9)-(12)
+of Ismail & Dunnigan (2013) and the conventional region tracking baseline.
+
+Notation: eta, nu as in (1); the nominal model (hat quantities) is a
+:class:`~odin_model.dynamics.PlantModel` built from an
+:class:`~odin_model.params.OdinParameters` that may differ from the plant's
+(parameter uncertainty). Sign convention of the model (DESIGN.md section 2)::
+
+    M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau (+ disturbances)
+
+so a positive ``tau`` pushes the vehicle, ``g(eta)`` is what the thrusters must
+cancel (at zero attitude g = [0, 0, -(W - B), 0, 0, 0]: W > B, the vehicle sinks
+without thrust, the thrusters push up), and D >= 0.
+
+Region H-infinity law (the paper, with B = diag(s))::
+
+    v_r   = J^-1 (eta_d_dot - alpha e_B - beta int e_B dt)                    (9)
+    r     = nu - v_r                                                         (10)
+    tau   = -K_v r + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)         (11)
+    K_v   = K + I / kappa^2
+
+and the analytic derivative of (9)::
+
+    v_r_dot = d/dt(J^-1) (eta_d_dot - alpha e_B - beta int e_B)
+              + J^-1 (eta_d_ddot - alpha e_B_dot - beta e_B)
+
+Eq. (12) as printed has typos (it repeats eta_d_dot where eta_d_ddot belongs, and
+e_B_dot where e_B / int e_B belong); the expression above is the exact time
+derivative of (9) and is what we use. It is analytic, not a numerical difference:
+the controller is a co-simulation FMU with a held input, so a finite difference
+of v_r over a communication step would lag by one step and amplify noise, and
+every quantity it needs (nu, eta_d_ddot, e_B_dot) is available exactly.
+
+The paper's C(v) "includes hydrodynamic damping", so by default the nominal
+damping is compensated too (``damping_compensation=True``: the D^(nu) v_r term).
+
+Conventional region tracking (Li, Hou & Cheah 2010; Cheah et al. region reaching
+control) with a nominal model instead of the adaptive one::
+
+    v_r = J^-1 (eta_d_dot - alpha e_B),   s = nu - v_r
+    tau = -K_s s - J^T k_p e_B + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)
+
+with K_s = K. In set-point mode the plain pose error delta_eta replaces e_B (and
+delta_eta_dot replaces e_B_dot): point tracking, the paper's Table 1 "set-point
+tracking control". Letting kappa_r -> 0 in (22) does *not* give that: it gives
+e_B = |delta_eta|_s^2 2 s delta_eta, an error cubic in delta_eta.
+
+The integral of the region error is state, and state belongs to the caller
+(the FMU): ``integral += h * e_B`` once per step, with the inputs held during the
+step (explicit Euler, exact for the zero-order-held e_B of co-simulation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .dynamics import D, PlantModel, g_vec
+from .dynamics import C as coriolis
+from .kinematics import J, J_inv, J_inv_dot
+from .params import OdinParameters
+from .region import RegionState, potential, region_state, validate_scale
+
+#: Default diagonal of K [N s/m x3, N m s x3] (our choice, see docs/control.md).
+DEFAULT_K = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+
+
+def _check_K(K) -> np.ndarray:
+    K = np.asarray(K, dtype=float)
+    if K.shape != (6,):
+        raise ValueError(f"K must have 6 elements, got shape {K.shape}")
+    for i, k in enumerate(K):
+        if not math.isfinite(k) or k <= 0.0:
+            raise ValueError(f"K[{i + 1}] must be finite and > 0 (K positive definite), got {float(k)!r}")
+    return K
+
+
+def _positive(name: str, value: float) -> None:
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class RegionHinfGains:
+    """Gains of the region H-infinity law (9)-(11).
+
+    Attributes
+    ----------
+    alpha : float
+        Weight of e_B in v_r (9), > 0 [1/s].
+    beta : float
+        Weight of int e_B in v_r (9), > 0 [1/s^2]. Remark 1 asks alpha^2 > 2 beta.
+    K : tuple of 6 floats
+        Diagonal of K (11), > 0 [N s/m, N s/m, N s/m, N m s, N m s, N m s].
+    kappa : float
+        L2 attenuation gain: K_v = K + I / kappa^2 (11), > 0.
+    k_p : float
+        Potential gain of (5)-(6), > 0. In this law it only scales the logged
+        potential P: (9)-(11) use e_B of (8), which does not contain k_p.
+    kappa_r : float
+        Region tolerance of (22), >= 0 (paper: 0.25).
+    """
+
+    alpha: float = 1.0
+    beta: float = 0.2
+    K: tuple = DEFAULT_K
+    kappa: float = 1.0
+    k_p: float = 100.0
+    kappa_r: float = 0.25
+
+    def validate(self) -> None:
+        """``ValueError`` naming the first bad gain (non-positive, kappa_r < 0)."""
+        _positive("alpha", self.alpha)
+        _positive("beta", self.beta)
+        _check_K(self.K)
+        _positive("kappa", self.kappa)
+        _positive("k_p", self.k_p)
+        if not math.isfinite(self.kappa_r) or self.kappa_r < 0.0:
+            raise ValueError(f"kappa_r must be finite and >= 0, got {self.kappa_r!r}")
+
+    @property
+    def K_v(self) -> np.ndarray:
+        """K_v = K + I / kappa^2 (11), as a 6x6 matrix."""
+        return np.diag(np.asarray(self.K, dtype=float) + 1.0 / self.kappa**2)
+
+
+def remark1_warning(alpha: float, beta: float) -> str | None:
+    """The paper's Remark 1 condition alpha^2 > 2 beta: a message if violated, else None.
+
+    Not an error: the law is still defined, only the inverse-optimality argument
+    of Remark 1 does not apply.
+    """
+    if alpha * alpha > 2.0 * beta:
+        return None
+    return (
+        f"alpha^2 > 2 beta (Remark 1) does not hold: alpha^2 = {alpha * alpha:g}, "
+        f"2 beta = {2.0 * beta:g}; the H-infinity optimality of (16) is not guaranteed"
+    )
+
+
+@dataclass(frozen=True)
+class RegionTrackingGains:
+    """Gains of the conventional region tracking baseline.
+
+    Attributes
+    ----------
+    alpha : float
+        Weight of e_B in v_r, > 0 [1/s].
+    K : tuple of 6 floats
+        Diagonal of K_s, > 0 (same name and units as the H-infinity law's K).
+    k_p : float
+        Potential gain: the -J^T k_p e_B term, > 0.
+    kappa_r : float
+        Region tolerance of (22), >= 0.
+    setpoint_mode : bool
+        Use delta_eta instead of e_B (point tracking).
+    """
+
+    alpha: float = 1.0
+    K: tuple = DEFAULT_K
+    k_p: float = 100.0
+    kappa_r: float = 0.25
+    setpoint_mode: bool = False
+
+    def validate(self) -> None:
+        _positive("alpha", self.alpha)
+        _check_K(self.K)
+        _positive("k_p", self.k_p)
+        if not math.isfinite(self.kappa_r) or self.kappa_r < 0.0:
+            raise ValueError(f"kappa_r must be finite and >= 0, got {self.kappa_r!r}")
+
+
+class ControlResult(NamedTuple):
+    """Output of one evaluation of a control law.
+
+    Attributes
+    ----------
+    tau : ndarray (6,)
+        Commanded generalized force [N, N m].
+    f : float
+        Region function (22).
+    inside : bool
+        f <= 0.
+    e_B : ndarray (6,)
+        The error the law used: e_B (8), or delta_eta in set-point mode.
+    r : ndarray (6,)
+        Filtered error r (10) (H-infinity) or sliding vector s (baseline) [m/s, rad/s].
+    P : float
+        Potential (6) (set-point mode: k_p/2 |delta_eta|^2).
+    v_r : ndarray (6,)
+        Reference velocity (9) [m/s, rad/s].
+    v_r_dot : ndarray (6,)
+        Its analytic time derivative [m/s^2, rad/s^2].
+    """
+
+    tau: np.ndarray
+    f: float
+    inside: bool
+    e_B: np.ndarray
+    r: np.ndarray
+    P: float
+    v_r: np.ndarray
+    v_r_dot: np.ndarray
+
+
+def nominal_model(params: OdinParameters | PlantModel) -> PlantModel:
+    """The nominal model M^, C^, D^, g^ (a PlantModel; restoring forces on)."""
+    if isinstance(params, PlantModel):
+        return params
+    return PlantModel.from_params(params)
+
+
+def model_compensation(
+    eta: np.ndarray,
+    nu: np.ndarray,
+    v_r: np.ndarray,
+    v_r_dot: np.ndarray,
+    model: PlantModel,
+    damping_compensation: bool = True,
+) -> np.ndarray:
+    """M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta): the model terms of (11)."""
+    p = model.params
+    out = model.M @ v_r_dot + coriolis(nu, p) @ v_r + g_vec(eta, p)
+    if damping_compensation:
+        out = out + D(nu, p) @ v_r
+    return out
+
+
+def _reference_velocity(eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, integral, alpha, beta):
+    """v_r of (9) and its analytic derivative (see the module docstring)."""
+    Ji = J_inv(eta)
+    w = eta_d_dot - alpha * e - beta * integral
+    w_dot = eta_d_ddot - alpha * e_dot - beta * e
+    v_r = Ji @ w
+    v_r_dot = J_inv_dot(eta, nu) @ w + Ji @ w_dot
+    return v_r, v_r_dot
+
+
+def _as_arrays(*xs):
+    return [np.asarray(x, dtype=float) for x in xs]
+
+
+def region_hinf_control(
+    eta: np.ndarray,
+    nu: np.ndarray,
+    eta_d: np.ndarray,
+    eta_d_dot: np.ndarray,
+    eta_d_ddot: np.ndarray,
+    s: np.ndarray,
+    integral: np.ndarray,
+    gains: RegionHinfGains,
+    nominal: OdinParameters | PlantModel,
+    damping_compensation: bool = True,
+) -> ControlResult:
+    """Region-based nonlinear H-infinity law, eqs. (8)-(12).
+
+    Parameters
+    ----------
+    eta, nu : ndarray (6,)
+        Measured pose [m, rad] and body velocity [m/s, rad/s].
+    eta_d, eta_d_dot, eta_d_ddot : ndarray (6,)
+        Reference and its first two derivatives.
+    s : ndarray (6,)
+        Diagonal of the region scaling B (eq. 4, s_i of eq. 22), > 0.
+    integral : ndarray (6,)
+        int e_B dt, kept by the caller.
+    gains : RegionHinfGains
+    nominal : OdinParameters or PlantModel
+        Nominal model (hat quantities of (11)).
+    damping_compensation : bool
+        Include D^(nu) v_r in (11) (the paper's C includes damping).
+
+    Returns
+    -------
+    ControlResult
+        ``r`` is the filtered error (10). Inside the region e_B = 0, and tau is
+        the law with alpha e_B and beta e_B removed (the integral keeps its value).
+    """
+    eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral = _as_arrays(
+        eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral
+    )
+    model = nominal_model(nominal)
+    reg: RegionState = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
+    v_r, v_r_dot = _reference_velocity(
+        eta, nu, eta_d_dot, eta_d_ddot, reg.e_B, reg.e_B_dot, integral, gains.alpha, gains.beta
+    )
+    r = nu - v_r
+    tau = -gains.K_v @ r + model_compensation(eta, nu, v_r, v_r_dot, model, damping_compensation)
+    return ControlResult(
+        tau, reg.f, reg.inside, reg.e_B, r, potential(reg.f, gains.k_p), v_r, v_r_dot
+    )
+
+
+def region_tracking_control(
+    eta: np.ndarray,
+    nu: np.ndarray,
+    eta_d: np.ndarray,
+    eta_d_dot: np.ndarray,
+    eta_d_ddot: np.ndarray,
+    s: np.ndarray,
+    gains: RegionTrackingGains,
+    nominal: OdinParameters | PlantModel,
+    damping_compensation: bool = True,
+) -> ControlResult:
+    """Conventional region tracking control (baseline), or point tracking in set-point mode.
+
+    ``v_r = J^-1 (eta_d_dot - alpha e)``, ``s = nu - v_r``,
+    ``tau = -K s - J^T k_p e + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)``
+    with e = e_B (8), or e = delta_eta in set-point mode. ``ControlResult.r`` is s.
+    """
+    eta, nu, eta_d, eta_d_dot, eta_d_ddot = _as_arrays(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
+    model = nominal_model(nominal)
+    reg = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
+    if gains.setpoint_mode:
+        e, e_dot = reg.delta_eta, reg.delta_eta_dot
+        P = 0.5 * gains.k_p * float(e @ e)
+    else:
+        e, e_dot = reg.e_B, reg.e_B_dot
+        P = potential(reg.f, gains.k_p)
+    zero = np.zeros(6)
+    v_r, v_r_dot = _reference_velocity(
+        eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, zero, gains.alpha, 0.0
+    )
+    s_vec = nu - v_r
+    tau = (
+        -np.asarray(gains.K, dtype=float) * s_vec
+        - J(eta).T @ (gains.k_p * e)
+        + model_compensation(eta, nu, v_r, v_r_dot, model, damping_compensation)
+    )
+    return ControlResult(tau, reg.f, reg.inside, e, s_vec, P, v_r, v_r_dot)
+
+
+def integrate_region_error(integral: np.ndarray, e_B: np.ndarray, h: float) -> np.ndarray:
+    """int e_B dt after one step of size h with e_B held: ``integral + h e_B`` (new array)."""
+    return np.asarray(integral, dtype=float) + h * np.asarray(e_B, dtype=float)
+
+
+__all__ = [
+    "DEFAULT_K",
+    "ControlResult",
+    "RegionHinfGains",
+    "RegionTrackingGains",
+    "integrate_region_error",
+    "model_compensation",
+    "nominal_model",
+    "region_hinf_control",
+    "region_tracking_control",
+    "remark1_warning",
+    "validate_scale",
+]

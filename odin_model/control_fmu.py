@@ -1,0 +1,198 @@
+"""What the two controller FMUs share: interface, parameters, nominal model, allocation.
+
+:class:`RegionControllerSlave` is the thin FMI adapter over :mod:`odin_model.control`
+used by ``RegionHinfController`` and ``RegionTrackingController``
+(``fmus/controller/``). It registers
+
+* inputs ``eta``, ``nu``, ``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``
+  (DESIGN.md section 1);
+* outputs ``thrust[1..8]`` (saturation-aware weighted pseudo-inverse allocation,
+  :func:`odin_model.thrusters.allocate`, with the controller's own thruster
+  geometry), the commanded ``tau[1..6]``, ``region_f``, ``inside_region``,
+  ``e_B[1..6]``, ``r[1..6]`` and ``potential``; every output depends directly on
+  every input (the law is static in the inputs);
+* the shared parameters ``alpha``, ``K[1..6]``, ``k_p``, ``kappa_r``,
+  ``damping_compensation``, the nominal model ``nominal_*`` (defaults: the plant's
+  appendix values exactly), ``d_h``, ``d_v``, ``max_thrust`` and
+  ``allocation_weights[1..8]``.
+
+Subclasses add their own parameters and implement :meth:`law` (inputs -> ControlResult)
+and, if they have state, :meth:`advance`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+from . import names
+from .control import ControlResult, DEFAULT_K, nominal_model
+from .fmu_support import OdinSlave
+from .params import OdinParameters, ThrusterParameters
+from .region import validate_scale
+from .thrusters import N_THRUSTERS, allocate, thruster_matrix
+
+#: Diagonal gain K[1..6] of the laws (a parameter vector of the controllers).
+K_GAIN = names.Vector(
+    "K", ("N.s/m",) * 3 + ("N.m.s",) * 3, names.VEL_LABELS,
+    "diagonal of the gain K (K_v = K + I/kappa^2 in eq. 11; K_s of the baseline)",
+)
+#: Allocation weights (diagonal of W in the weighted pseudo-inverse).
+ALLOCATION_WEIGHTS = names.Vector(
+    "allocation_weights", ("1",) * N_THRUSTERS,
+    tuple(f"thruster {i}" for i in range(1, N_THRUSTERS + 1)),
+    "allocation weight, diagonal of W (thrust^T W thrust is minimized)",
+)
+
+#: Nominal model constants: (OdinParameters field, unit, description).
+NOMINAL_PARAMETERS = (
+    ("m", "kg", "nominal mass (plant default: appendix)"),
+    ("z_G", "m", "nominal centre of gravity below the geometric centre"),
+    ("r", "m", "nominal hull radius r_ODIN"),
+    ("rho_v", "kg/m3", "nominal average vehicle density (inertia)"),
+    ("rho", "kg/m3", "nominal water density"),
+    ("g", "m/s2", "nominal gravitational acceleration"),
+    ("d_t1", "N.s2/m2", "nominal translational quadratic damping factor, negative"),
+    ("d_r1", "N.m.s2", "nominal angular quadratic damping factor, negative"),
+    ("d_r2", "N.m.s", "nominal angular linear damping factor, negative"),
+)
+THRUSTER_PARAMETERS = (
+    ("d_h", "m", "moment arm of the horizontal thrusters used by the allocation"),
+    ("d_v", "m", "moment arm of the vertical thrusters used by the allocation"),
+    ("max_thrust", "N", "saturation of each thruster used by the allocation"),
+)
+
+INPUTS = (
+    names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE,
+)
+
+
+class RegionControllerSlave(OdinSlave):
+    """Base of the region controller FMUs (see the module docstring)."""
+
+    #: Label used in error messages.
+    law_name = "controller"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_parameter("alpha", 1.0, "1/s", "weight of the region error e_B in v_r (eq. 9), > 0")
+        self.K = self.add_vector(K_GAIN, "parameter", start=DEFAULT_K)
+        self.add_parameter(
+            "k_p", 100.0, "1", "potential gain of eqs. (5)-(6), > 0"
+        )
+        self.add_parameter(
+            "kappa_r", 0.25, "1", "region tolerance kappa_r of eq. (22), >= 0 (paper: 0.25)"
+        )
+        self.add_boolean_parameter(
+            "damping_compensation", True,
+            "add the nominal damping D^(nu) v_r to the model compensation (the paper's C(v) "
+            "includes hydrodynamic damping)",
+        )
+        defaults = OdinParameters()
+        for field, unit, text in NOMINAL_PARAMETERS:
+            self.add_parameter(f"nominal_{field}", getattr(defaults, field), unit, text)
+        tdefaults = ThrusterParameters()
+        for field, unit, text in THRUSTER_PARAMETERS:
+            self.add_parameter(field, getattr(tdefaults, field), unit, text)
+        self.weights = self.add_vector(
+            ALLOCATION_WEIGHTS, "parameter", start=np.ones(N_THRUSTERS)
+        )
+
+        self.eta = self.add_vector(names.ETA, "input")
+        self.nu = self.add_vector(names.NU, "input")
+        self.eta_d = self.add_vector(names.ETA_D, "input")
+        self.eta_d_dot = self.add_vector(names.ETA_D_DOT, "input")
+        self.eta_d_ddot = self.add_vector(names.ETA_D_DDOT, "input")
+        self.region_scale = self.add_vector(names.REGION_SCALE, "input", start=np.ones(6))
+
+        self.thrust = self.add_vector(names.THRUST, "output", depends_on=INPUTS)
+        self.tau = self.add_vector(
+            names.TAU, "output", depends_on=INPUTS,
+            description="commanded generalized body force (before allocation), element {i}",
+        )
+        self.e_B = self.add_vector(names.E_B, "output", depends_on=INPUTS)
+        self.r = self.add_vector(names.R_FILTERED, "output", depends_on=INPUTS)
+        self._f = 0.0
+        self._inside = True
+        self._P = 0.0
+        self.add_output(
+            "region_f", lambda: self._f, "1", "region function f of eq. (22) (<= 0: inside)",
+            depends_on=INPUTS,
+        )
+        self.add_output(
+            "inside_region", lambda: self._inside, "1", "f <= 0: inside the desired region (3)",
+            depends_on=INPUTS, boolean=True,
+        )
+        self.add_output(
+            "potential", lambda: self._P, "1", "potential P of eq. (6)", depends_on=INPUTS
+        )
+
+    # --------------------------------------------------------------- configure
+    def nominal_parameters(self) -> OdinParameters:
+        return OdinParameters(
+            **{f: getattr(self, f"nominal_{f}") for f, _, _ in NOMINAL_PARAMETERS}
+        )
+
+    def configure(self) -> None:
+        prefix = f"{self.modelName}: parameter "
+        try:
+            self.configure_gains()
+        except ValueError as exc:
+            raise ValueError(prefix + str(exc)) from None
+        try:
+            self.nominal_parameters().validate()
+        except ValueError as exc:
+            raise ValueError(prefix + "nominal_" + str(exc)) from None
+        try:
+            thr = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETERS})
+            thr.validate()
+        except ValueError as exc:
+            raise ValueError(prefix + str(exc)) from None
+        for i, w in enumerate(self.weights):
+            if not w > 0.0:
+                raise ValueError(f"{prefix}allocation_weights[{i + 1}] must be > 0, got {float(w)!r}")
+        validate_scale(self.region_scale)
+        self.model = nominal_model(self.nominal_parameters())
+        self.T = thruster_matrix(thr.d_h, thr.d_v)
+        self.max_thrust = thr.max_thrust
+        self.allocation_w = self.weights.copy()
+        self.reset_state()
+
+    def configure_gains(self) -> None:  # pragma: no cover - abstract
+        """Build and validate the gains; ``ValueError`` naming the parameter."""
+        raise NotImplementedError
+
+    def warn(self, message: str) -> None:
+        """Log a warning (fmi2Warning) naming this instance."""
+        self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.warning)
+
+    def reset_state(self) -> None:
+        """Reset internal state at the end of initialization."""
+
+    # ------------------------------------------------------------------- law
+    def law(self) -> ControlResult:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def advance(self, result: ControlResult, h: float) -> None:
+        """Update internal state over a step of size h (inputs held)."""
+
+    def step(self, t: float, h: float) -> bool:
+        try:
+            validate_scale(self.region_scale)
+        except ValueError as exc:
+            return self.fail(f"{exc} at t = {t:g} s; step refused")
+        self.advance(self.law(), h)
+        return True
+
+    def compute_outputs(self) -> None:
+        if not getattr(self, "_configured", False):
+            return
+        validate_scale(self.region_scale)
+        res = self.law()
+        self.tau[:] = res.tau
+        self.thrust[:] = allocate(res.tau, self.T, self.max_thrust, self.allocation_w)
+        self.e_B[:] = res.e_B
+        self.r[:] = res.r
+        self._f = float(res.f)
+        self._inside = bool(res.inside)
+        self._P = float(res.P)
