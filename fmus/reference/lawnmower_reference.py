@@ -55,6 +55,11 @@ class LawnmowerReference(OdinSlave):
         for field, unit, text in PATH_PARAMETERS:
             self.add_parameter(field, getattr(defaults, field), unit, text)
         self.add_integer_parameter("n_legs", defaults.n_legs, "number of legs, >= 1")
+        self.add_boolean_parameter(
+            "hold", False,
+            "station keeping: eta_d stays at the start point [x0, y0, depth, 0, 0, 0] with zero "
+            "derivatives (the Table 1 experiment)",
+        )
         self.s = self.add_vector(SCALE, "parameter", start=defaults.s)
         self.eta_d = self.add_vector(names.ETA_D, "output", start=defaults_start(defaults))
         self.eta_d_dot = self.add_vector(names.ETA_D_DOT, "output")
@@ -86,13 +91,18 @@ class LawnmowerReference(OdinSlave):
     def compute_outputs(self) -> None:
         if self.path is None:
             return
-        ref = self.path.sample(self.time)
-        self.eta_d[:] = ref.eta_d
-        self.eta_d_dot[:] = ref.eta_d_dot
-        self.eta_d_ddot[:] = ref.eta_d_ddot
+        if self.hold:
+            self.eta_d[:] = defaults_start(self.params)
+            self.eta_d_dot[:] = 0.0
+            self.eta_d_ddot[:] = 0.0
+        else:
+            ref = self.path.sample(self.time)
+            self.eta_d[:] = ref.eta_d
+            self.eta_d_dot[:] = ref.eta_d_dot
+            self.eta_d_ddot[:] = ref.eta_d_ddot
         self.region_scale[:] = region_scale(self.time, self.params)
 
 
 def defaults_start(p: LawnmowerParameters) -> np.ndarray:
-    """eta_d at t = 0 for the default parameters: the start point at depth."""
+    """eta_d at t = 0: the start point at depth, attitude zero."""
     return np.array([p.x0, p.y0, p.depth, 0.0, 0.0, 0.0])
