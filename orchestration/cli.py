@@ -85,7 +85,7 @@ def cmd_run(args) -> int:
     from orchestration.run import run_scenario
     from orchestration.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set)
+    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=not args.quiet)
     if result.status != "complete":
@@ -137,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run directory (default: results/<scenario>)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
     p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help="override the coupling scheme")
+    p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="override a parameter (TOML literal value); repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")

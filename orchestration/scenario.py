@@ -93,14 +93,16 @@ class Scenario:
             d["parameters"] = {k: dict(v) for k, v in self.parameters.items()}
         return d
 
-    def with_overrides(self, scheme: str | None = None, sets: list[str] | None = None) -> "Scenario":
-        """Apply ``--scheme`` and ``--set instance.param=value`` from the command line."""
+    def with_overrides(self, scheme: str | None = None, sets: list[str] | None = None,
+                       duration: float | None = None) -> "Scenario":
+        """Apply ``--scheme``, ``--duration`` and ``--set instance.param=value``."""
         params = {k: dict(v) for k, v in self.parameters.items()}
         for item in sets or []:
             inst, pname, value = parse_set(item)
             params.setdefault(inst, {}).update(_expand({pname: value}, f"--set {item}"))
-        new = replace(self, parameters=params, scheme=scheme or self.scheme)
-        _check_values(new, "--scheme" if scheme else new.source)
+        new = replace(self, parameters=params, scheme=scheme or self.scheme,
+                      duration=self.duration if duration is None else float(duration))
+        _check_values(new, "command line" if (scheme or duration is not None) else new.source)
         return new
 
 
