@@ -98,6 +98,22 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_paper(args) -> int:
+    from orchestration.paper import run_paper, sensitivity
+
+    report = run_paper(Path(args.out) if args.out else None, progress=not args.quiet,
+                       duration=args.duration)
+    out = report["runs"][0].directory.parent
+    if args.sensitivity:
+        sensitivity(out / "sensitivity", duration=args.duration, progress=not args.quiet)
+    if not args.quiet:
+        for exp, t in report["tables"].items():
+            print(f"{exp}: Total input {t['proposed']['total']:.2f} N (H-inf) vs "
+                  f"{t['baseline']['total']:.2f} N (baseline), ratio {t['ratio']:.3f} (paper 0.952)")
+        print(f"report in {out}")
+    return 0
+
+
 def cmd_list(args) -> int:
     from fmus import FMU_SOURCES, FMUS_DIR
     from orchestration.scenario import SYSTEM_DIR, list_scenarios, load_scenario
@@ -142,6 +158,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a parameter (TOML literal value); repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("paper", help="reproduce the paper: Table 1, Figs. 2-6, summary (results/paper)")
+    p.add_argument("--out", help="output folder (default: results/paper)")
+    p.add_argument("--duration", type=float, help="override every scenario's duration [s]")
+    p.add_argument("--sensitivity", action="store_true", help="also run the sensitivity study")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("list", help="shipped scenarios, systems and FMUs")
     p.set_defaults(func=cmd_list)
