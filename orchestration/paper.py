@@ -478,9 +478,12 @@ def run_paper(out_dir: Path | str | None = None, progress: bool = True, duration
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
     if build:
+        import os
+
+        from fmus import FMUS_DIR
         from fmus.build import build_all
 
-        build_all()
+        build_all(Path(os.environ.get("ODIN_COSIM_FMU_DIR", FMUS_DIR)))
     runs = []
     for name in PAPER_SCENARIOS:
         runs.append(_run_one(name, out_dir / name, duration, None, progress))
