@@ -22,7 +22,7 @@ from odin_model.control import (
     region_tracking_control,
     remark1_warning,
 )
-from odin_model.dynamics import C, D, C_a, PlantModel, current_body, g_vec, mass_matrix, rk4_step
+from odin_model.dynamics import C, D, C_a, PlantModel, current_body, g_vec, rk4_step
 from odin_model.kinematics import J, J_inv, pose_error
 from odin_model.params import PAPER_ETA0, OdinParameters, ThrusterParameters
 from odin_model.reference import Lawnmower, LawnmowerParameters, reference, region_scale
@@ -137,7 +137,6 @@ def test_singular_or_nonpositive_scaling_is_rejected_naming_the_element(bad):
 
 # ------------------------------------------------------------------ control laws
 GAINS = RegionHinfGains()
-TGAINS = RegionTrackingGains()
 
 
 def _random_state():
