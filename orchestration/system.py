@@ -31,6 +31,9 @@ for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
 FMU_MIME = "application/x-fmu-sharedlibrary"
+#: Name of every inline parameter set written by :func:`write_ssd`. One common name:
+#: Ecos applies one parameter set, chosen by name, to all components.
+PARAMETER_SET = "parameters"
 
 
 class SystemError_(ValueError):
@@ -195,7 +198,7 @@ def write_ssd(system: System, path: str | Path, sources: dict[str, str] | None =
         if comp.parameters:
             pb = ET.SubElement(ET.SubElement(c, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
             ps = ET.SubElement(ET.SubElement(pb, _q("ssd:ParameterValues")), _q("ssv:ParameterSet"),
-                               version="1.0", name=f"{comp.name}-parameters")
+                               version="1.0", name=PARAMETER_SET)
             params = ET.SubElement(ps, _q("ssv:Parameters"))
             for pname, value in comp.parameters.items():
                 _value_element(ET.SubElement(params, _q("ssv:Parameter"), name=pname), value)
