@@ -114,6 +114,28 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def cmd_export_ssp(args) -> int:
+    from orchestration.scenario import load_scenario
+    from orchestration.ssp import export_ssp
+
+    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
+    print(f"wrote {export_ssp(scenario, Path(args.out))}")
+    return 0
+
+
+def cmd_crosscheck(args) -> int:
+    from orchestration.scenario import load_scenario
+    from orchestration.ssp import crosscheck, format_crosscheck
+
+    scenario = load_scenario(args.scenario).with_overrides(sets=args.set)
+    tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
+    result = crosscheck(scenario, args.duration, tools, keep=args.keep)
+    print(format_crosscheck(result))
+    if result["errors"]:
+        raise CliError(f"tool(s) failed: {', '.join(result['errors'])}")
+    return 0
+
+
 def cmd_list(args) -> int:
     from fmus import FMU_SOURCES, FMUS_DIR
     from orchestration.scenario import SYSTEM_DIR, list_scenarios, load_scenario
@@ -166,6 +188,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_paper)
 
+    p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs, parameters, step)")
+    p.add_argument("scenario")
+    p.add_argument("--out", required=True, help="the .ssp file to write")
+    p.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], help=argparse.SUPPRESS)
+    p.add_argument("--duration", type=float, help="override the scenario's duration [s] (stopTime)")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter (TOML literal value); repeatable")
+    p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("crosscheck", help="run a scenario's .ssp in our master (Jacobi), libcosim and Ecos; "
+                                          "print the largest difference per output group")
+    p.add_argument("scenario")
+    p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--tools", default="libcosim,ecos", help="comma-separated (default: %(default)s)")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--keep", metavar="FILE.ssp", help="keep the exported .ssp here")
+    p.set_defaults(func=cmd_crosscheck)
+
     p = sub.add_parser("list", help="shipped scenarios, systems and FMUs")
     p.set_defaults(func=cmd_list)
 
@@ -192,5 +233,20 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """Console-script entry point.
+
+    Leaves with ``os._exit`` once the work is done and the output flushed: the native
+    libraries of pythonfmu 0.7 FMUs can corrupt the heap during interpreter teardown,
+    which would turn a finished run into a crash at exit.
+    """
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()
