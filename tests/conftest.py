@@ -34,3 +34,24 @@ def _fmu_dir_env(fmu_dir):
         os.environ.pop("ODIN_COSIM_FMU_DIR", None)
     else:
         os.environ["ODIN_COSIM_FMU_DIR"] = old
+
+
+# pythonfmu 0.7's native libraries can corrupt the heap while the process tears down
+# after many FMU instances were loaded ("corrupted double-linked list", exit code 134,
+# seen here about once in ten runs, always after every test had passed). The session's
+# result is known by then: leave without running the native libraries' teardown.
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if _EXIT_STATUS:
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1])
