@@ -62,7 +62,8 @@ THRUST_APPLIED = Vector("thrust_applied", *_thrusters("thruster force after satu
 TAU = Vector("tau", FORCE_UNITS, FORCE_LABELS, "generalized body force")
 CURRENT_NED = Vector("current_ned", ("m/s",) * 3, ("north", "east", "down"), "ocean current velocity in NED")
 DISTURBANCE = Vector("disturbance", FORCE_UNITS, FORCE_LABELS, "random generalized disturbance, body frame")
-E_B = Vector("e_B", ("m",) * 3 + ("rad",) * 3, POSE_LABELS, "region error (eq. 8)")
+# e_B = max(0, f) df/deta with f dimensionless (s_i in 1/m2, 1/rad2): units 1/m, 1/rad.
+E_B = Vector("e_B", ("1/m",) * 3 + ("1/rad",) * 3, POSE_LABELS, "region error (eq. 8)")
 R_FILTERED = Vector("r", VEL_UNITS, VEL_LABELS, "filtered tracking error (eq. 10)")
 ETA0 = Vector("eta0", POSE_UNITS, POSE_LABELS, "initial pose")
 NU0 = Vector("nu0", VEL_UNITS, VEL_LABELS, "initial body velocity")
@@ -92,6 +93,9 @@ UNIT_EXPONENTS: dict[str, dict[str, int]] = {
     "s": {"s": 1},
     "1/s": {"s": -1},
     "1/m2": {"m": -2},
+    "1/m": {"m": -1},
+    "1/rad": {"rad": -1},
+    "1/s2": {"s": -2},
     "1/rad2": {"rad": -2},
     "1": {},
     "N.s2/m2": {"kg": 1, "m": -1},
