@@ -240,6 +240,7 @@ def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
         difference of the communication times); ``points``: communication points
         compared; ``runtime_s``: wall time per run; ``versions``; ``errors``: tool ->
         message of each tool that failed (then absent from ``differences``).
+        ``differences_after_init``: as ``differences`` without the point t0.
     """
     from .external import run_ecos, run_libcosim, tool_versions
 
