@@ -506,7 +506,7 @@ def _vec(v, s):
 SENSITIVITY_VARIANTS: list[tuple[str, str, list[str]]] = (
     [("nominal", "scenario values", [])]
     + [("nominal_m", f"{m:g} kg ({100 * (m / 125.0 - 1):+.1f} %)", [f"controller.nominal_m={m!r}"])
-       for m in (125.0, 125.125, 125.5)]
+       for m in (125.0, 125.125, 125.5, 126.25, 127.0)]
     + [("K", f"{s:g} x [200,200,200,20,20,20]", [f"controller.K={_vec(_K, s)}"]) for s in (0.5, 2.0)]
     + [("disturbance_std", f"{s:g} x [2,2,2,0.5,0.5,0.5]", [f"current.disturbance_std={_vec(_DIST, s)}"]
         if s > 0 else ["current.disturbance_enabled=false"]) for s in (0.0, 2.0)]
