@@ -43,10 +43,8 @@ class RegionHinfController(RegionControllerSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.add_parameter(
-            "beta", 0.2, "1/s",
-            "weight of the integral of e_B in v_r (eq. 9), > 0; unit 1/s^2 with e_B as a "
-            "pure number (the unit attribute says 1/s: no 1/s2 unit is defined); "
-            "Remark 1 asks alpha^2 > 2 beta",
+            "beta", 0.2, "1/s2",
+            "weight of the integral of e_B in v_r (eq. 9), > 0; Remark 1 asks alpha^2 > 2 beta",
         )
         self.add_parameter(
             "kappa", 1.0, "1", "L2 attenuation gain kappa: K_v = K + I/kappa^2 (eq. 11), > 0"
