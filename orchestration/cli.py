@@ -155,6 +155,46 @@ def cmd_list(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from orchestration.sweep import load_sweep, plan, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    out = Path(args.out) if args.out else None
+    if args.dry_run:
+        from orchestration.sweep import default_out, read_row
+
+        out = out or default_out(sweep)
+        points, todo, kept = plan(sweep, out, args.retry_failed)
+        for p in points:
+            row = read_row(out, p.run_id)
+            state = "keep" if p in kept else "run"
+            print(f"{p.run_id:24s} {state:4s} {(row or {}).get('status', 'pending'):11s} {p.values}")
+        print(f"{len(points)} runs: {len(todo)} to run, {len(kept)} kept -> {out}")
+        return 0
+    result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                       retry_failed=args.retry_failed, progress=not args.quiet, report=not args.no_report)
+    if not args.quiet:
+        print(f"{sweep.name}: {len(result.executed)} runs executed, {len(result.skipped)} kept from "
+              f"before, {len(result.failed)} not complete, in {result.wall_time:.1f} s -> {result.out}")
+    if result.failed:
+        raise CliError(f"{len(result.failed)} of {len(result.points)} runs did not complete "
+                       f"(errors in {result.out / 'summary.csv'}): {', '.join(result.failed[:5])}"
+                       + (" ..." if len(result.failed) > 5 else ""))
+    return 0
+
+
+def cmd_sweep_report(args) -> int:
+    from orchestration.sweep_report import make_report
+
+    out = Path(args.out)
+    if not (out / "summary.parquet").is_file():
+        raise CliError(f"{out}: no summary.parquet (not a campaign folder)")
+    rep = make_report(out)
+    if not args.quiet:
+        print(rep["text"])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from fmus import FMUS_DIR
 
@@ -213,6 +253,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="describe one FMU (file or model name)")
     p.add_argument("fmu")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("sweep", help="run or resume a campaign (SWEEP.toml) on Dask; see docs/sweep.md")
+    p.add_argument("sweep", help="the sweep file")
+    p.add_argument("--out", help="campaign folder (default: results/sweeps/<name>)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a LocalCluster")
+    p.add_argument("--retry-failed", action="store_true", help="also re-run runs that failed before")
+    p.add_argument("--no-report", action="store_true", help="do not write OUT/report at the end")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and what a resume would do")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("sweep-report", help="(re)write the report of a campaign folder")
+    p.add_argument("out", help="the campaign folder")
+    p.add_argument("--quiet", action="store_true", help="do not print the Markdown report")
+    p.set_defaults(func=cmd_sweep_report)
     return parser
 
 

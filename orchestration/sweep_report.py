@@ -1,0 +1,188 @@
+"""The report of a campaign: metric distributions per controller and paired ratios.
+
+:func:`make_report` reads only ``OUT/summary.parquet`` and ``OUT/campaign.json``
+(written by :func:`orchestration.sweep.run_sweep`) and writes ``OUT/report/``:
+
+- ``report.md``: run counts per controller and status (with the errors of the runs
+  that did not complete), a table of every metric per controller (n, mean, std,
+  median, min, max over the complete runs), and the paired ratios controller /
+  baseline of the Table-1 total vertical thrust and of the vertical thrust energy:
+  runs with the same ``point_id`` differ only by the controller (same seed,
+  current, disturbance and model error). Ratios are also broken down by each swept
+  parameter that takes at most 12 distinct values (other than the seed).
+- ``metrics.png``: box plots (with the individual runs) of the metrics per controller.
+- ``ratios.png``: the distribution of each paired ratio.
+- ``ratios.csv``: every pair, its parameters and its ratios; ``metrics_by_controller.csv``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPORT_METRICS = [
+    ("table1_total_N", "Table-1 total vertical thrust [N]"),
+    ("vertical_thrust_energy_N2s", "vertical thrust energy [N^2 s]"),
+    ("thrust_energy_N2s", "thrust energy, 8 thrusters [N^2 s]"),
+    ("inside_percent", "time inside the region [%]"),
+    ("max_excursion_m", "worst excursion outside the region [m]"),
+    ("rms_position_error_m", "RMS position error [m]"),
+]
+RATIOS = [("table1_total_N", "Table-1 total vertical thrust"),
+          ("vertical_thrust_energy_N2s", "vertical thrust energy")]
+
+
+def _fmt(v: float, digits: int = 4) -> str:
+    if v is None or not np.isfinite(v):
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+def paired_ratios(df, baseline: str):
+    """One row per (point, controller != baseline) with both runs complete."""
+    import pandas as pd
+
+    ok = df[df["status"] == "complete"]
+    base = ok[ok["controller"] == baseline].set_index("point_id")
+    params = [c for c in df.columns if c.startswith("param.")]
+    rows = []
+    for _, r in ok[ok["controller"] != baseline].iterrows():
+        if r["point_id"] not in base.index:
+            continue
+        b = base.loc[r["point_id"]]
+        row = {"point_id": r["point_id"], "controller": r["controller"], "baseline": baseline,
+               "run_id": r["run_id"], "baseline_run_id": b["run_id"]}
+        row.update({p: r[p] for p in params})
+        for key, _ in RATIOS:
+            row[f"{key}_ratio"] = float(r[key] / b[key]) if b[key] else float("nan")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _stats(x) -> dict[str, float]:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {"n": 0, "mean": np.nan, "std": np.nan, "median": np.nan, "min": np.nan, "max": np.nan}
+    return {"n": int(len(x)), "mean": float(np.mean(x)), "std": float(np.std(x, ddof=1)) if len(x) > 1 else 0.0,
+            "median": float(np.median(x)), "min": float(np.min(x)), "max": float(np.max(x))}
+
+
+def make_report(out: str | Path) -> dict[str, Any]:
+    """Write ``out/report/`` from the campaign's summary; returns the numbers it wrote."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    out = Path(out)
+    if not (out / "summary.parquet").is_file():
+        raise FileNotFoundError(f"{out}: no summary.parquet (not a campaign folder?)")
+    df = pd.read_parquet(out / "summary.parquet")
+    camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
+    rep = out / "report"
+    rep.mkdir(exist_ok=True)
+    controllers = [c["label"] for c in camp.get("controllers", [])] or sorted(df["controller"].unique())
+    baseline = camp.get("baseline", controllers[0])
+    ok = df[df["status"] == "complete"]
+
+    # --- metrics per controller
+    mrows = []
+    for c in controllers:
+        sub = ok[ok["controller"] == c]
+        for key, label in REPORT_METRICS:
+            mrows.append({"controller": c, "metric": key, "label": label, **_stats(sub[key])})
+    mtab = pd.DataFrame(mrows)
+    mtab.to_csv(rep / "metrics_by_controller.csv", index=False)
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    for ax, (key, label) in zip(axes.flat, REPORT_METRICS):
+        data = [ok.loc[ok["controller"] == c, key].dropna().to_numpy() for c in controllers]
+        ax.boxplot([d if len(d) else [np.nan] for d in data], showmeans=True)
+        ax.set_xticks(range(1, len(controllers) + 1), controllers)
+        for i, d in enumerate(data, start=1):
+            jitter = np.linspace(-0.08, 0.08, len(d)) if len(d) > 1 else np.zeros(len(d))
+            ax.plot(i + jitter, d, ".", color="k", alpha=0.5, ms=4)
+        ax.set_title(label, fontsize=9)
+    fig.suptitle(f"{camp.get('name', out.name)}: metrics per controller ({len(ok)} complete runs)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(rep / "metrics.png", dpi=110)
+    plt.close(fig)
+
+    # --- paired ratios
+    pairs = paired_ratios(df, baseline)
+    pairs.to_csv(rep / "ratios.csv", index=False)
+    ratio_stats: dict[str, Any] = {}
+    others = [c for c in controllers if c != baseline]
+    fig, axes = plt.subplots(1, len(RATIOS), figsize=(6 * len(RATIOS), 4), squeeze=False)
+    for ax, (key, label) in zip(axes[0], RATIOS):
+        for c in others:
+            x = pairs.loc[pairs["controller"] == c, f"{key}_ratio"].to_numpy() if len(pairs) else np.array([])
+            st = _stats(x)
+            st["below_1"] = int(np.sum(x < 1.0)) if len(x) else 0
+            ratio_stats.setdefault(c, {})[key] = st
+            if len(x):
+                ax.hist(x, bins=max(5, min(30, len(x))), alpha=0.6,
+                        label=f"{c}/{baseline}: {st['mean']:.3f} ± {st['std']:.3f} (n = {st['n']})")
+        ax.axvline(1.0, color="k", ls="--", lw=0.8)
+        ax.set_xlabel(f"ratio of {label}, controller / {baseline}")
+        ax.set_ylabel("pairs")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(rep / "ratios.png", dpi=110)
+    plt.close(fig)
+
+    # --- markdown
+    lines = [f"# Campaign `{camp.get('name', out.name)}`", ""]
+    if camp.get("description"):
+        lines += [camp["description"].strip(), ""]
+    counts = df.groupby(["controller", "status"]).size().unstack(fill_value=0)
+    lines += ["## Runs", "", "| controller | " + " | ".join(counts.columns) + " |",
+              "|---|" + "---:|" * len(counts.columns)]
+    for c in counts.index:
+        lines.append(f"| {c} | " + " | ".join(str(int(v)) for v in counts.loc[c]) + " |")
+    bad = df[df["status"] != "complete"]
+    if len(bad):
+        lines += ["", "Runs that did not complete:", ""]
+        for _, r in bad.iterrows():
+            err = str(r["error"]) if r["error"] is not None and str(r["error"]) != "<NA>" else ""
+            lines.append(f"- `{r['run_id']}` ({r['status']}): {err[:300]}")
+    lines += ["", f"## Paired ratios controller / `{baseline}`", "",
+              "Pairs: runs that differ only by the controller (same `point_id`: same seed, current, "
+              "disturbance, model error and gains), both complete. Std is the sample standard deviation "
+              "over the pairs.", "",
+              "| controller | quantity | pairs | mean ± std | median | min | max | pairs below 1 |",
+              "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for c, by in ratio_stats.items():
+        for key, label in RATIOS:
+            st = by[key]
+            lines.append(f"| {c} | {label} | {st['n']} | {_fmt(st['mean'])} ± {_fmt(st['std'], 3)} | "
+                         f"{_fmt(st['median'])} | {_fmt(st['min'])} | {_fmt(st['max'])} | {st['below_1']} |")
+    params = [c for c in df.columns if c.startswith("param.") and c != "param.seed"]
+    for p in params:
+        if not len(pairs) or pairs[p].nunique() > 12 or pairs[p].nunique() < 2:
+            continue
+        lines += ["", f"### By `{p[len('param.'):]}`", "",
+                  "| controller | value | pairs | Table-1 ratio mean ± std | energy ratio mean ± std |",
+                  "|---|---|---:|---:|---:|"]
+        for (c, v), g in pairs.groupby(["controller", p]):
+            a, e = _stats(g["table1_total_N_ratio"]), _stats(g["vertical_thrust_energy_N2s_ratio"])
+            lines.append(f"| {c} | {v} | {a['n']} | {_fmt(a['mean'])} ± {_fmt(a['std'], 3)} | "
+                         f"{_fmt(e['mean'])} ± {_fmt(e['std'], 3)} |")
+    lines += ["", "## Metrics per controller (complete runs)", "",
+              "| metric | controller | n | mean ± std | median | min | max |",
+              "|---|---|---:|---:|---:|---:|---:|"]
+    for _, r in mtab.iterrows():
+        lines.append(f"| {r['label']} | {r['controller']} | {r['n']} | {_fmt(r['mean'])} ± {_fmt(r['std'], 3)} | "
+                     f"{_fmt(r['median'])} | {_fmt(r['min'])} | {_fmt(r['max'])} |")
+    wall = df["wall_time_s"].dropna()
+    lines += ["", f"Figures: `metrics.png`, `ratios.png`. Data: `ratios.csv`, `metrics_by_controller.csv`, "
+              f"`../summary.parquet`. Run wall time (process start to metrics): median "
+              f"{_fmt(float(wall.median()) if len(wall) else np.nan)} s over {len(wall)} runs.", ""]
+    text = "\n".join(lines)
+    (rep / "report.md").write_text(text)
+    return {"baseline": baseline, "ratios": ratio_stats, "metrics": mtab, "pairs": pairs, "text": text}
