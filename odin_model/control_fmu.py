@@ -30,7 +30,7 @@ from .control import ControlResult, DEFAULT_K, nominal_model
 from .fmu_support import OdinSlave
 from .params import OdinParameters, ThrusterParameters
 from .region import validate_scale
-from .thrusters import N_THRUSTERS, allocate, thruster_matrix
+from .thrusters import N_THRUSTERS, allocate, thruster_matrix, weighted_pinv
 
 #: Diagonal gain K[1..6] of the laws (a parameter vector of the controllers).
 K_GAIN = names.Vector(
@@ -156,6 +156,7 @@ class RegionControllerSlave(OdinSlave):
         self.T = thruster_matrix(thr.d_h, thr.d_v)
         self.max_thrust = thr.max_thrust
         self.allocation_w = self.weights.copy()
+        self.T_pinv = weighted_pinv(self.T, self.allocation_w)
         self.reset_state()
 
     def configure_gains(self) -> None:  # pragma: no cover - abstract
@@ -173,15 +174,15 @@ class RegionControllerSlave(OdinSlave):
     def law(self) -> ControlResult:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def advance(self, result: ControlResult, h: float) -> None:
-        """Update internal state over a step of size h (inputs held)."""
+    def advance(self, h: float) -> None:
+        """Update internal state over a step of size h (inputs held); none by default."""
 
     def step(self, t: float, h: float) -> bool:
         try:
             validate_scale(self.region_scale)
         except ValueError as exc:
             return self.fail(f"{exc} at t = {t:g} s; step refused")
-        self.advance(self.law(), h)
+        self.advance(h)
         return True
 
     def compute_outputs(self) -> None:
@@ -190,7 +191,7 @@ class RegionControllerSlave(OdinSlave):
         validate_scale(self.region_scale)
         res = self.law()
         self.tau[:] = res.tau
-        self.thrust[:] = allocate(res.tau, self.T, self.max_thrust, self.allocation_w)
+        self.thrust[:] = allocate(res.tau, self.T, self.max_thrust, self.allocation_w, self.T_pinv)
         self.e_B[:] = res.e_B
         self.r[:] = res.r
         self._f = float(res.f)

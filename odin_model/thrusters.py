@@ -52,6 +52,7 @@ def allocate(
     T: np.ndarray,
     max_thrust: float,
     weights: np.ndarray | None = None,
+    pinv: np.ndarray | None = None,
 ) -> np.ndarray:
     """Saturation-aware thruster allocation (redistributed weighted pseudo-inverse).
 
@@ -71,6 +72,10 @@ def allocate(
         Saturation of each thruster [N], > 0.
     weights : ndarray, shape (8,), optional
         Positive allocation weights (diagonal of W).
+    pinv : ndarray, shape (8, 6), optional
+        ``weighted_pinv(T, weights)``, precomputed: the unsaturated solution then
+        costs one product (the common case), and pinv is only recomputed for the
+        redistribution after a saturation.
 
     Returns
     -------
@@ -78,6 +83,10 @@ def allocate(
         Thruster forces [N], |thrust_i| <= max_thrust.
     """
     tau = np.asarray(tau, dtype=float)
+    if pinv is not None:
+        first = pinv @ tau
+        if np.all(np.abs(first) <= max_thrust):
+            return first
     n = T.shape[1]
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
     thrust = np.zeros(n)

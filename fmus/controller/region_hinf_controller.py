@@ -29,6 +29,7 @@ from odin_model.control import (
     remark1_warning,
 )
 from odin_model.control_fmu import RegionControllerSlave
+from odin_model.region import region_error
 
 
 class RegionHinfController(RegionControllerSlave):
@@ -71,5 +72,7 @@ class RegionHinfController(RegionControllerSlave):
             self.damping_compensation,
         )
 
-    def advance(self, result, h: float) -> None:
-        self.integral = integrate_region_error(self.integral, result.e_B, h)
+    def advance(self, h: float) -> None:
+        # Only e_B (8) is needed for the integral of (9): not the whole law.
+        e_B = region_error(self.eta, self.eta_d, self.region_scale, self.kappa_r)
+        self.integral = integrate_region_error(self.integral, e_B, h)
