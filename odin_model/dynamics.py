@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import J, J1
+from .kinematics import J1, J2
 from .params import OdinParameters
 
 
@@ -123,6 +123,45 @@ def g_vec(eta: np.ndarray, p: OdinParameters) -> np.ndarray:
     )
 
 
+def C_rb_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
+    """C_RB(nu) nu of (A.3) without forming the matrix (the plant's hot path).
+
+    Expanded from :func:`C_rb`; ``tests/test_dynamics.py`` checks the two agree.
+    """
+    u1, u2, u3, u4, u5, u6 = nu.tolist()
+    m, mz = p.m, p.m * p.z_G
+    return np.array([
+        mz * u6 * u4 + m * (u3 * u5 - u2 * u6),
+        mz * u6 * u5 + m * (u1 * u6 - u3 * u4),
+        m * (u2 - p.z_G * u4) * u4 - m * (u1 + p.z_G * u5) * u5,
+        mz * (u3 * u4 - u1 * u6),
+        mz * (u3 * u5 - u2 * u6),
+        0.0,
+    ])
+
+
+def C_a_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
+    """C_A(nu) nu of (A.3) without forming the matrix: ``k (nu_2 x nu_1)`` on the forces.
+
+    k is m (paper) or X_u_dot (Fossen), as in :func:`C_a`; the moment rows vanish
+    because M_A has no rotational added mass. Checked against :func:`C_a` in the tests.
+    """
+    a1, a2, a3, a4, a5, a6 = nu.tolist()
+    k = p.m if p.added_mass_coriolis == "paper" else p.added_mass
+    return np.array([k * (a3 * a5 - a2 * a6), k * (a1 * a6 - a3 * a4), k * (a2 * a4 - a1 * a5),
+                     0.0, 0.0, 0.0])
+
+
+def D_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
+    """D(nu) nu of (A.3) without forming the matrix (D is diagonal)."""
+    u1, u2, u3, u4, u5, u6 = nu.tolist()
+    dt, dr1, dr2 = -p.d_t1, -p.d_r1, -p.d_r2
+    return np.array([
+        dt * abs(u1) * u1, dt * abs(u2) * u2, dt * abs(u3) * u3,
+        (dr1 * abs(u4) + dr2) * u4, (dr1 * abs(u5) + dr2) * u5, (dr1 * abs(u6) + dr2) * u6,
+    ])
+
+
 def current_body(eta: np.ndarray, v_c_ned: np.ndarray) -> np.ndarray:
     """nu_c = [J1(eta_2)^T v_c; 0]: the NED current expressed in the body frame."""
     out = np.zeros(6)
@@ -187,13 +226,19 @@ def plant_derivative(
     """
     p = model.params
     nu = np.asarray(nu, dtype=float)
-    nu_r = nu if v_c_ned is None else nu - current_body(eta, v_c_ned)
-    force = np.asarray(tau, dtype=float) - C_rb(nu, p) @ nu - (C_a(nu_r, p) + D(nu_r, p)) @ nu_r
+    R = J1(eta[3], eta[4], eta[5])
+    if v_c_ned is None:
+        nu_r = nu
+    else:
+        nu_r = nu.copy()
+        nu_r[:3] -= R.T @ np.asarray(v_c_ned, dtype=float)  # nu_c = [J1^T v_c; 0]
+    force = np.asarray(tau, dtype=float) - C_rb_times(nu, p) - C_a_times(nu_r, p) - D_times(nu_r, p)
     if model.restoring:
         force = force - g_vec(eta, p)
     if tau_dist is not None:
         force = force + tau_dist
-    return J(eta) @ nu, model.M_inv @ force
+    eta_dot = np.concatenate([R @ nu[:3], J2(eta[3], eta[4]) @ nu[3:]])  # eq. (1)
+    return eta_dot, model.M_inv @ force
 
 
 def rk4_step(

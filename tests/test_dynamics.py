@@ -125,3 +125,14 @@ def test_current_enters_through_relative_velocity():
     _, nu_dot = dyn.plant_derivative(eta, nu, np.zeros(6), model, v_c)
     expected = model.M_inv @ (-dyn.C_rb(nu, P) @ nu - dyn.g_vec(eta, P))
     np.testing.assert_allclose(nu_dot, expected, atol=1e-15)
+
+
+@pytest.mark.parametrize("params", [P, P_FOSSEN], ids=["paper", "fossen"])
+def test_expanded_products_equal_the_matrices(params):
+    # The plant's hot path uses C_RB(nu) nu, C_A(nu) nu and D(nu) nu written out;
+    # they must equal the matrices of (A.3) times nu.
+    for _ in range(50):
+        nu = random_nu()
+        np.testing.assert_allclose(dyn.C_rb_times(nu, params), dyn.C_rb(nu, params) @ nu, atol=1e-12)
+        np.testing.assert_allclose(dyn.C_a_times(nu, params), dyn.C_a(nu, params) @ nu, atol=1e-12)
+        np.testing.assert_allclose(dyn.D_times(nu, params), dyn.D(nu, params) @ nu, atol=1e-12)
