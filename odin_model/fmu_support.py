@@ -64,10 +64,14 @@ class OdinSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._dependencies: dict[str, list[str]] = {}
         self._inputs: list[tuple[str, np.ndarray]] = []
+        #: names of the inputs whose current value is not finite (kept by the setters)
+        self._nonfinite_inputs: set[str] = set()
+        self._raw_setters: dict[int, Callable[[float], None]] = {}
         self._real_params: list[str] = []
         self._dirty = True
         self._configured = False
         self._init_error: str | None = None
+        self._raw_getters: dict[int, Callable[[], float]] = {}
 
     # ------------------------------------------------------------------ registry
     def add_vector(
@@ -92,7 +96,9 @@ class OdinSlave(Fmi2Slave):
             self._register_real(
                 name, causality, f"{desc}", vec.units[i],
                 getter=self._element_getter(values, i, causality),
-                setter=None if causality == "output" else self._element_setter(values, i),
+                setter=None if causality == "output" else self._element_setter(
+                    values, i, name if causality == "input" else None),
+                raw_getter=lambda values=values, i=i: values[i],
             )
             if causality == "output":
                 self._dependencies[name] = deps
@@ -158,10 +164,12 @@ class OdinSlave(Fmi2Slave):
                         description=description, getter=get)
             )
         else:
-            self._register_real(name, "output", f"{description} [{unit}]", unit, getter=get)
+            self._register_real(name, "output", f"{description} [{unit}]", unit, getter=get,
+                                raw_getter=getter)
         self._dependencies[name] = deps
 
-    def _register_real(self, name, causality, description, unit, getter, setter=None):
+    def _register_real(self, name, causality, description, unit, getter, setter=None,
+                       raw_getter=None):
         variability = {
             "parameter": Fmi2Variability.fixed,
             "input": Fmi2Variability.continuous,
@@ -172,6 +180,10 @@ class OdinSlave(Fmi2Slave):
             Real(name, causality=_CAUSALITY[causality], variability=variability,
                  initial=initial, description=description, getter=getter, setter=setter)
         )
+        vr = self.vars[len(self.vars) - 1].value_reference
+        self._raw_getters[vr] = raw_getter or getter
+        if setter is not None:
+            self._raw_setters[vr] = setter
         self._units[name] = unit
 
     def _element_getter(self, values: np.ndarray, i: int, causality: str):
@@ -182,17 +194,51 @@ class OdinSlave(Fmi2Slave):
             return get
         return lambda: values[i]
 
-    def _element_setter(self, values: np.ndarray, i: int):
-        def set_(v):
+    def _element_setter(self, values: np.ndarray, i: int, input_name: str | None = None):
+        if input_name is None:
+            def set_(v):
+                values[i] = v
+                self._dirty = True
+            return set_
+        bad = self._nonfinite_inputs
+
+        def set_input(v):
             values[i] = v
             self._dirty = True
-        return set_
+            if math.isfinite(v):
+                bad.discard(input_name)
+            else:
+                bad.add(input_name)
+        return set_input
 
     def _attr_setter(self, name: str, cast=float):
         def set_(v):
             setattr(self, name, cast(v))
             self._dirty = True
         return set_
+
+    def get_real(self, vrs):
+        """fmi2GetReal: one refresh of the outputs, then the values (pythonfmu's hot path).
+
+        pythonfmu's own version refreshes nothing and checks types variable by
+        variable; this one refreshes the lazy outputs once per call. A value
+        reference that is not one of our Reals falls back to pythonfmu's checks.
+        """
+        self._refresh()
+        raw = self._raw_getters
+        try:
+            return [raw[vr]() for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        """fmi2SetReal without pythonfmu's per-variable type checks (the hot path)."""
+        raw = self._raw_setters
+        try:
+            for vr, value in zip(vrs, values):
+                raw[vr](value)
+        except KeyError:
+            super().set_real(vrs, values)
 
     # ------------------------------------------------------------- build support
     def model_structure(self) -> dict[str, list[str]]:
@@ -228,8 +274,8 @@ class OdinSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._init_error is not None:
             return self.fail(self._init_error)
-        bad = [name for name, cell in self._inputs if not math.isfinite(cell[0])]
-        if bad:
+        if self._nonfinite_inputs:
+            bad = [name for name, _ in self._inputs if name in self._nonfinite_inputs]
             return self.fail(
                 f"input {', '.join(bad)} is not finite at t = {current_time:g} s; step refused"
             )
@@ -250,7 +296,7 @@ class OdinSlave(Fmi2Slave):
     def _refresh(self) -> None:
         if self._dirty:
             self._dirty = False
-            if all(math.isfinite(cell[0]) for _, cell in self._inputs):
+            if not self._nonfinite_inputs:
                 try:
                     self.compute_outputs()
                 except Exception as exc:  # keep the previous outputs, say why
