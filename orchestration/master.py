@@ -42,6 +42,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Real,
+    fmi2ValueReference,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
@@ -87,6 +89,20 @@ class _Instance:
         return len(self.out_names)
 
 
+class _RealBuffer:
+    """Value references and values for one fmi2GetReal/fmi2SetReal call, allocated once.
+
+    Calling the C functions with these ctypes arrays (and a numpy view of the
+    values) skips fmpy's per-call list conversions on the hot path.
+    """
+
+    def __init__(self, vrs: list[int]):
+        self.n = len(vrs)
+        self.vr = (fmi2ValueReference * self.n)(*vrs)
+        self.raw = (fmi2Real * self.n)()
+        self.view = np.ctypeslib.as_array(self.raw)
+
+
 @dataclass
 class _Link:
     """Inputs of one destination fed by one source: set in one FMI call per type."""
@@ -95,6 +111,7 @@ class _Link:
     kind: str  # "Real" | "Integer" | "Boolean"
     vrs: list[int]
     src_index: np.ndarray  # indices into the master's value array
+    buf: _RealBuffer | None = None
 
 
 class Master:
@@ -264,7 +281,9 @@ class Master:
             vrs.append(var.valueReference)
             srcs.append(self._pos[(con.start, con.start_var)])
         for (src, dst, kind), (vrs, srcs) in groups.items():
-            self._links_from[src].append(_Link(dst, kind, vrs, np.array(srcs, dtype=int)))
+            buf = _RealBuffer(vrs) if kind == "Real" else None
+            self._links_from[src].append(_Link(dst, kind, vrs, np.array(srcs, dtype=int), buf))
+        self._real_out = [_RealBuffer(inst.out_real) for inst in self._instances]
 
         for inst in self._instances:
             md = inst.md
@@ -315,9 +334,11 @@ class Master:
     def _read(self, i: int) -> None:
         inst = self._instances[i]
         o = inst.offset
-        if inst.out_real:
-            self.values[o:o + len(inst.out_real)] = inst.slave.getReal(inst.out_real)
-            o += len(inst.out_real)
+        buf = self._real_out[i]
+        if buf.n:
+            inst.slave.fmi2GetReal(inst.slave.component, buf.vr, buf.n, buf.raw)
+            self.values[o:o + buf.n] = buf.view
+            o += buf.n
         if inst.out_int:
             self.values[o:o + len(inst.out_int)] = inst.slave.getInteger(inst.out_int)
             o += len(inst.out_int)
@@ -331,7 +352,8 @@ class Master:
             slave = self._instances[link.dst].slave
             vals = self.values[link.src_index]
             if link.kind == "Real":
-                slave.setReal(link.vrs, vals.tolist())
+                link.buf.view[:] = vals
+                slave.fmi2SetReal(slave.component, link.buf.vr, link.buf.n, link.buf.raw)
             elif link.kind == "Boolean":
                 slave.setBoolean(link.vrs, [bool(x) for x in vals])
             else:
