@@ -7,6 +7,7 @@ Sub-commands are small functions over the library; each returns an exit code
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -136,6 +137,17 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from orchestration.bench import bench, format_bench
+
+    tools = [t for t in args.tools.split(",") if t] if args.tools else []
+    result = bench(args.scenario, args.duration, args.repeats, tools, memory=not args.no_memory)
+    print(format_bench(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
 def cmd_list(args) -> int:
     from fmus import FMU_SOURCES, FMUS_DIR
     from orchestration.scenario import SYSTEM_DIR, list_scenarios, load_scenario
@@ -246,6 +258,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a parameter (TOML literal value); repeatable")
     p.add_argument("--keep", metavar="FILE.ssp", help="keep the exported .ssp here")
     p.set_defaults(func=cmd_crosscheck)
+
+    p = sub.add_parser("bench", help="speed and memory of a scenario: our master, libcosim, Ecos")
+    p.add_argument("scenario", nargs="?", default="lawnmower-hinf")
+    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default: %(default)s)")
+    p.add_argument("--repeats", type=int, default=3, help="interleaved repeats (default: %(default)s)")
+    p.add_argument("--tools", default="libcosim,ecos", help="other masters, comma-separated ('' for none)")
+    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory runs")
+    p.add_argument("--json", help="also write every figure to this JSON file")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("list", help="shipped scenarios, systems and FMUs")
     p.set_defaults(func=cmd_list)

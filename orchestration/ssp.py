@@ -219,6 +219,19 @@ def compare(ours: pd.DataFrame, theirs: pd.DataFrame, first: int = 0) -> dict[st
     return out
 
 
+def real_outputs(system) -> list[str]:
+    """``instance.variable`` of every Real output of a system.
+
+    libcosim's time-series observer records Real and Integer outputs only, so the
+    comparisons with it (crosscheck, bench) use these.
+    """
+    from fmpy import read_model_description
+
+    return [f"{name}.{v.name}" for name in system.components
+            for v in read_model_description(str(system.fmu_path(name))).modelVariables
+            if v.causality == "output" and v.type == "Real"]
+
+
 def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
                ssp: str | Path | None = None, keep: str | Path | None = None) -> dict:
     """Run ``scenario`` exported to an ``.ssp`` in our master (Jacobi), libcosim and Ecos.
@@ -265,12 +278,7 @@ def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
             "points": len(ours), "differences": {}, "differences_after_init": {}, "errors": {},
             "runtime_s": {"odin-cosim": time.perf_counter() - t},
         }
-        # libcosim's observer records Real and Integer outputs only: compare the Real ones
-        from fmpy import read_model_description
-
-        real = [f"{name}.{v.name}" for name in system.components
-                for v in read_model_description(str(system.fmu_path(name))).modelVariables
-                if v.causality == "output" and v.type == "Real"]
+        real = real_outputs(system)
         ours = ours[["time"] + real]
         for tool in tools:
             t = time.perf_counter()
