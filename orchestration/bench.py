@@ -7,7 +7,7 @@ busy machine slows them alike, and the figures printed are medians.
 
 Printed per master: wall time of the run, real-time factor (simulated seconds per
 wall second). For our master also: the time spent inside the FMUs' FMI calls
-(doStep, fmi2GetReal, fmi2SetReal) per instance and the rest (the master: the
+(fmi2DoStep, fmi2GetReal, fmi2SetReal) per instance and the rest (the master: the
 algorithm, bookkeeping and the result writer), measured in a separate run whose
 FMI calls are wrapped with timers (the wrappers themselves count as master time);
 and the peak resident memory of a run and of a run 10 times longer.
@@ -39,9 +39,8 @@ def _timed_master_setup(timing: dict[str, float]):
     def setup(self):
         original(self)
         for inst in self._instances:
-            slave = inst.slave
-            for attr in ("doStep", "fmi2GetReal", "fmi2SetReal"):
-                fn = getattr(slave, attr)
+            for attr in ("do_step", "get_real", "set_real"):  # the master's hot-path C calls
+                fn = getattr(inst, attr)
 
                 def timed(*args, _fn=fn, _name=inst.name):
                     t = time.perf_counter()
@@ -50,7 +49,7 @@ def _timed_master_setup(timing: dict[str, float]):
                     finally:
                         timing[_name] = timing.get(_name, 0.0) + time.perf_counter() - t
 
-                setattr(slave, attr, timed)
+                setattr(inst, attr, timed)
 
     Master.setup = setup
 

@@ -83,6 +83,10 @@ class _Instance:
     out_bool: list[int] = field(default_factory=list)
     offset: int = 0
     fatal: bool = False
+    # the C functions of the hot path, called without fmpy's wrappers (set in setup)
+    do_step: Callable | None = None
+    get_real: Callable | None = None
+    set_real: Callable | None = None
 
     @property
     def n_out(self) -> int:
@@ -293,6 +297,8 @@ class Master:
             self._call(inst, "setupExperiment", inst.slave.setupExperiment, None, self.t0)
             self._call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
             self._apply_parameters(inst)
+            dll = inst.slave.dll
+            inst.do_step, inst.get_real, inst.set_real = dll.fmi2DoStep, dll.fmi2GetReal, dll.fmi2SetReal
         initialized: set[int] = set()
         for i, inst in enumerate(self._instances):
             for src in initialized:
@@ -336,7 +342,8 @@ class Master:
         o = inst.offset
         buf = self._real_out[i]
         if buf.n:
-            inst.slave.fmi2GetReal(inst.slave.component, buf.vr, buf.n, buf.raw)
+            if inst.get_real(inst.slave.component, buf.vr, buf.n, buf.raw) > 1 or self._pending_errors:
+                raise MasterError(self._failure_text(inst, "fmi2GetReal", "the FMU reported an error"))
             self.values[o:o + buf.n] = buf.view
             o += buf.n
         if inst.out_int:
@@ -353,7 +360,10 @@ class Master:
             vals = self.values[link.src_index]
             if link.kind == "Real":
                 link.buf.view[:] = vals
-                slave.fmi2SetReal(slave.component, link.buf.vr, link.buf.n, link.buf.raw)
+                dst = self._instances[link.dst]
+                if dst.set_real(slave.component, link.buf.vr, link.buf.n, link.buf.raw) > 1 \
+                        or self._pending_errors:
+                    raise MasterError(self._failure_text(dst, "fmi2SetReal", "the FMU reported an error"))
             elif link.kind == "Boolean":
                 slave.setBoolean(link.vrs, [bool(x) for x in vals])
             else:
@@ -369,17 +379,25 @@ class Master:
         t, h = self.time, self.h
         if self.scheme == "gauss-seidel":
             for i, inst in enumerate(self._instances):
-                self._call(inst, "doStep", inst.slave.doStep, t, h)
+                self._do_step(inst, t, h)
                 self._read(i)
                 self._push(i)
         else:
             for inst in self._instances:
-                self._call(inst, "doStep", inst.slave.doStep, t, h)
+                self._do_step(inst, t, h)
             for i in range(len(self._instances)):
                 self._read(i)
             self._push_all()
         self.k += 1
         return self.time
+
+    def _do_step(self, inst: _Instance, t: float, h: float) -> None:
+        status = inst.do_step(inst.slave.component, t, h, 1)  # noSetFMUStatePriorToCurrentPoint
+        if status > 1 or self._pending_errors:  # warnings pass, as in _call
+            if status == 4:
+                inst.fatal = True
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            raise MasterError(self._failure_text(inst, "doStep", f"fmi2DoStep returned {label}"))
 
     # ----------------------------------------------------------------- access
     @property
