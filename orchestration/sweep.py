@@ -95,6 +95,7 @@ _CONTROLLER_KEYS = {"scenario": str, "fmu": str, "parameters": dict}
 _SAMPLE_KEYS = {"n": int, "seed": int, "params": dict}
 DISTRIBUTIONS = ("uniform", "normal", "randint", "choice")
 _LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
+SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"  # shipped sweep files
 DONE = ("complete", "failed")  # statuses a resume keeps (failed only without retry_failed)
 
 
@@ -172,9 +173,10 @@ def _check_table(where: str, prefix: str, data: dict, keys: dict) -> None:
                              f"({type(value).__name__}: {value!r})")
 
 
-def _check_value(where: str, key: str, v: Any) -> None:
-    """A parameter value: number, boolean, string or a non-empty list of numbers."""
-    if key == "seed":
+def _check_value(where: str, key: str, v: Any, seed: bool = False) -> None:
+    """A parameter value: number, boolean, string or a non-empty list of numbers
+    (``key`` is the label in the file; one ending in ``seed`` must be a seed)."""
+    if seed or key == "seed" or key.endswith(".seed"):
         if not _type_ok(v, int) or not 0 <= v < 2 ** 31:
             raise SweepError(f"{where}: {key}: a seed must be an integer in [0, 2^31), got {v!r}")
         return
@@ -229,7 +231,7 @@ def _sample_spec(where: str, key: str, raw: Any) -> ParamSpec:
         if not args:
             raise SweepError(f"{where}: {k}.choice must be a non-empty list")
         for v in args:
-            _check_value(where, f"{k}.choice", v)
+            _check_value(where, f"{k}.choice", v, seed=key == "seed")
     else:
         if len(args) != 2 or not all(_type_ok(a, (int, float)) for a in args):
             raise SweepError(f"{where}: {k}.{dist} must be two numbers, got {args!r}")
@@ -251,10 +253,15 @@ def _sample_spec(where: str, key: str, raw: Any) -> ParamSpec:
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file. Scenario names/paths are checked; parameters later."""
+    """Read and validate a sweep file (a path, or the name of a shipped one in
+    orchestration/sweeps). Scenario names/paths are checked here, parameter names by
+    :func:`check_parameters`."""
     path = Path(path)
+    if not path.is_file() and (SWEEP_DIR / f"{path}.toml").is_file():
+        path = SWEEP_DIR / f"{path}.toml"
     if not path.is_file():
-        raise SweepError(f"{path}: no such sweep file")
+        shipped = ", ".join(sorted(q.stem for q in SWEEP_DIR.glob("*.toml")))
+        raise SweepError(f"{path}: no such sweep file (shipped: {shipped})")
     text = path.read_text()
     try:
         data = tomllib.loads(text)

@@ -131,7 +131,10 @@ def make_report(out: str | Path) -> dict[str, Any]:
         ax.axvline(1.0, color="k", ls="--", lw=0.8)
         ax.set_xlabel(f"ratio of {label}, controller / {baseline}")
         ax.set_ylabel("pairs")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, "no complete pairs", transform=ax.transAxes, ha="center")
     fig.tight_layout()
     fig.savefig(rep / "ratios.png", dpi=110)
     plt.close(fig)
