@@ -32,25 +32,14 @@ worse logged during a call makes that call fail here.
 from __future__ import annotations
 
 import shutil
-from ctypes import byref
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import calloc, free
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2Real,
-    fmi2ValueReference,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 
+from .fmi_callbacks import logging_callbacks
 from .system import System, check_connections
 
 SCHEMES = ("gauss-seidel", "jacobi")
@@ -207,22 +196,13 @@ class Master:
 
     # ------------------------------------------------------------- FMI plumbing
     def _make_callbacks(self):
-        def logger(env, instance_name, status, category, message):
-            rec = LogRecord(
-                (instance_name or b"").decode(errors="replace"), int(status),
-                (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"),
-            )
+        def on_message(instance, status, category, message):
+            rec = LogRecord(instance, status, category, message)
             self.log.append(rec)
             if rec.status >= 3:
                 self._pending_errors.append(rec)
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(cb))
-        self._logger_ref = logger
-        return cb
+        return logging_callbacks(on_message)
 
     def _call(self, inst: _Instance, what: str, fn: Callable, *args):
         """Call an FMI function; fail on a non-OK status or a logged error."""

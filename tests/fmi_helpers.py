@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import shutil
-import tempfile
-from contextlib import contextmanager
-from ctypes import byref
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-from fmpy.fmi1 import calloc, free
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave
+
+from orchestration.fmi_callbacks import logging_callbacks
 
 
 class DirectFmu:
@@ -25,14 +21,7 @@ class DirectFmu:
         self.type = {v.name: v.type for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
 
-        def logger(env, name, status, category, message):
-            self.messages.append((status, message.decode(errors="replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(cb))
+        cb = logging_callbacks(lambda inst, status, cat, msg: self.messages.append((status, msg)))
         self._cb = cb
         self.slave = FMU2Slave(
             guid=self.md.guid, unzipDirectory=self.dir,

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestration.external import run_ecos, run_libcosim
+from orchestration.external import run_ecos
 from orchestration.scenario import load_scenario
 from orchestration.ssp import crosscheck, export_ssp, run_ssp, swap_source
 from orchestration.system import read_ssd
