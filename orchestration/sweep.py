@@ -758,7 +758,7 @@ def start_client(workers: int | None = None, scheduler: str | None = None):
 
 def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, workers: int | None = None,
               scheduler: str | None = None, client=None, retry_failed: bool = False,
-              progress: bool = True, report: bool = True, summary_every: float = 5.0) -> SweepResult:
+              progress: bool = True, report: bool = True, summary_every: float = 10.0) -> SweepResult:
     """Run (or resume) a campaign into ``out``; see the module docstring."""
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
@@ -770,7 +770,6 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, workers:
     (out / "runs").mkdir(exist_ok=True)
     (out / "timeseries").mkdir(exist_ok=True)
     _write_campaign(sweep, points, out)
-    write_summary(sweep, points, out)
     rows: dict[str, dict] = {p.run_id: read_row(out, p.run_id) for p in kept}
     executed: list[str] = []
     if todo:
