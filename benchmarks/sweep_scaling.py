@@ -1,6 +1,6 @@
 """Campaign throughput with 1 and 2 local Dask workers (issue 8 target: 2 workers >= 1.8x).
 
-    python benchmarks/sweep_scaling.py [--runs-per-controller 8] [--duration 20] [--repeats 3]
+    python benchmarks/sweep_scaling.py [--runs-per-controller 8] [--duration 75] [--repeats 3]
 
 The campaign is the station-keeping pair (set-point tracking and region H-infinity) over
 ``--runs-per-controller`` seeds, ``--duration`` simulated seconds each: the shipped
@@ -28,7 +28,8 @@ sys.path.insert(0, str(ROOT))
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs-per-controller", type=int, default=8)
-    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--duration", type=float, default=75.0,
+                    help="simulated seconds per run (default: %(default)s, the paper scenarios')")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", default="1,2", help="worker counts to compare (default: %(default)s)")
     args = ap.parse_args()

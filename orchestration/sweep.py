@@ -520,8 +520,82 @@ def _fmu_dir_env() -> dict[str, str]:
     return {"ODIN_COSIM_FMU_DIR": os.environ["ODIN_COSIM_FMU_DIR"]} if os.environ.get("ODIN_COSIM_FMU_DIR") else {}
 
 
+#: Modules the fork server imports once, so that a run process starts in milliseconds
+#: instead of paying Python's and these packages' import time (~0.6 s) every run.
+FORKSERVER_PRELOAD = ["numpy", "pandas", "pyarrow.parquet", "fmpy", "orchestration.run",
+                      "orchestration.sweep", "orchestration.paper"]
+_FORK_CONTEXT = None
+
+
+def _fork_context():
+    """A multiprocessing forkserver context with :data:`FORKSERVER_PRELOAD`, or None.
+
+    None where fork servers are unavailable (not POSIX) or where this process may not
+    have children (a daemonic Dask worker): the run then starts with ``subprocess``.
+    """
+    global _FORK_CONTEXT
+    import multiprocessing as mp
+
+    if mp.current_process().daemon or "forkserver" not in mp.get_all_start_methods():
+        return None
+    if _FORK_CONTEXT is None:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(FORKSERVER_PRELOAD)
+        _FORK_CONTEXT = ctx
+    return _FORK_CONTEXT
+
+
+def _forked_run(task_path: str, log_path: str, env: dict[str, str]) -> None:
+    """Body of a forked run process: stderr to the run's log, run, leave with os._exit."""
+    from . import sweep_worker
+
+    os.environ.update(env)
+    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 2)
+    code = 1
+    try:
+        code = sweep_worker.main([task_path])
+    finally:
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def _launch(task_path: Path, timeout: float | None, env: dict[str, str]) -> tuple[int | None, str]:
+    """Run one task in a process of its own; (exit code or None on timeout, error text)."""
+    ctx = _fork_context()
+    if ctx is None:
+        cmd = [sys.executable, "-m", "orchestration.sweep_worker", str(task_path)]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                                  env={**os.environ, **env})
+            return proc.returncode, proc.stderr
+        except subprocess.TimeoutExpired as exc:
+            return None, f"timeout: still running after {timeout:g} s\n{exc.stderr or ''}"
+        except OSError as exc:
+            return None, f"could not start the run process: {exc}"
+    log = task_path.parent / "worker.log"
+    proc = ctx.Process(target=_forked_run, args=(str(task_path), str(log), env), daemon=False)
+    proc.start()
+    proc.join(timeout)
+    if proc.is_alive():  # SIGTERM stops the run between two steps ("interrupted")
+        proc.terminate()
+        proc.join(10)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+        text = log.read_text(errors="replace") if log.is_file() else ""
+        return None, f"timeout: still running after {timeout:g} s\n{text}"
+    text = log.read_text(errors="replace") if log.is_file() else ""
+    return proc.exitcode, text
+
+
 def execute_task(task_path: str, timeout: float | None = None, env: dict[str, str] | None = None) -> dict:
-    """Run one task in a fresh process (the Dask task). Always returns the run's metrics row."""
+    """Run one task in a process of its own (the Dask task). Always returns the run's metrics row.
+
+    The run process is forked from a fork server that has the heavy modules imported
+    (:data:`FORKSERVER_PRELOAD`); each run still gets a fresh process, so the FMUs'
+    libraries and any crash stay in it. Without a fork server it is a new interpreter.
+    """
     from .results import write_json_atomic
 
     task_path = Path(task_path)
@@ -530,15 +604,7 @@ def execute_task(task_path: str, timeout: float | None = None, env: dict[str, st
     metrics_path = run_dir / "metrics.json"
     metrics_path.unlink(missing_ok=True)
     t0 = time.time()
-    cmd = [sys.executable, "-m", "orchestration.sweep_worker", str(task_path)]
-    penv = {**os.environ, **(env or {})}
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=penv)
-        rc, err = proc.returncode, proc.stderr
-    except subprocess.TimeoutExpired as exc:
-        rc, err = None, f"timeout: still running after {timeout:g} s\n{exc.stderr or ''}"
-    except OSError as exc:
-        rc, err = None, f"could not start the run process: {exc}"
+    rc, err = _launch(task_path, timeout, dict(env or {}))
     row = None
     if metrics_path.is_file():
         try:
@@ -751,6 +817,10 @@ def start_client(workers: int | None = None, scheduler: str | None = None):
     if scheduler:
         return Client(scheduler), None
     n = workers or os.cpu_count() or 1
+    import dask
+
+    # Non-daemonic workers may fork their run processes from a fork server (_launch).
+    dask.config.set({"distributed.worker.daemon": False})
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
