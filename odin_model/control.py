@@ -52,6 +52,7 @@ step (explicit Euler, exact for the zero-order-held e_B of co-simulation).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -121,9 +122,9 @@ class RegionHinfGains:
         if not math.isfinite(self.kappa_r) or self.kappa_r < 0.0:
             raise ValueError(f"kappa_r must be finite and >= 0, got {self.kappa_r!r}")
 
-    @property
+    @functools.cached_property
     def K_v(self) -> np.ndarray:
-        """K_v = K + I / kappa^2 (11), as a 6x6 matrix."""
+        """K_v = K + I / kappa^2 (11), as a 6x6 matrix (computed once; do not modify)."""
         return np.diag(np.asarray(self.K, dtype=float) + 1.0 / self.kappa**2)
 
 
