@@ -1,22 +1,55 @@
 #!/usr/bin/env bash
-# Install odin-cosim and what it needs on a fresh machine (Debian/Ubuntu or any
-# machine with Python 3.10+).
-#   bash scripts/setup.sh        -> the package and the paper job
-#   bash scripts/setup.sh test   -> also the test and cross-check tools
+# Install odin-cosim on a fresh machine (Debian/Ubuntu, or any machine with Python 3.10+)
+# into the project's own virtual environment .venv (Debian's system Python refuses
+# pip installs outside one, PEP 668).
+#   bash scripts/setup.sh        -> the package and the paper job   (.venv/bin/odin-cosim)
+#   bash scripts/setup.sh test   -> also the test, cross-check and campaign tools
+# PYTHON selects the interpreter (default python3); ODIN_COSIM_VENV the folder (.venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
+VENV=${ODIN_COSIM_VENV:-.venv}
+
+as_root() {  # run a system install step as root, or say exactly what is missing
+    if [ "$(id -u)" = 0 ]; then
+        "$@"
+    elif command -v sudo >/dev/null 2>&1; then
+        sudo "$@"
+    else
+        echo "scripts/setup.sh: need root for: $*" >&2
+        exit 1
+    fi
+}
+
+apt_install() {
+    if ! command -v apt-get >/dev/null 2>&1; then
+        echo "scripts/setup.sh: please install the system package(s) $* (no apt-get here)" >&2
+        exit 1
+    fi
+    as_root apt-get update -qq
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
+}
+
+if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 10))' 2>/dev/null; then
+    echo "scripts/setup.sh: $PY is missing or older than Python 3.10" >&2
+    exit 1
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+    if ! "$PY" -m venv "$VENV" >/dev/null 2>&1; then
+        rm -rf "$VENV"
+        # Debian ships venv/ensurepip separately.
+        apt_install "python3-venv"
+        "$PY" -m venv "$VENV"
+    fi
+fi
+
 extra=""
 if [ "${1:-}" = "test" ]; then
     extra="[test]"
-    # ecospy (the Ecos FMI master, used by the cross-check tests) links against
-    # Debian's libtbb12.
-    if ! ldconfig -p 2>/dev/null | grep -q libtbb.so.12; then
-        if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-            apt-get update -qq && apt-get install -y -qq libtbb12 >/dev/null
-        else
-            echo "scripts/setup.sh: libtbb12 missing; install it (apt-get install libtbb12) for the Ecos cross-checks" >&2
-        fi
+    # ecospy (the Ecos FMI master of the cross-check tests) links against Debian's libtbb12.
+    if ! ldconfig -p 2>/dev/null | grep -q 'libtbb\.so\.12'; then
+        apt_install libtbb12
     fi
 fi
-"$PY" -m pip install --quiet --disable-pip-version-check -e ".${extra}"
+"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e ".${extra}"

@@ -19,6 +19,7 @@ Measured (lawnmower-hinf, 20 s at 0.01 s, 2001 communication points; docs/intero
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 import zipfile
@@ -96,6 +97,12 @@ def test_scenario_runs_an_ssp_file(paper_ssp, tmp_path):
     assert np.array_equal(ts["plant.eta[1]"].to_numpy(), ours["plant.eta[1]"].to_numpy())
 
 
+# libcosimpy has no wheel for Python 3.10 (pyproject.toml): there the comparisons with it skip.
+needs_libcosim = pytest.mark.skipif(importlib.util.find_spec("libcosimpy") is None,
+                                    reason="libcosimpy not installed (no wheel for Python 3.10)")
+
+
+@needs_libcosim
 def test_paper_scenario_agrees_in_libcosim_and_ecos(paper_ssp):
     result = crosscheck(None, tools=("libcosim", "ecos"), ssp=paper_ssp)
     _check_agreement(result)
@@ -112,6 +119,7 @@ def test_ecos_feedthrough_outputs_are_one_exchange_later(paper_ssp):
     assert np.abs(ecos[:-1] - ours[1:]).max() < 1e-10
 
 
+@needs_libcosim
 def test_second_controller_swapped_into_the_ssp(paper_ssp, tmp_path, fmu_paths):
     swapped = tmp_path / "region-tracking.ssp"
     info = swap_source(paper_ssp, "controller", fmu_paths["RegionTrackingController"], swapped)
@@ -142,7 +150,7 @@ def test_fmpy_simulate_standalone(model, fmu_paths, tmp_path):
 
     fmu = fmu_paths[model]
     out = tmp_path / f"{model}.csv"
-    proc = subprocess.run(["fmpy", "simulate", str(fmu), "--output-file", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmu), "--output-file", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     df = pd.read_csv(out)
