@@ -90,8 +90,10 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=not args.quiet)
     if result.status != "complete":
+        kept = (f"partial results in {out}" if result.steps else
+                f"no step was computed; {out / 'run.json'} says why")
         raise CliError(f"run {result.status} after {result.steps} steps (t = {result.end_time:g} s): "
-                       f"{result.error}; partial results in {out}")
+                       f"{result.error}; {kept}")
     if not args.quiet:
         rtf = result.steps * scenario.step / result.wall_time if result.wall_time else float("inf")
         print(f"{scenario.name}: {result.steps} steps to t = {result.end_time:g} s in "

@@ -159,10 +159,11 @@ class Master:
         for name in system.components:
             path = system.fmu_path(name)
             mds[name] = read_model_description(str(path))
+        self._mds = mds
         problems = check_connections(system, mds, self.parameters, allow_unconnected)
+        problems += self._check_parameter_types()
         if problems:
             raise MasterError(f"the system is not valid ({len(problems)} problem(s)): " + "; ".join(problems))
-        self._mds = mds
         self.order = self._derive_order()
 
     # ------------------------------------------------------------------ order
@@ -292,29 +293,39 @@ class Master:
         self._running = True
 
     def _apply_parameters(self, inst: _Instance) -> None:
+        setters = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
+                   "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean,
+                   "String": inst.slave.setString}
         for pname, value in self.parameters[inst.name].items():
             v = inst.variables[pname]
-            try:
-                if v.type == "Real":
-                    if isinstance(value, bool) or not isinstance(value, (int, float)):
-                        raise TypeError("a number")
-                    self._call(inst, f"setting {pname}", inst.slave.setReal, [v.valueReference], [float(value)])
-                elif v.type in ("Integer", "Enumeration"):
-                    if isinstance(value, bool) or not isinstance(value, int):
-                        raise TypeError("an integer")
-                    self._call(inst, f"setting {pname}", inst.slave.setInteger, [v.valueReference], [value])
-                elif v.type == "Boolean":
-                    if not isinstance(value, bool):
-                        raise TypeError("true or false")
-                    self._call(inst, f"setting {pname}", inst.slave.setBoolean, [v.valueReference], [value])
-                else:
-                    if not isinstance(value, str):
-                        raise TypeError("a string")
-                    self._call(inst, f"setting {pname}", inst.slave.setString, [v.valueReference], [value])
-            except TypeError as exc:
-                raise MasterError(
-                    f"parameter {inst.name}.{pname} is {v.type}: expected {exc}, got {value!r}"
-                ) from None
+            value = float(value) if v.type == "Real" else value
+            self._call(inst, f"setting {pname}", setters[v.type], [v.valueReference], [value])
+
+    # ------------------------------------------------------------ validation
+    _EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
+                 "Boolean": "true or false", "String": "a string"}
+
+    @staticmethod
+    def _type_ok(kind: str, value: Any) -> bool:
+        if kind == "Real":
+            return isinstance(value, (int, float)) and not isinstance(value, bool)
+        if kind in ("Integer", "Enumeration"):
+            return isinstance(value, int) and not isinstance(value, bool)
+        if kind == "Boolean":
+            return isinstance(value, bool)
+        return isinstance(value, str)
+
+    def _check_parameter_types(self) -> list[str]:
+        """Every parameter value whose type does not fit its FMU variable (before any run)."""
+        problems = []
+        for inst, values in self.parameters.items():
+            variables = {v.name: v for v in self._mds[inst].modelVariables}
+            for pname, value in values.items():
+                v = variables.get(pname)
+                if v is not None and not self._type_ok(v.type, value):
+                    problems.append(f"parameter {inst}.{pname} is {v.type}: expected "
+                                    f"{self._EXPECTED.get(v.type, v.type)}, got {value!r}")
+        return problems
 
     # ------------------------------------------------------------- data moves
     def _read(self, i: int) -> None:
@@ -327,10 +338,12 @@ class Master:
             self.values[o:o + buf.n] = buf.view
             o += buf.n
         if inst.out_int:
-            self.values[o:o + len(inst.out_int)] = inst.slave.getInteger(inst.out_int)
+            self.values[o:o + len(inst.out_int)] = self._call(
+                inst, "fmi2GetInteger", inst.slave.getInteger, inst.out_int)
             o += len(inst.out_int)
         if inst.out_bool:
-            self.values[o:o + len(inst.out_bool)] = inst.slave.getBoolean(inst.out_bool)
+            self.values[o:o + len(inst.out_bool)] = self._call(
+                inst, "fmi2GetBoolean", inst.slave.getBoolean, inst.out_bool)
 
     def _push(self, src: int, only_dst: int | None = None) -> None:
         for link in self._links_from[src]:
@@ -338,16 +351,16 @@ class Master:
                 continue
             slave = self._instances[link.dst].slave
             vals = self.values[link.src_index]
+            dst = self._instances[link.dst]
             if link.kind == "Real":
                 link.buf.view[:] = vals
-                dst = self._instances[link.dst]
                 if dst.set_real(slave.component, link.buf.vr, link.buf.n, link.buf.raw) > 1 \
                         or self._pending_errors:
                     raise MasterError(self._failure_text(dst, "fmi2SetReal", "the FMU reported an error"))
             elif link.kind == "Boolean":
-                slave.setBoolean(link.vrs, [bool(x) for x in vals])
+                self._call(dst, "fmi2SetBoolean", slave.setBoolean, link.vrs, [bool(x) for x in vals])
             else:
-                slave.setInteger(link.vrs, [int(x) for x in vals])
+                self._call(dst, "fmi2SetInteger", slave.setInteger, link.vrs, [int(x) for x in vals])
 
     def _push_all(self) -> None:
         for src in range(len(self._instances)):

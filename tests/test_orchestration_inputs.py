@@ -70,12 +70,11 @@ def test_unknown_parameter_and_wrong_type(fmu_paths):
         Master(plant_system(fmu_paths), 0.01, parameters={"p0": {"mass": 1.0}}, allow_unconnected=True)
     with pytest.raises(MasterError, match="unknown instance 'ghost'"):
         Master(plant_system(fmu_paths), 0.01, parameters={"ghost": {"m": 1.0}}, allow_unconnected=True)
-    m = Master(plant_system(fmu_paths), 0.01, parameters={"p0": {"substeps": 2.5}}, allow_unconnected=True)
+    # checked before anything is instantiated or written
     with pytest.raises(MasterError, match=r"p0.substeps is Integer: expected an integer, got 2.5"):
-        try:
-            m.setup()
-        finally:
-            m.close()
+        Master(plant_system(fmu_paths), 0.01, parameters={"p0": {"substeps": 2.5}}, allow_unconnected=True)
+    with pytest.raises(MasterError, match=r"p0.restoring is Boolean: expected true or false, got 1"):
+        Master(plant_system(fmu_paths), 0.01, parameters={"p0": {"restoring": 1}}, allow_unconnected=True)
 
 
 def test_bad_parameter_value_fails_initialization_naming_it(fmu_paths):
@@ -163,6 +162,14 @@ def test_set_overrides_parse_toml_literals():
         parse_set("substeps=3")
 
 
+def test_wrong_typed_override_fails_before_anything_is_written(tmp_path, capsys):
+    path = write(tmp_path, "s.toml", BASE)
+    out = tmp_path / "never"
+    assert cli.main(["run", str(path), "--quiet", "--out", str(out), "--set", "plant.m=abc"]) == 2
+    assert "parameter plant.m is Real: expected a number, got 'abc'" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_cli_exit_codes_and_one_line_reasons(tmp_path, capsys):
     assert cli.main(["run", "no-such-scenario", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
@@ -170,7 +177,7 @@ def test_cli_exit_codes_and_one_line_reasons(tmp_path, capsys):
     path = write(tmp_path, "s.toml", BASE)
     assert cli.main(["run", str(path), "--quiet", "--out", str(tmp_path / "o"), "--set", "plant.m=-1"]) == 2
     err = capsys.readouterr().err
-    assert "m must be > 0" in err and "partial results in" in err
+    assert "m must be > 0" in err and "no step was computed" in err
     meta = json.loads((tmp_path / "o" / "run.json").read_text())
     assert meta["status"] == "failed" and "m must be > 0" in meta["error"]
 
