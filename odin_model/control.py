@@ -81,7 +81,7 @@ def _check_K(K) -> np.ndarray:
 
 def _positive(name: str, value: float) -> None:
     if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        raise ValueError(f"{name} must be finite and > 0, got {float(value)!r}")
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ class RegionHinfGains:
         _positive("kappa", self.kappa)
         _positive("k_p", self.k_p)
         if not math.isfinite(self.kappa_r) or self.kappa_r < 0.0:
-            raise ValueError(f"kappa_r must be finite and >= 0, got {self.kappa_r!r}")
+            raise ValueError(f"kappa_r must be finite and >= 0, got {float(self.kappa_r)!r}")
 
     @functools.cached_property
     def K_v(self) -> np.ndarray:
@@ -171,7 +171,7 @@ class RegionTrackingGains:
         _check_K(self.K)
         _positive("k_p", self.k_p)
         if not math.isfinite(self.kappa_r) or self.kappa_r < 0.0:
-            raise ValueError(f"kappa_r must be finite and >= 0, got {self.kappa_r!r}")
+            raise ValueError(f"kappa_r must be finite and >= 0, got {float(self.kappa_r)!r}")
 
 
 class ControlResult(NamedTuple):

@@ -137,37 +137,37 @@ class CurrentParameters:
                 for i, s in enumerate(value):
                     name = f"disturbance_std[{i + 1}]"
                     if not math.isfinite(s):
-                        raise ValueError(f"parameter {name} must be finite, got {s!r}")
+                        raise ValueError(f"parameter {name} must be finite, got {float(s)!r}")
                     if s < 0.0:
-                        raise ValueError(f"parameter {name} must be >= 0, got {s!r}")
+                        raise ValueError(f"parameter {name} must be >= 0, got {float(s)!r}")
             elif isinstance(value, float) and not math.isfinite(value):
-                raise ValueError(f"parameter {f.name} must be finite, got {value!r}")
+                raise ValueError(f"parameter {f.name} must be finite, got {float(value)!r}")
         if self.speed_min < 0.0:
-            raise ValueError(f"parameter speed_min must be >= 0, got {self.speed_min!r}")
+            raise ValueError(f"parameter speed_min must be >= 0, got {float(self.speed_min)!r}")
         if self.speed_min > self.speed_max:
             raise ValueError(
-                f"parameter speed_min ({self.speed_min!r}) must be <= speed_max "
-                f"({self.speed_max!r})"
+                f"parameter speed_min ({float(self.speed_min)!r}) must be <= speed_max "
+                f"({float(self.speed_max)!r})"
             )
         for name in ("speed0", "speed_mean"):
             v = getattr(self, name)
             if not self.speed_min <= v <= self.speed_max:
                 raise ValueError(
-                    f"parameter {name} = {v!r} must lie in [speed_min, speed_max] = "
-                    f"[{self.speed_min!r}, {self.speed_max!r}]"
+                    f"parameter {name} = {float(v)!r} must lie in [speed_min, speed_max] = "
+                    f"[{float(self.speed_min)!r}, {float(self.speed_max)!r}]"
                 )
         if not self.mu > 0.0:
-            raise ValueError(f"parameter mu must be > 0, got {self.mu!r}")
+            raise ValueError(f"parameter mu must be > 0, got {float(self.mu)!r}")
         if self.speed_noise_intensity < 0.0:
             raise ValueError(
-                f"parameter speed_noise_intensity must be >= 0, got {self.speed_noise_intensity!r}"
+                f"parameter speed_noise_intensity must be >= 0, got {float(self.speed_noise_intensity)!r}"
             )
         if not self.dt > 0.0:
-            raise ValueError(f"parameter dt must be > 0, got {self.dt!r}")
+            raise ValueError(f"parameter dt must be > 0, got {float(self.dt)!r}")
         if self.disturbance_time_constant < 0.0:
             raise ValueError(
                 "parameter disturbance_time_constant must be >= 0, got "
-                f"{self.disturbance_time_constant!r}"
+                f"{float(self.disturbance_time_constant)!r}"
             )
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"parameter seed must be an integer >= 0, got {self.seed!r}")

@@ -256,7 +256,7 @@ class OdinSlave(Fmi2Slave):
             for name in self._real_params:
                 value = self.vars[self._vr(name)].getter()
                 if not math.isfinite(value):
-                    raise ValueError(f"parameter {name} must be finite, got {value!r}")
+                    raise ValueError(f"parameter {name} must be finite, got {float(value)!r}")
             self.configure()
         except Exception as exc:  # never let an exception reach pythonfmu
             self._init_error = f"initialization failed: {exc}"
@@ -280,7 +280,7 @@ class OdinSlave(Fmi2Slave):
                 f"input {', '.join(bad)} is not finite at t = {current_time:g} s; step refused"
             )
         if not (math.isfinite(step_size) and step_size > 0.0):
-            return self.fail(f"communication step size must be finite and > 0, got {step_size!r}")
+            return self.fail(f"communication step size must be finite and > 0, got {float(step_size)!r}")
         try:
             ok = bool(self.step(current_time, step_size))
         except Exception as exc:  # never let an exception reach pythonfmu

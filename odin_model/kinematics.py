@@ -35,7 +35,7 @@ def _check_gimbal(theta: float) -> float:
     cth = math.cos(theta)
     if abs(cth) < GIMBAL_LOCK_COS:
         raise ValueError(
-            f"J2 is singular at theta = {theta!r} rad (|cos(theta)| < {GIMBAL_LOCK_COS})"
+            f"J2 is singular at theta = {float(theta)!r} rad (|cos(theta)| < {GIMBAL_LOCK_COS})"
         )
     return cth
 

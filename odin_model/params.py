@@ -95,17 +95,17 @@ class OdinParameters:
                     )
                 continue
             if not math.isfinite(value):
-                raise ValueError(f"{f.name} must be finite, got {value!r}")
+                raise ValueError(f"{f.name} must be finite, got {float(value)!r}")
         for name in ("r", "m", "rho_v", "rho"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be > 0, got {float(getattr(self, name))!r}")
         if self.g < 0.0:
-            raise ValueError(f"g must be >= 0, got {self.g!r}")
+            raise ValueError(f"g must be >= 0, got {float(self.g)!r}")
         for name in ("d_t1", "d_r1", "d_r2"):
             if getattr(self, name) > 0.0:
                 raise ValueError(
                     f"{name} must be <= 0 (the appendix prints damping factors as "
-                    f"negative numbers), got {getattr(self, name)!r}"
+                    f"negative numbers), got {float(getattr(self, name))!r}"
                 )
 
     def with_changes(self, **changes: float) -> "OdinParameters":
@@ -140,7 +140,7 @@ class ThrusterParameters:
         for f in fields(self):
             value = getattr(self, f.name)
             if not math.isfinite(value) or value <= 0.0:
-                raise ValueError(f"{f.name} must be finite and > 0, got {value!r}")
+                raise ValueError(f"{f.name} must be finite and > 0, got {float(value)!r}")
 
 
 #: Initial pose of the paper's experiments: eta(0) = [1.5, 0, -1.2] m, attitude 0

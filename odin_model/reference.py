@@ -94,21 +94,21 @@ class LawnmowerParameters:
             if f.name == "s":
                 continue
             if not math.isfinite(v):
-                raise ValueError(f"{f.name} must be finite, got {v!r}")
+                raise ValueError(f"{f.name} must be finite, got {float(v)!r}")
         for name in ("leg_length", "spacing", "speed", "corner_radius", "ramp_time", "scale_period"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be > 0, got {float(getattr(self, name))!r}")
         if self.n_legs < 1:
             raise ValueError(f"n_legs must be >= 1, got {self.n_legs!r}")
         if self.corner_radius > 0.5 * self.spacing:
             raise ValueError(
                 f"corner_radius must be <= spacing / 2 = {0.5 * self.spacing:g} m, "
-                f"got {self.corner_radius!r}"
+                f"got {float(self.corner_radius)!r}"
             )
         if self.n_legs > 1 and 2.0 * self.corner_radius > self.leg_length:
             raise ValueError(
                 f"leg_length must be >= 2 corner_radius = {2.0 * self.corner_radius:g} m, "
-                f"got {self.leg_length!r}"
+                f"got {float(self.leg_length)!r}"
             )
         if len(self.s) != 6:
             raise ValueError(f"s must have 6 elements, got {len(self.s)}")
@@ -120,7 +120,7 @@ class LawnmowerParameters:
         if not abs(self.scale_amplitude) < 1.0:
             raise ValueError(
                 f"scale_amplitude must satisfy |a| < 1 (B(t) nonsingular), "
-                f"got {self.scale_amplitude!r}"
+                f"got {float(self.scale_amplitude)!r}"
             )
         length = Lawnmower._segments_length(self)
         if self.speed * self.ramp_time > length:

@@ -152,6 +152,8 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, value):
         f.init()
         errors = [m for status, m in f.messages if status == 3]
         assert errors and name in errors[0], f.messages
+        assert "np." not in errors[0], errors[0]  # plain numbers ("got inf"), no NumPy reprs
+        assert f"got {value!r}" in errors[0], errors[0]
         with pytest.raises(FMICallException):
             f.slave.doStep(0.0, 0.1)
         assert np.all(np.isfinite(f.vector("eta", 6)))
