@@ -8,7 +8,12 @@ each step, and turns model errors into FMI statuses:
 
 * no Python exception ever reaches pythonfmu: pythonfmu 0.7 turns one into
   ``fmi2Fatal`` and then corrupts the heap of the host process (seen here:
-  "corrupted double-linked list" at exit);
+  "corrupted double-linked list" at exit). Every method pythonfmu calls
+  (setupExperiment, enter/exitInitializationMode, doStep, terminate, get/set of
+  Real, Integer, Boolean, String) is defined here, guarded, and may not be
+  overridden (subclasses implement hooks). A value reference that is unknown or of
+  the wrong type logs an ``fmi2Error`` naming it; a get then returns NaN (Real),
+  0, false or '' for every requested value, a set applies none of the values;
 * a bad parameter is reported in ``exitInitializationMode`` by a log message of
   status ``fmi2Error`` that names the parameter (pythonfmu 0.7 cannot return a
   status other than OK from that call); every later ``doStep`` repeats the message
@@ -32,7 +37,7 @@ import math
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from .names import Vector
@@ -42,6 +47,14 @@ _CAUSALITY = {
     "input": Fmi2Causality.input,
     "output": Fmi2Causality.output,
 }
+
+
+#: The methods pythonfmu calls; OdinSlave guards each of them (none may raise).
+_ENTRY_POINTS = (
+    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
+    "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
+    "set_integer", "set_boolean", "set_string",
+)
 
 
 class OdinSlave(Fmi2Slave):
@@ -55,6 +68,18 @@ class OdinSlave(Fmi2Slave):
 
     #: Written into the FMU by the build step (fmus/build.py).
     model_version: str = "0.1.0"
+
+    def __init_subclass__(cls, **kwargs):
+        # The entry points below are guarded here; an override could let an exception
+        # reach pythonfmu. Subclasses implement the hooks (configure, step, on_*) instead.
+        super().__init_subclass__(**kwargs)
+        overridden = sorted(n for n in _ENTRY_POINTS if n in vars(cls))
+        if overridden:
+            raise TypeError(
+                f"{cls.__name__} overrides the guarded FMI entry point(s) {overridden}; "
+                "implement the hooks (on_setup_experiment, configure, step, compute_outputs, "
+                "on_terminate) instead"
+            )
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -71,6 +96,8 @@ class OdinSlave(Fmi2Slave):
         self._dirty = True
         self._configured = False
         self._init_error: str | None = None
+        #: error of setupExperiment / enterInitializationMode, reported again at exit
+        self._setup_error: str | None = None
         self._raw_getters: dict[int, Callable[[], float]] = {}
 
     # ------------------------------------------------------------------ registry
@@ -217,28 +244,119 @@ class OdinSlave(Fmi2Slave):
             self._dirty = True
         return set_
 
+    # ------------------------------------------------- FMI get/set entry points
+    # Every entry point pythonfmu calls is defined here and never raises (see the
+    # module docstring); subclasses implement the hooks instead (__init_subclass__).
     def get_real(self, vrs):
         """fmi2GetReal: one refresh of the outputs, then the values (pythonfmu's hot path).
 
         pythonfmu's own version refreshes nothing and checks types variable by
-        variable; this one refreshes the lazy outputs once per call. A value
-        reference that is not one of our Reals falls back to pythonfmu's checks.
+        variable; this one refreshes the lazy outputs once per call. If a value
+        reference is not one of our Reals, an fmi2Error naming it is logged and every
+        requested value is NaN.
         """
-        self._refresh()
-        raw = self._raw_getters
         try:
+            self._refresh()
+            raw = self._raw_getters
             return [raw[vr]() for vr in vrs]
-        except KeyError:
-            return super().get_real(vrs)
+        except Exception as exc:
+            self._access_error("fmi2GetReal", vrs, Real, exc)
+            return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
-        """fmi2SetReal without pythonfmu's per-variable type checks (the hot path)."""
-        raw = self._raw_setters
+        """fmi2SetReal without pythonfmu's per-variable type checks (the hot path).
+
+        All value references are looked up before any value is applied: if one is not
+        a settable Real of this FMU, an fmi2Error naming it is logged and none is set.
+        """
         try:
-            for vr, value in zip(vrs, values):
-                raw[vr](value)
-        except KeyError:
-            super().set_real(vrs, values)
+            raw = self._raw_setters
+            setters = [raw[vr] for vr in vrs]
+        except Exception as exc:
+            self._access_error("fmi2SetReal", vrs, Real, exc, settable=True)
+            return
+        try:
+            for setter, value in zip(setters, values):
+                setter(value)
+        except Exception as exc:  # pragma: no cover - the setters only store floats
+            self.fail(f"fmi2SetReal failed: {type(exc).__name__}: {exc}")
+
+    def get_integer(self, vrs):
+        return self._get_typed("fmi2GetInteger", vrs, Integer, int, 0)
+
+    def get_boolean(self, vrs):
+        return self._get_typed("fmi2GetBoolean", vrs, Boolean, bool, False)
+
+    def get_string(self, vrs):
+        return self._get_typed("fmi2GetString", vrs, String, str, "")
+
+    def set_integer(self, vrs, values):
+        self._set_typed("fmi2SetInteger", vrs, values, Integer)
+
+    def set_boolean(self, vrs, values):
+        self._set_typed("fmi2SetBoolean", vrs, values, Boolean)
+
+    def set_string(self, vrs, values):
+        self._set_typed("fmi2SetString", vrs, values, String)
+
+    def _typed_vars(self, vrs, kind, settable=False):
+        """The variables behind ``vrs``, or None if one is unknown or not of ``kind``."""
+        out = []
+        for vr in vrs:
+            var = self.vars.get(vr) if isinstance(vr, int) else None
+            if not isinstance(var, kind) or (settable and var.setter is None):
+                return None
+            out.append(var)
+        return out
+
+    def _get_typed(self, what, vrs, kind, cast, bad_value):
+        try:
+            variables = self._typed_vars(vrs, kind)
+            if variables is None:
+                self._access_error(what, vrs, kind)
+                return [bad_value] * len(vrs)
+            return [cast(var.getter()) for var in variables]
+        except Exception as exc:
+            self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
+            return [bad_value] * len(vrs)
+
+    def _set_typed(self, what, vrs, values, kind):
+        try:
+            variables = self._typed_vars(vrs, kind, settable=True)
+            if variables is None:
+                self._access_error(what, vrs, kind, settable=True)
+                return
+            for var, value in zip(variables, values):
+                var.setter(value)
+        except Exception as exc:
+            self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
+
+    def _access_error(self, what, vrs, kind, exc=None, settable=False) -> None:
+        """Log an fmi2Error naming the first value reference that is not a (settable) ``kind``."""
+        try:
+            for vr in vrs:
+                var = self.vars.get(vr) if isinstance(vr, int) else None
+                if var is None:
+                    reason = "is not a variable of this FMU"
+                elif not isinstance(var, kind):
+                    reason = f"is {var.name} ({type(var).__name__}), not a {kind.__name__}"
+                elif settable and (vr not in self._raw_setters if kind is Real
+                                   else var.setter is None):
+                    reason = f"is {var.name}, which cannot be set"
+                else:
+                    continue
+                break
+            else:
+                self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
+                return
+            if what.startswith("fmi2Set"):
+                result = "no value set"
+            else:
+                fill = {Real: "NaN", Integer: "0", Boolean: "false", String: "''"}[kind]
+                result = f"every requested value returned as {fill}"
+            self.fail(f"{what}: value reference {vr!r} {reason}; {result}")
+        except Exception:  # pragma: no cover - last resort: never raise into pythonfmu
+            pass
 
     # ------------------------------------------------------------- build support
     def model_structure(self) -> dict[str, list[str]]:
@@ -250,9 +368,25 @@ class OdinSlave(Fmi2Slave):
         return dict(self._units)
 
     # ------------------------------------------------------------ FMI life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            self.on_setup_experiment(start_time, stop_time, tolerance)
+        except Exception as exc:  # never let an exception reach pythonfmu
+            self._setup_error = f"setupExperiment failed: {type(exc).__name__}: {exc}"
+            self.fail(self._setup_error)
+
+    def enter_initialization_mode(self):
+        try:
+            self.on_enter_initialization_mode()
+        except Exception as exc:  # never let an exception reach pythonfmu
+            self._setup_error = f"enterInitializationMode failed: {type(exc).__name__}: {exc}"
+            self.fail(self._setup_error)
+
     def exit_initialization_mode(self):
         self._init_error = None
         try:
+            if self._setup_error is not None:
+                raise RuntimeError(self._setup_error)
             for name in self._real_params:
                 value = self.vars[self._vr(name)].getter()
                 if not math.isfinite(value):
@@ -272,25 +406,36 @@ class OdinSlave(Fmi2Slave):
         raise KeyError(name)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._init_error is not None:
-            return self.fail(self._init_error)
-        if self._nonfinite_inputs:
-            bad = [name for name, _ in self._inputs if name in self._nonfinite_inputs]
-            return self.fail(
-                f"input {', '.join(bad)} is not finite at t = {current_time:g} s; step refused"
-            )
-        if not (math.isfinite(step_size) and step_size > 0.0):
-            return self.fail(f"communication step size must be finite and > 0, got {float(step_size)!r}")
         try:
+            if self._init_error is not None:
+                return self.fail(self._init_error)
+            if self._nonfinite_inputs:
+                bad = [name for name, _ in self._inputs if name in self._nonfinite_inputs]
+                return self.fail(
+                    f"input {', '.join(bad)} is not finite at t = {current_time:g} s; step refused"
+                )
+            if not (math.isfinite(step_size) and step_size > 0.0):
+                return self.fail(
+                    f"communication step size must be finite and > 0, got {float(step_size)!r}"
+                )
             ok = bool(self.step(current_time, step_size))
         except Exception as exc:  # never let an exception reach pythonfmu
             return self.fail(f"step at t = {current_time:g} s failed: {type(exc).__name__}: {exc}")
         self._dirty = True
         return ok
 
+    def terminate(self):
+        try:
+            self.on_terminate()
+        except Exception as exc:  # never let an exception reach pythonfmu
+            self.fail(f"terminate failed: {type(exc).__name__}: {exc}")
+
     def fail(self, message: str) -> bool:
         """Log an error and return False (pythonfmu reports fmi2Discard)."""
-        self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error)
+        try:
+            self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error)
+        except Exception:  # pragma: no cover - never raise into pythonfmu
+            pass
         return False
 
     def _refresh(self) -> None:
@@ -303,6 +448,15 @@ class OdinSlave(Fmi2Slave):
                     self.fail(f"outputs not updated: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------- for the subclasses
+    def on_setup_experiment(self, start_time, stop_time, tolerance) -> None:
+        """fmi2SetupExperiment (guarded: an exception is logged and fails the initialization)."""
+
+    def on_enter_initialization_mode(self) -> None:
+        """fmi2EnterInitializationMode (guarded like :meth:`on_setup_experiment`)."""
+
+    def on_terminate(self) -> None:
+        """fmi2Terminate (guarded: an exception is logged as an fmi2Error)."""
+
     def configure(self) -> None:
         """Build the model objects from the parameters; raise ``ValueError`` naming a bad one."""
 

@@ -82,7 +82,7 @@ class OceanCurrent(OdinSlave):
         )
         self.configure()
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def on_setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t0 = float(start_time)
 
     def parameters(self) -> CurrentParameters:

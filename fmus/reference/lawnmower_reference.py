@@ -69,7 +69,7 @@ class LawnmowerReference(OdinSlave):
         self.time = 0.0
         self.path = None
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def on_setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = float(start_time)
 
     def configure(self) -> None:
