@@ -26,9 +26,14 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from . import names
-from .control import ControlResult, DEFAULT_K, nominal_model
+from .control import ControlResult, RegionHinfGains, RegionTrackingGains, nominal_model
 from .fmu_support import OdinSlave
-from .params import OdinParameters, ThrusterParameters
+from .params import (
+    ODIN_PARAMETER_TABLE,
+    THRUSTER_PARAMETER_TABLE,
+    OdinParameters,
+    ThrusterParameters,
+)
 from .region import validate_scale
 from .thrusters import N_THRUSTERS, allocate, thruster_matrix, weighted_pinv
 
@@ -44,24 +49,6 @@ ALLOCATION_WEIGHTS = names.Vector(
     "allocation weight, diagonal of W (thrust^T W thrust is minimized)",
 )
 
-#: Nominal model constants: (OdinParameters field, unit, description).
-NOMINAL_PARAMETERS = (
-    ("m", "kg", "nominal mass (plant default: appendix)"),
-    ("z_G", "m", "nominal centre of gravity below the geometric centre"),
-    ("r", "m", "nominal hull radius r_ODIN"),
-    ("rho_v", "kg/m3", "nominal average vehicle density (inertia)"),
-    ("rho", "kg/m3", "nominal water density"),
-    ("g", "m/s2", "nominal gravitational acceleration"),
-    ("d_t1", "N.s2/m2", "nominal translational quadratic damping factor, negative"),
-    ("d_r1", "N.m.s2", "nominal angular quadratic damping factor, negative"),
-    ("d_r2", "N.m.s", "nominal angular linear damping factor, negative"),
-)
-THRUSTER_PARAMETERS = (
-    ("d_h", "m", "moment arm of the horizontal thrusters used by the allocation"),
-    ("d_v", "m", "moment arm of the vertical thrusters used by the allocation"),
-    ("max_thrust", "N", "saturation of each thruster used by the allocation"),
-)
-
 INPUTS = (
     names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE,
 )
@@ -72,16 +59,22 @@ class RegionControllerSlave(OdinSlave):
 
     #: Label used in error messages.
     law_name = "controller"
+    #: Gains dataclass of the law (odin_model.control): its defaults are the parameters'.
+    gains_class: type = RegionTrackingGains
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.add_parameter("alpha", 1.0, "1/s", "weight of the region error e_B in v_r (eq. 9), > 0")
-        self.K = self.add_vector(K_GAIN, "parameter", start=DEFAULT_K)
+        gains = self.gains_class()  # the defaults of the law's gains
         self.add_parameter(
-            "k_p", 100.0, "1", "potential gain of eqs. (5)-(6), > 0"
+            "alpha", gains.alpha, "1/s", "weight of the region error e_B in v_r (eq. 9), > 0"
+        )
+        self.K = self.add_vector(K_GAIN, "parameter", start=gains.K)
+        self.add_parameter(
+            "k_p", gains.k_p, "1", "potential gain of eqs. (5)-(6), > 0"
         )
         self.add_parameter(
-            "kappa_r", 0.25, "1", "region tolerance kappa_r of eq. (22), >= 0 (paper: 0.25)"
+            "kappa_r", gains.kappa_r, "1",
+            "region tolerance kappa_r of eq. (22), >= 0 (paper: 0.25)",
         )
         self.add_boolean_parameter(
             "damping_compensation", True,
@@ -89,11 +82,13 @@ class RegionControllerSlave(OdinSlave):
             "includes hydrodynamic damping)",
         )
         defaults = OdinParameters()
-        for field, unit, text in NOMINAL_PARAMETERS:
-            self.add_parameter(f"nominal_{field}", getattr(defaults, field), unit, text)
+        for field, unit, text in ODIN_PARAMETER_TABLE:
+            self.add_parameter(f"nominal_{field}", getattr(defaults, field), unit, f"nominal {text}")
         tdefaults = ThrusterParameters()
-        for field, unit, text in THRUSTER_PARAMETERS:
-            self.add_parameter(field, getattr(tdefaults, field), unit, text)
+        for field, unit, text in THRUSTER_PARAMETER_TABLE:
+            self.add_parameter(
+                field, getattr(tdefaults, field), unit, f"{text} used by the allocation"
+            )
         self.weights = self.add_vector(
             ALLOCATION_WEIGHTS, "parameter", start=np.ones(N_THRUSTERS)
         )
@@ -130,7 +125,7 @@ class RegionControllerSlave(OdinSlave):
     # --------------------------------------------------------------- configure
     def nominal_parameters(self) -> OdinParameters:
         return OdinParameters(
-            **{f: getattr(self, f"nominal_{f}") for f, _, _ in NOMINAL_PARAMETERS}
+            **{f: getattr(self, f"nominal_{f}") for f, _, _ in ODIN_PARAMETER_TABLE}
         )
 
     def configure(self) -> None:
@@ -144,7 +139,7 @@ class RegionControllerSlave(OdinSlave):
         except ValueError as exc:
             raise ValueError(prefix + "nominal_" + str(exc)) from None
         try:
-            thr = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETERS})
+            thr = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETER_TABLE})
             thr.validate()
         except ValueError as exc:
             raise ValueError(prefix + str(exc)) from None

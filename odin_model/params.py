@@ -143,6 +143,32 @@ class ThrusterParameters:
                 raise ValueError(f"{f.name} must be finite and > 0, got {float(value)!r}")
 
 
+#: The constants of :class:`OdinParameters` that the FMUs expose as parameters:
+#: (field, unit, description). All come from the appendix. The plant registers them
+#: as ``<field>`` ("<description> (appendix)"), the controllers' nominal model as
+#: ``nominal_<field>`` ("nominal <description>").
+ODIN_PARAMETER_TABLE: tuple[tuple[str, str, str], ...] = (
+    ("r", "m", "hull radius r_ODIN"),
+    ("m", "kg", "mass"),
+    ("z_G", "m", "centre of gravity below the geometric centre"),
+    ("rho_v", "kg/m3", "average vehicle density, for the inertia"),
+    ("rho", "kg/m3", "water density"),
+    ("g", "m/s2", "gravitational acceleration"),
+    ("d_t1", "N.s2/m2", "translational quadratic damping factor, negative"),
+    ("d_r1", "N.m.s2", "angular quadratic damping factor, negative"),
+    ("d_r2", "N.m.s", "angular linear damping factor, negative"),
+)
+
+#: The fields of :class:`ThrusterParameters` as FMU parameters: (field, unit, description).
+#: All are assumptions: the plant describes them as "<description> (assumption)", the
+#: controllers (which use them for the allocation) as "<description> used by the allocation".
+THRUSTER_PARAMETER_TABLE: tuple[tuple[str, str, str], ...] = (
+    ("d_h", "m", "moment arm of the horizontal thrusters"),
+    ("d_v", "m", "moment arm of the vertical thrusters"),
+    ("max_thrust", "N", "saturation of each thruster"),
+)
+
+
 #: Initial pose of the paper's experiments: eta(0) = [1.5, 0, -1.2] m, attitude 0
 #: (Section 4). The depth -1.2 m is used literally as z = -1.2 in NED (DESIGN.md).
 PAPER_ETA0 = (1.5, 0.0, -1.2, 0.0, 0.0, 0.0)

@@ -495,22 +495,43 @@ def run_paper(out_dir: Path | str | None = None, progress: bool = True, duration
 
 
 # Variants of the station-keeping pair for the sensitivity study: (parameter, value label, --set list).
-_K = [200.0, 200.0, 200.0, 20.0, 20.0, 20.0]
-_DIST = [2.0, 2.0, 2.0, 0.5, 0.5, 0.5]
+#: Scenario whose K and disturbance std the variants scale (its values, not copies of them).
+SENSITIVITY_SCENARIO = "station-hinf"
+#: Nominal-mass errors of the study [kg], added to the plant's m (exact in binary).
+_MASS_ERRORS = (0.0, 0.125, 0.5, 1.25, 2.0)
 
 
 def _vec(v, s):
     return "[" + ", ".join(repr(x * s) for x in v) + "]"
 
 
-SENSITIVITY_VARIANTS: list[tuple[str, str, list[str]]] = (
-    [("nominal", "scenario values", [])]
-    + [("nominal_m", f"{m:g} kg ({100 * (m / 125.0 - 1):+.1f} %)", [f"controller.nominal_m={m!r}"])
-       for m in (125.0, 125.125, 125.5, 126.25, 127.0)]
-    + [("K", f"{s:g} x [200,200,200,20,20,20]", [f"controller.K={_vec(_K, s)}"]) for s in (0.5, 2.0)]
-    + [("disturbance_std", f"{s:g} x [2,2,2,0.5,0.5,0.5]", [f"current.disturbance_std={_vec(_DIST, s)}"]
-        if s > 0 else ["current.disturbance_enabled=false"]) for s in (0.0, 2.0)]
-)
+def _short(v):
+    return "[" + ",".join(f"{x:g}" for x in v) + "]"
+
+
+def _scenario_vector(params: dict, name: str, n: int = 6) -> list[float]:
+    return [float(params[f"{name}[{i}]"]) for i in range(1, n + 1)]
+
+
+def sensitivity_variants(scenario: str = SENSITIVITY_SCENARIO) -> list[tuple[str, str, list[str]]]:
+    """The study's variants: nominal mass errors about the plant's m (OdinParameters), and
+    K and the disturbance std of ``scenario`` scaled."""
+    from odin_model.params import OdinParameters
+
+    from .scenario import load_scenario
+
+    params = load_scenario(scenario).parameters
+    K = _scenario_vector(params["controller"], "K")
+    dist = _scenario_vector(params["current"], "disturbance_std")
+    m0 = OdinParameters().m
+    return (
+        [("nominal", "scenario values", [])]
+        + [("nominal_m", f"{m:g} kg ({100 * (m / m0 - 1):+.1f} %)", [f"controller.nominal_m={m!r}"])
+           for m in (m0 + dm for dm in _MASS_ERRORS)]
+        + [("K", f"{s:g} x {_short(K)}", [f"controller.K={_vec(K, s)}"]) for s in (0.5, 2.0)]
+        + [("disturbance_std", f"{s:g} x {_short(dist)}", [f"current.disturbance_std={_vec(dist, s)}"]
+            if s > 0 else ["current.disturbance_enabled=false"]) for s in (0.0, 2.0)]
+    )
 
 
 def sensitivity(out_dir: Path | str | None = None, duration: float | None = None,
@@ -520,7 +541,7 @@ def sensitivity(out_dir: Path | str | None = None, duration: float | None = None
     out_dir.mkdir(parents=True, exist_ok=True)
     base, prop = EXPERIMENTS[experiment]
     rows = []
-    for i, (param, label, sets) in enumerate(variants or SENSITIVITY_VARIANTS):
+    for i, (param, label, sets) in enumerate(variants or sensitivity_variants()):
         d = out_dir / f"{i:02d}-{param}"
         t0 = time.perf_counter()
         for name in (base, prop):

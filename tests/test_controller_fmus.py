@@ -17,7 +17,13 @@ from odin_model.control import (
     region_hinf_control,
     region_tracking_control,
 )
-from odin_model.params import PAPER_ETA0, OdinParameters, ThrusterParameters
+from odin_model.params import (
+    ODIN_PARAMETER_TABLE,
+    PAPER_ETA0,
+    THRUSTER_PARAMETER_TABLE,
+    OdinParameters,
+    ThrusterParameters,
+)
 from odin_model.reference import LawnmowerParameters, reference
 from odin_model.thrusters import thruster_matrix
 from tests.fmi_helpers import DirectFmu
@@ -221,6 +227,22 @@ def test_model_structure_and_default_experiment(fmu_paths, model):
         for u in md.outputs:
             assert set(u.dependencies) == inputs, u.variable.name
         assert any(v.name == "inside_region" and v.type == "Boolean" for v in outputs)
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_parameter_defaults_are_the_laws_and_the_models_defaults(fmu_paths, model):
+    # alpha, K, k_p, kappa_r (and beta, kappa) default to the gains dataclass of the law,
+    # nominal_* to OdinParameters, the allocation geometry to ThrusterParameters.
+    md = read_model_description(str(fmu_paths[model]))
+    start = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+    gains = RegionHinfGains() if model == "RegionHinfController" else RegionTrackingGains()
+    expected = {"alpha": gains.alpha, "k_p": gains.k_p, "kappa_r": gains.kappa_r,
+                **{f"K[{i + 1}]": k for i, k in enumerate(gains.K)},
+                **{f"nominal_{f}": getattr(P, f) for f, _, _ in ODIN_PARAMETER_TABLE},
+                **{f: getattr(TP, f) for f, _, _ in THRUSTER_PARAMETER_TABLE}}
+    if model == "RegionHinfController":
+        expected.update(beta=gains.beta, kappa=gains.kappa)
+    assert {n: float(start[n]) for n in expected} == expected
 
 
 def test_reference_fmu_outputs_the_pure_reference_at_t_plus_h(fmu_paths):

@@ -162,3 +162,21 @@ def test_sensitivity_writes_the_ratio_per_variant(tmp_path, fmu_dir):
         assert r["ratio"] == pytest.approx(r["proposed_total_N"] / r["baseline_total_N"])
     meta = json.loads((tmp_path / "01-nominal_m" / "station-hinf" / "run.json").read_text())
     assert meta["parameters"]["controller"]["nominal_m"] == 125.0
+
+
+def test_sensitivity_variants_scale_the_scenario_values():
+    # K and the disturbance std come from the station-hinf scenario, the mass errors are
+    # relative to the plant's m (OdinParameters), not copies of them.
+    from odin_model.params import OdinParameters
+    from orchestration.scenario import load_scenario
+
+    params = load_scenario(paper.SENSITIVITY_SCENARIO).parameters
+    K = [params["controller"][f"K[{i}]"] for i in range(1, 7)]
+    dist = [params["current"][f"disturbance_std[{i}]"] for i in range(1, 7)]
+    variants = {(p, label): sets for p, label, sets in paper.sensitivity_variants()}
+    assert variants[("K", "2 x [200,200,200,20,20,20]")] == [f"controller.K={[2 * k for k in K]!r}"]
+    assert variants[("disturbance_std", "2 x [2,2,2,0.5,0.5,0.5]")] == [
+        f"current.disturbance_std={[2 * d for d in dist]!r}"
+    ]
+    m0 = OdinParameters().m
+    assert variants[("nominal_m", f"{m0:g} kg (+0.0 %)")] == [f"controller.nominal_m={m0!r}"]

@@ -40,15 +40,18 @@ class RegionHinfController(RegionControllerSlave):
         "eqs. 8-12) with a nominal model and saturation-aware thruster allocation."
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+    gains_class = RegionHinfGains
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        gains = self.gains_class()
         self.add_parameter(
-            "beta", 0.2, "1/s2",
+            "beta", gains.beta, "1/s2",
             "weight of the integral of e_B in v_r (eq. 9), > 0; Remark 1 asks alpha^2 > 2 beta",
         )
         self.add_parameter(
-            "kappa", 1.0, "1", "L2 attenuation gain kappa: K_v = K + I/kappa^2 (eq. 11), > 0"
+            "kappa", gains.kappa, "1",
+            "L2 attenuation gain kappa: K_v = K + I/kappa^2 (eq. 11), > 0",
         )
         self.integral = np.zeros(6)
 

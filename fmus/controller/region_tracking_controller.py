@@ -29,6 +29,7 @@ class RegionTrackingController(RegionControllerSlave):
         "model, optional set-point (point tracking) mode, thruster allocation."
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+    gains_class = RegionTrackingGains
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -21,27 +21,14 @@ from pythonfmu.default_experiment import DefaultExperiment
 from odin_model import names
 from odin_model.dynamics import PlantModel, rk4_step
 from odin_model.fmu_support import OdinSlave
-from odin_model.params import PAPER_ETA0, OdinParameters, ThrusterParameters
+from odin_model.params import (
+    ODIN_PARAMETER_TABLE,
+    PAPER_ETA0,
+    THRUSTER_PARAMETER_TABLE,
+    OdinParameters,
+    ThrusterParameters,
+)
 from odin_model.thrusters import saturate, thruster_matrix
-
-#: Appendix constants exposed as FMU parameters: (field, unit, description).
-APPENDIX_PARAMETERS = (
-    ("r", "m", "hull radius r_ODIN (appendix)"),
-    ("m", "kg", "mass (appendix)"),
-    ("z_G", "m", "centre of gravity below the geometric centre (appendix)"),
-    ("rho_v", "kg/m3", "average vehicle density, for the inertia (appendix)"),
-    ("rho", "kg/m3", "water density (appendix)"),
-    ("g", "m/s2", "gravitational acceleration (appendix)"),
-    ("d_t1", "N.s2/m2", "translational quadratic damping factor, negative (appendix)"),
-    ("d_r1", "N.m.s2", "angular quadratic damping factor, negative (appendix)"),
-    ("d_r2", "N.m.s", "angular linear damping factor, negative (appendix)"),
-)
-THRUSTER_PARAMETERS = (
-    ("d_h", "m", "moment arm of the horizontal thrusters (assumption)"),
-    ("d_v", "m", "moment arm of the vertical thrusters (assumption)"),
-    ("max_thrust", "N", "saturation of each thruster (assumption)"),
-)
-
 
 class OdinPlant(OdinSlave):
     """ODIN AUV plant (see the module docstring)."""
@@ -55,15 +42,15 @@ class OdinPlant(OdinSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         defaults, tdefaults = OdinParameters(), ThrusterParameters()
-        for field, unit, text in APPENDIX_PARAMETERS:
-            self.add_parameter(field, getattr(defaults, field), unit, text)
+        for field, unit, text in ODIN_PARAMETER_TABLE:
+            self.add_parameter(field, getattr(defaults, field), unit, f"{text} (appendix)")
         self.add_boolean_parameter(
             "fossen_added_mass_coriolis", False,
             "C_A(v) with X_u_dot in place of m (Fossen's added-mass form) instead of the "
             "appendix as printed",
         )
-        for field, unit, text in THRUSTER_PARAMETERS:
-            self.add_parameter(field, getattr(tdefaults, field), unit, text)
+        for field, unit, text in THRUSTER_PARAMETER_TABLE:
+            self.add_parameter(field, getattr(tdefaults, field), unit, f"{text} (assumption)")
         self.add_integer_parameter(
             "substeps", 1,
             "RK4 steps per communication step (>= 1); keep h / substeps <= 10 ms, half the "
@@ -89,10 +76,10 @@ class OdinPlant(OdinSlave):
 
     def configure(self) -> None:
         params = OdinParameters(
-            **{f: getattr(self, f) for f, _, _ in APPENDIX_PARAMETERS},
+            **{f: getattr(self, f) for f, _, _ in ODIN_PARAMETER_TABLE},
             added_mass_coriolis="fossen" if self.fossen_added_mass_coriolis else "paper",
         )
-        thrusters = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETERS})
+        thrusters = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETER_TABLE})
         params.validate()
         thrusters.validate()
         if self.substeps < 1:
