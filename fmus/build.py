@@ -14,8 +14,9 @@
 2. **ModelStructure.** pythonfmu 0.7 lists outputs without dependencies and writes
    no ``InitialUnknowns``, so ``fmpy validate`` reports a problem for every FMU it
    builds. We rewrite ``ModelStructure`` from the dependencies each slave declares
-   (``OdinSlave.model_structure``): ``Outputs`` with their direct input
-   dependencies, and ``InitialUnknowns`` for every calculated output (no
+   (``OdinSlave.model_structure``, per output element): ``Outputs`` with their
+   direct input dependencies (indices ascending; a name that is not an input
+   fails the build), and ``InitialUnknowns`` for every calculated output (no
    ``dependencies`` attribute: they may depend on every parameter).
 3. **Units.** Each Real gets its ``unit`` and the FMU a ``UnitDefinitions`` block
    with SI base-unit exponents.
@@ -150,10 +151,15 @@ def complete_model_description(xml_text: bytes, slave, guid: str) -> bytes:
     missing = set(outputs) ^ set(deps)
     if missing:
         raise BuildError(f"{slave.modelName}: outputs without declared dependencies: {sorted(missing)}")
+    inputs = {sv.get("name") for sv in variables if sv.get("causality") == "input"}
+    for name in outputs:
+        not_inputs = [d for d in deps[name] if d not in inputs]
+        if not_inputs:
+            raise BuildError(f"{slave.modelName}: {name} depends on non-inputs {not_inputs}")
     if outputs:
         out_node = ET.SubElement(structure, "Outputs")
         for name in outputs:
-            dep_idx = " ".join(str(index[d]) for d in deps[name])
+            dep_idx = " ".join(str(i) for i in sorted(index[d] for d in deps[name]))
             ET.SubElement(out_node, "Unknown", index=str(index[name]), dependencies=dep_idx)
         init_node = ET.SubElement(structure, "InitialUnknowns")
         for name in outputs:

@@ -9,8 +9,8 @@ used by ``RegionHinfController`` and ``RegionTrackingController``
 * outputs ``thrust[1..8]`` (saturation-aware weighted pseudo-inverse allocation,
   :func:`odin_model.thrusters.allocate`, with the controller's own thruster
   geometry), the commanded ``tau[1..6]``, ``region_f``, ``inside_region``,
-  ``e_B[1..6]``, ``r[1..6]`` and ``potential``; every output depends directly on
-  every input (the law is static in the inputs);
+  ``e_B[1..6]``, ``r[1..6]`` and ``potential``; the law is static in the inputs,
+  and each output declares exactly the inputs it reads (:func:`output_dependencies`);
 * the shared parameters ``alpha``, ``K[1..6]``, ``k_p``, ``kappa_r``,
   ``damping_compensation``, the nominal model ``nominal_*`` (defaults: the plant's
   appendix values exactly), ``d_h``, ``d_v``, ``max_thrust`` and
@@ -52,6 +52,74 @@ ALLOCATION_WEIGHTS = names.Vector(
 INPUTS = (
     names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE,
 )
+
+#: An attitude with no angle a multiple of pi/2: J^-1 there has only its structural zeros.
+_GENERIC_ATTITUDE = np.array([0.0, 0.0, 0.0, 0.3, 0.2, 0.1])
+
+
+def _closure(A: np.ndarray) -> np.ndarray:
+    """Transitive closure of a square boolean matrix (with the diagonal)."""
+    C = A | np.eye(len(A), dtype=bool)
+    while True:
+        nxt = (C.astype(int) @ C.astype(int)) > 0
+        if (nxt == C).all():
+            return C
+        C = nxt
+
+
+def output_dependencies() -> dict[str, list[str]]:
+    """Output element -> the input elements it depends on directly, for both laws.
+
+    Derived from the laws (odin_model/control.py, odin_model/region.py), as the union
+    over the parameters (set-point mode, weights, saturation) at a generic point
+    (outside the region, no zero velocity or angle), so it is exact there:
+
+    * ``region_f``, ``inside_region``, ``potential``, ``e_B[i]``: f (22) and e_B = f
+      grad f (8) read every eta, eta_d and region_scale (set-point mode: e_B[i] =
+      delta_eta_i and P read fewer, a subset);
+    * ``r[i]`` = nu_i - v_r,i with v_r = J^-1(eta) (eta_d_dot - alpha e_B - beta int e_B)
+      (9), (10): eta, eta_d, region_scale (through e_B), nu[i], and eta_d_dot[j]
+      where J^-1[i, j] is not structurally zero (J2^-1 has zeros);
+    * ``tau[i]``: every input but eta_d_ddot, which enters only through
+      M^ J^-1 eta_d_ddot in M^ v_r_dot (11): eta_d_ddot[j] where (M^ J^-1)[i, j] is not
+      structurally zero (M^ with the default nominal parameters, z_G != 0);
+    * ``thrust[k]``: the tau[i] that the allocation couples to thruster k; with
+      general weights and the redistribution after saturation that is every tau row
+      connected to k through T (horizontal: X, Y, N; vertical: Z, K, M).
+    """
+    from .dynamics import mass_matrix
+    from .kinematics import J_inv
+
+    region = [*names.ETA.elements(), *names.ETA_D.elements(), *names.REGION_SCALE.elements()]
+    order = [e for vec in INPUTS for e in vec.elements()]
+
+    def ordered(deps):
+        deps = set(deps)
+        return [e for e in order if e in deps]
+
+    Ji = J_inv(_GENERIC_ATTITUDE) != 0.0
+    MJ = (mass_matrix(OdinParameters()) != 0.0).astype(int) @ Ji.astype(int) > 0
+    tdefaults = ThrusterParameters()
+    T = thruster_matrix(tdefaults.d_h, tdefaults.d_v) != 0.0
+    coupled = T.T.astype(int) @ _closure(T.astype(int) @ T.T.astype(int) > 0).astype(int) > 0
+
+    deps: dict[str, list[str]] = {}
+    for name in ("region_f", "inside_region", "potential", *names.E_B.elements()):
+        deps[name] = ordered(region)
+    for i in range(6):
+        deps[names.R_FILTERED.element(i)] = ordered(
+            region + [names.NU.element(i)]
+            + [names.ETA_D_DOT.element(j) for j in np.flatnonzero(Ji[i])]
+        )
+        deps[names.TAU.element(i)] = ordered(
+            region + names.NU.elements() + names.ETA_D_DOT.elements()
+            + [names.ETA_D_DDOT.element(j) for j in np.flatnonzero(MJ[i])]
+        )
+    for k in range(N_THRUSTERS):
+        deps[names.THRUST.element(k)] = ordered(
+            d for i in np.flatnonzero(coupled[k]) for d in deps[names.TAU.element(i)]
+        )
+    return deps
 
 
 class RegionControllerSlave(OdinSlave):
@@ -100,26 +168,34 @@ class RegionControllerSlave(OdinSlave):
         self.eta_d_ddot = self.add_vector(names.ETA_D_DDOT, "input")
         self.region_scale = self.add_vector(names.REGION_SCALE, "input", start=np.ones(6))
 
-        self.thrust = self.add_vector(names.THRUST, "output", depends_on=INPUTS)
+        deps = output_dependencies()
+
+        def per_element(vec):
+            return [deps[e] for e in vec.elements()]
+
+        self.thrust = self.add_vector(names.THRUST, "output", depends_on=per_element(names.THRUST))
         self.tau = self.add_vector(
-            names.TAU, "output", depends_on=INPUTS,
+            names.TAU, "output", depends_on=per_element(names.TAU),
             description="commanded generalized body force (before allocation), element {i}",
         )
-        self.e_B = self.add_vector(names.E_B, "output", depends_on=INPUTS)
-        self.r = self.add_vector(names.R_FILTERED, "output", depends_on=INPUTS)
+        self.e_B = self.add_vector(names.E_B, "output", depends_on=per_element(names.E_B))
+        self.r = self.add_vector(
+            names.R_FILTERED, "output", depends_on=per_element(names.R_FILTERED)
+        )
         self._f = 0.0
         self._inside = True
         self._P = 0.0
         self.add_output(
             "region_f", lambda: self._f, "1", "region function f of eq. (22) (<= 0: inside)",
-            depends_on=INPUTS,
+            depends_on=deps["region_f"],
         )
         self.add_output(
             "inside_region", lambda: self._inside, "1", "f <= 0: inside the desired region (3)",
-            depends_on=INPUTS, boolean=True,
+            depends_on=deps["inside_region"], boolean=True,
         )
         self.add_output(
-            "potential", lambda: self._P, "1", "potential P of eq. (6)", depends_on=INPUTS
+            "potential", lambda: self._P, "1", "potential P of eq. (6)",
+            depends_on=deps["potential"],
         )
 
     # --------------------------------------------------------------- configure

@@ -49,6 +49,39 @@ _CAUSALITY = {
 }
 
 
+#: Direct dependencies of one output: input vectors (all their elements) and/or names.
+Dependencies = Iterable["Vector | str"]
+
+
+def _dependency_names(items: Dependencies) -> list[str]:
+    """Input vectors and element names -> element names, in order, without repeats."""
+    if isinstance(items, (str, Vector)):
+        items = [items]
+    out: list[str] = []
+    for d in items:
+        for name in (d.elements() if isinstance(d, Vector) else [d]):
+            if not isinstance(name, str):
+                raise TypeError(f"a dependency must be a Vector or a name, got {name!r}")
+            if name not in out:
+                out.append(name)
+    return out
+
+
+def _per_element_dependencies(vec: Vector, depends_on) -> list[list[str]]:
+    """The three forms of ``OdinSlave.add_vector(depends_on=...)`` -> one name list per element."""
+    if callable(depends_on):
+        return [_dependency_names(depends_on(i)) for i in range(vec.size)]
+    items = [depends_on] if isinstance(depends_on, (str, Vector)) else list(depends_on)
+    if items and all(not isinstance(d, (str, Vector)) for d in items):
+        if len(items) != vec.size:
+            raise ValueError(
+                f"depends_on of {vec.name}: {len(items)} per-element lists for {vec.size} elements"
+            )
+        return [_dependency_names(d) for d in items]
+    same = _dependency_names(items)
+    return [list(same) for _ in range(vec.size)]
+
+
 #: The methods pythonfmu calls; OdinSlave guards each of them (none may raise).
 _ENTRY_POINTS = (
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
@@ -106,17 +139,21 @@ class OdinSlave(Fmi2Slave):
         vec: Vector,
         causality: str,
         start: Sequence[float] | None = None,
-        depends_on: Iterable[Vector] = (),
+        depends_on: Dependencies | Sequence[Dependencies] | Callable[[int], Dependencies] = (),
         description: str | None = None,
     ) -> np.ndarray:
         """Register ``vec.name[1..n]`` and return the numpy array behind it.
 
-        ``depends_on`` lists the input vectors an output depends on directly.
+        ``depends_on`` gives the inputs an output depends on directly, in one of three
+        forms: the same for every element (an iterable of input :class:`Vector` s
+        and/or element names such as ``"thrust[3]"``); per element, as a sequence of
+        ``vec.size`` such iterables; or per element as a callable ``i -> iterable``
+        (i 0-based).
         """
         values = np.zeros(vec.size) if start is None else np.array(start, dtype=float)
         if values.shape != (vec.size,):
             raise ValueError(f"start of {vec.name} must have {vec.size} elements")
-        deps = [e for d in depends_on for e in d.elements()]
+        per_element = _per_element_dependencies(vec, depends_on)
         for i in range(vec.size):
             name = vec.element(i)
             desc = description.format(i=i + 1) if description else vec.description(i)
@@ -128,7 +165,7 @@ class OdinSlave(Fmi2Slave):
                 raw_getter=lambda values=values, i=i: values[i],
             )
             if causality == "output":
-                self._dependencies[name] = deps
+                self._dependencies[name] = per_element[i]
             elif causality == "input":
                 self._inputs.append((name, values[i : i + 1]))
             else:
@@ -173,11 +210,15 @@ class OdinSlave(Fmi2Slave):
         getter: Callable[[], float],
         unit: str,
         description: str,
-        depends_on: Iterable[Vector] = (),
+        depends_on: Dependencies = (),
         boolean: bool = False,
     ) -> None:
-        """Register a scalar output computed by ``getter`` (after a refresh)."""
-        deps = [e for d in depends_on for e in d.elements()]
+        """Register a scalar output computed by ``getter`` (after a refresh).
+
+        ``depends_on``: the inputs it depends on directly (input :class:`Vector` s
+        and/or element names).
+        """
+        deps = _dependency_names(depends_on)
 
         def get():
             self._refresh()

@@ -215,18 +215,42 @@ def test_non_positive_region_scale_during_the_run_is_refused(fmu_paths):
 
 @pytest.mark.parametrize("model", CONTROLLERS + ("LawnmowerReference",))
 def test_model_structure_and_default_experiment(fmu_paths, model):
-    # Every controller output depends directly on every input; the reference has no inputs.
+    # Direct dependencies, read off the laws (control.py, region.py; the probe in
+    # tests/test_model_structure.py checks the FMUs behave so); the reference has no inputs.
     md = read_model_description(str(fmu_paths[model]))
     assert md.defaultExperiment is not None and float(md.defaultExperiment.stepSize) > 0
     inputs = {v for v in md.modelVariables if v.causality == "input"}
     outputs = [v for v in md.modelVariables if v.causality == "output"]
     if model == "LawnmowerReference":
         assert not inputs
-    else:
-        assert {v.name for v in inputs} == {e for vec in INPUT_VECTORS for e in vec.elements()}
-        for u in md.outputs:
-            assert set(u.dependencies) == inputs, u.variable.name
-        assert any(v.name == "inside_region" and v.type == "Boolean" for v in outputs)
+        assert all(not u.dependencies for u in md.outputs)
+        return
+    assert {v.name for v in inputs} == {e for vec in INPUT_VECTORS for e in vec.elements()}
+    assert any(v.name == "inside_region" and v.type == "Boolean" for v in outputs)
+    deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
+
+    def el(vec, *idx):  # 1-based elements of an input vector
+        return {f"{vec}[{i}]" for i in (idx or range(1, 7))}
+
+    # f (22), e_B = f grad f (8), P (6): the pose error and the scaling only.
+    region = el("eta") | el("eta_d") | el("region_scale")
+    for name in ("region_f", "inside_region", "potential", *names.E_B.elements()):
+        assert deps[name] == region, name
+    # r = nu - J^-1(eta) (eta_d_dot - alpha e_B [- beta int e_B]) (9)-(10): nu_i only;
+    # J1^T is full, J2^-1 = [[1, 0, -s_th], [0, c_phi, c_th s_phi], [0, -s_phi, c_th c_phi]].
+    rate_deps = {1: (1, 2, 3), 2: (1, 2, 3), 3: (1, 2, 3), 4: (4, 6), 5: (5, 6), 6: (5, 6)}
+    for i, js in rate_deps.items():
+        assert deps[f"r[{i}]"] == region | el("nu", i) | el("eta_d_dot", *js), i
+    # tau (11): everything but the eta_d_ddot[j] with (M^ J^-1)[i, j] = 0 (M^ couples
+    # X-pitch and Y-roll through z_G, nothing else).
+    acc_deps = {1: (1, 2, 3, 5, 6), 2: (1, 2, 3, 4, 6), 3: (1, 2, 3), 4: (1, 2, 3, 4, 6),
+                5: (1, 2, 3, 5, 6), 6: (5, 6)}
+    for i, js in acc_deps.items():
+        assert deps[f"tau[{i}]"] == region | el("nu") | el("eta_d_dot") | el("eta_d_ddot", *js), i
+    # thrust: the allocation mixes X, Y, N (thrusters 1-4) and Z, K, M (5-8), whose
+    # eta_d_ddot sets are complete: every input.
+    for k in range(1, 9):
+        assert deps[f"thrust[{k}]"] == {v.name for v in inputs}, k
 
 
 @pytest.mark.parametrize("model", CONTROLLERS)

@@ -68,9 +68,16 @@ class OdinPlant(OdinSlave):
 
         self.eta = self.add_vector(names.ETA, "output", start=PAPER_ETA0)
         self.nu = self.add_vector(names.NU, "output")
-        self.tau = self.add_vector(names.TAU, "output", depends_on=[names.THRUST])
+        # Direct feedthrough: tau = T sat(thrust), thrust_applied = sat(thrust) (elementwise).
+        # tau[i] reads the thrust[j] with T[i, j] != 0; the arms are validated > 0, so
+        # the default arms give the sparsity of every allowed T.
+        T = thruster_matrix(tdefaults.d_h, tdefaults.d_v)
+        self.tau = self.add_vector(
+            names.TAU, "output",
+            depends_on=lambda i: [names.THRUST.element(j) for j in np.flatnonzero(T[i])],
+        )
         self.thrust_applied = self.add_vector(
-            names.THRUST_APPLIED, "output", depends_on=[names.THRUST]
+            names.THRUST_APPLIED, "output", depends_on=lambda i: [names.THRUST.element(i)]
         )
         self.configure()
 
