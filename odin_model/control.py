@@ -46,8 +46,8 @@ tracking control". Letting kappa_r -> 0 in (22) does *not* give that: it gives
 e_B = |delta_eta|_s^2 2 s delta_eta, an error cubic in delta_eta.
 
 The integral of the region error is state, and state belongs to the caller
-(the FMU): ``integral += h * e_B`` once per step, with the inputs held during the
-step (explicit Euler, exact for the zero-order-held e_B of co-simulation).
+(the FMU): ``integral += h * e_B`` once per step, with e_B from the inputs held during
+the step (which instant that is depends on the master's scheme, docs/control.md).
 """
 
 from __future__ import annotations

@@ -9,9 +9,10 @@ filtered error ``r[1..6]`` (10) and ``potential``.
 
 State: the integral of the region error in (9), reset at the end of
 initialization and advanced once per communication step,
-``integral(t + h) = integral(t) + h e_B(t)`` (explicit update with the inputs held
-during the step). FMU-state saving is not offered (pythonfmu would not save the
-integral).
+``integral += h e_B`` with e_B evaluated from the inputs held during the step:
+those of t_k under Jacobi (explicit Euler), those of t_k+1 under our Gauss-Seidel
+order, where the plant has already stepped (implicit Euler; docs/control.md).
+FMU-state saving is not offered (pythonfmu would not save the integral).
 
 If alpha^2 > 2 beta (Remark 1) does not hold, a warning is logged at
 initialization; it is not an error.
