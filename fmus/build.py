@@ -24,6 +24,8 @@
    same sources give the same GUID, and a changed model a different one.
 5. **Validation.** The result must pass ``fmpy.validation.validate_fmu`` with zero
    problems, or the build fails and leaves no FMU behind.
+6. **OSP-IS file.** ``<ModelName>_OspModelDescription.xml`` with the FMU's variable
+   groups is written beside it (:mod:`fmus.osp`).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ import odin_model
 from odin_model.names import UNIT_EXPONENTS
 
 from . import FMU_SOURCES, FMUS_DIR
+from .osp import write_osp_model_description
 
 #: Namespace for the content-derived GUIDs.
 GUID_NAMESPACE = uuid.UUID("5d6b0b1e-8d4f-4f0e-9a57-0d1a5a9c0d1e")
@@ -197,6 +200,7 @@ def build_fmu(model_name: str, dest_dir: Path = FMUS_DIR) -> BuiltFmu:
             raise BuildError(f"{model_name}: fmpy validate found problems:\n  " + "\n  ".join(problems))
         target = dest_dir / f"{model_name}.fmu"
         shutil.move(str(staged), target)
+    write_osp_model_description(target)  # <ModelName>_OspModelDescription.xml beside it
     return BuiltFmu(model_name=model_name, path=target, guid="{" + guid + "}", tag=tag)
 
 
