@@ -26,7 +26,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from . import names
-from .control import ControlResult, RegionHinfGains, RegionTrackingGains, nominal_model
+from .control import ControlResult, RegionTrackingGains, nominal_model
 from .fmu_support import OdinSlave
 from .params import (
     ODIN_PARAMETER_TABLE,
