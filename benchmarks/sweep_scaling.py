@@ -34,7 +34,8 @@ def main() -> int:
     ap.add_argument("--workers", default="1,2", help="worker counts to compare (default: %(default)s)")
     args = ap.parse_args()
 
-    from orchestration.sweep import load_sweep, run_sweep, start_client
+    from orchestration.campaign.executor import run_sweep, start_client
+    from orchestration.campaign.spec import load_sweep
 
     text = (ROOT / "orchestration" / "sweeps" / "seeds.toml").read_text()
     seeds = ", ".join(str(100 + i) for i in range(args.runs_per_controller))

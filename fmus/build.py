@@ -5,12 +5,14 @@
 
 1. **Vendoring without collisions.** A pythonfmu FMU runs in the host's Python
    interpreter and shares ``sys.modules`` with every other FMU of the process
-   (DESIGN.md section 3). The shared model package ``odin_model`` is therefore
-   copied into the FMU's resources under a name unique to the model and to the
-   content, ``odin_model_<model>_<hash>``, and the slave module is renamed the same
-   way; the script's ``odin_model`` imports are rewritten to match (the package
-   itself uses relative imports only). Two FMUs, or two versions of one FMU,
-   never import each other's copy.
+   (docs/design.md section 3). The shared model package ``odin_model`` is therefore
+   copied, whole (every file of every subpackage), into the FMU's resources under a
+   name unique to the model and to the content, ``odin_model_<model>_<hash>``, and
+   the slave module is renamed the same way; the script's ``odin_model`` imports are
+   rewritten to match. The package must use relative imports only: an absolute
+   ``odin_model`` import inside it would reach the host's copy, so the build fails on
+   one, and it fails if the copy differs from the package. Two FMUs, or two versions
+   of one FMU, never import each other's copy.
 2. **ModelStructure.** pythonfmu 0.7 lists outputs without dependencies and writes
    no ``InitialUnknowns``, so ``fmpy validate`` reports a problem for every FMU it
    builds. We rewrite ``ModelStructure`` from the dependencies each slave declares
@@ -45,7 +47,7 @@ from xml.etree import ElementTree as ET
 import odin_model
 from odin_model.names import UNIT_EXPONENTS
 
-from . import FMU_SOURCES, FMUS_DIR
+from . import FMUS
 from .osp import write_osp_model_description
 
 #: Namespace for the content-derived GUIDs.
@@ -65,18 +67,54 @@ class BuiltFmu:
     tag: str
 
 
-def _package_files() -> list[Path]:
-    pkg = Path(odin_model.__file__).parent
-    return sorted(p for p in pkg.glob("*.py"))
+PACKAGE_DIR = Path(odin_model.__file__).resolve().parent
+
+
+def package_files() -> list[Path]:
+    """Every file of the ``odin_model`` package, subpackages included, relative to it.
+
+    Bytecode caches are left out; nothing else is.
+    """
+    return sorted(
+        p.relative_to(PACKAGE_DIR) for p in PACKAGE_DIR.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")
+    )
 
 
 def content_tag(script: Path) -> str:
-    """Hash of the slave script and the model package: identifies an FMU's sources."""
+    """Hash of the slave script and the whole model package: identifies an FMU's sources."""
     h = hashlib.sha256()
-    for f in [script, *_package_files()]:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
+    h.update(script.name.encode())
+    h.update(script.read_bytes())
+    for rel in package_files():
+        h.update(rel.as_posix().encode())
+        h.update((PACKAGE_DIR / rel).read_bytes())
     return h.hexdigest()[:10]
+
+
+_ABSOLUTE_SELF_IMPORT = re.compile(rf"^\s*(from|import)\s+{MODEL_PACKAGE}\b", re.MULTILINE)
+
+
+def copy_package(dest: Path) -> None:
+    """Copy the whole ``odin_model`` package to ``dest``; :class:`BuildError` if it cannot be.
+
+    Fails on an absolute ``odin_model`` import inside the package (the vendored copy
+    would import the host's package) and if the copy is not file for file the package.
+    """
+    files = package_files()
+    for rel in files:
+        if rel.suffix == ".py" and _ABSOLUTE_SELF_IMPORT.search((PACKAGE_DIR / rel).read_text()):
+            raise BuildError(f"{MODEL_PACKAGE}/{rel.as_posix()}: imports {MODEL_PACKAGE} by its "
+                             f"absolute name; the package is vendored under another name, so "
+                             f"it must use relative imports only")
+    for rel in files:
+        target = dest / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(PACKAGE_DIR / rel, target)
+    copied = sorted(p.relative_to(dest) for p in dest.rglob("*") if p.is_file())
+    if copied != files or any((dest / r).read_bytes() != (PACKAGE_DIR / r).read_bytes()
+                              for r in files):
+        raise BuildError(f"vendoring {MODEL_PACKAGE} into {dest} did not copy the package exactly")
 
 
 _IMPORT_RE = re.compile(rf"^(\s*)(from|import)(\s+){MODEL_PACKAGE}\b", re.MULTILINE)
@@ -92,8 +130,7 @@ def vendor_sources(script: Path, model_name: str, workdir: Path) -> tuple[Path, 
     package_name = f"{MODEL_PACKAGE}_{unique}"
     pkg_dir = workdir / package_name
     pkg_dir.mkdir()
-    for f in _package_files():
-        shutil.copy2(f, pkg_dir / f.name)
+    copy_package(pkg_dir)
     source = script.read_text()
     rewritten = _IMPORT_RE.sub(lambda m: f"{m.group(1)}{m.group(2)}{m.group(3)}{package_name}", source)
     if rewritten == source:
@@ -171,12 +208,12 @@ def complete_model_description(xml_text: bytes, slave, guid: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def build_fmu(model_name: str, dest_dir: Path = FMUS_DIR) -> BuiltFmu:
-    """Build, complete and validate one FMU; returns where it went."""
+def build_fmu(model_name: str, dest_dir: Path) -> BuiltFmu:
+    """Build, complete and validate one FMU into ``dest_dir``; returns where it went."""
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
-    script = FMU_SOURCES[model_name]
+    script = FMUS[model_name].script
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="odin_build_") as tmp:
@@ -204,10 +241,10 @@ def build_fmu(model_name: str, dest_dir: Path = FMUS_DIR) -> BuiltFmu:
     return BuiltFmu(model_name=model_name, path=target, guid="{" + guid + "}", tag=tag)
 
 
-def build_all(dest_dir: Path = FMUS_DIR, models: list[str] | None = None) -> list[BuiltFmu]:
-    """Build every FMU of the project (or the named ones)."""
-    names = list(FMU_SOURCES) if not models else models
-    unknown = [m for m in names if m not in FMU_SOURCES]
+def build_all(dest_dir: Path, models: list[str] | None = None) -> list[BuiltFmu]:
+    """Build every FMU of the project (or the named ones) into ``dest_dir``."""
+    names = list(FMUS) if not models else models
+    unknown = [m for m in names if m not in FMUS]
     if unknown:
-        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMU_SOURCES)}")
+        raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
     return [build_fmu(m, dest_dir) for m in names]

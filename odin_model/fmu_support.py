@@ -40,6 +40,7 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+from . import __version__
 from .names import Vector
 
 _CAUSALITY = {
@@ -99,8 +100,8 @@ class OdinSlave(Fmi2Slave):
     naming the parameter), :meth:`step` and :meth:`compute_outputs`.
     """
 
-    #: Written into the FMU by the build step (fmus/build.py).
-    model_version: str = "0.1.0"
+    #: The FMU's ``version`` attribute: the project version (odin_model.__version__).
+    model_version: str = __version__
 
     def __init_subclass__(cls, **kwargs):
         # The entry points below are guarded here; an override could let an exception

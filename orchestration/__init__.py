@@ -1,1 +1,13 @@
-"""Co-simulation orchestration: the master algorithm over fmpy, systems, scenarios, results, CLI."""
+"""Co-simulation orchestration of the ODIN FMUs, in four layers (docs/architecture.md).
+
+* :mod:`orchestration.core`: the engine (master, system files, scenarios, runs, results);
+* :mod:`orchestration.studies`: what is computed from runs (metrics, the paper report,
+  figures, the sensitivity study);
+* :mod:`orchestration.campaign`: Monte Carlo campaigns on Dask;
+* :mod:`orchestration.interop`: SSP export, other FMI tools (libcosim, Ecos), benchmark;
+
+beside them :mod:`orchestration.cli` (``odin-cosim``), :mod:`orchestration.config`
+(where things are), :mod:`orchestration.errors` (the exceptions) and
+:mod:`orchestration.procs` (leaving a process that loaded FMUs). Shipped data
+(scenarios, systems, sweeps) is in ``orchestration/data/``.
+"""

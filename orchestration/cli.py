@@ -1,7 +1,10 @@
 """``odin-cosim``: build, check and run the ODIN co-simulation.
 
-Sub-commands are small functions over the library; each returns an exit code
-(0 success, non-zero with a one-line reason on stderr).
+Sub-commands are small functions over the library; each returns an exit code.
+:func:`main` is the one error boundary: an anticipated failure (any
+:class:`~orchestration.errors.OdinCosimError`, or a :class:`fmus.build.BuildError`)
+is printed as one line naming the file, key or variable, exit code 2; anything else is
+a bug, reported as such with the file its traceback was saved to, exit code 1.
 """
 
 from __future__ import annotations
@@ -11,9 +14,12 @@ import json
 import sys
 from pathlib import Path
 
+from . import config
+from .errors import OdinCosimError
 
-class CliError(Exception):
-    """A user-facing error: printed as one line, exit code 2."""
+
+class CliError(OdinCosimError):
+    """A user-facing error of a command: printed as one line, exit code 2."""
 
 
 def cmd_build(args) -> int:
@@ -25,15 +31,13 @@ def cmd_build(args) -> int:
 
 
 def _fmu_files(args) -> list[Path]:
-    from fmus import FMU_SOURCES, FMUS_DIR
-
     if args.fmus:
         return [Path(f) for f in args.fmus]
-    return [Path(FMUS_DIR) / f"{name}.fmu" for name in FMU_SOURCES]
+    return [config.fmu_dir() / f"{name}.fmu" for name in config.FMUS]
 
 
 def cmd_validate(args) -> int:
-    from orchestration.checks import check_fmu
+    from .core.checks import check_fmu
 
     failed = 0
     for path in _fmu_files(args):
@@ -54,9 +58,7 @@ def cmd_info(args) -> int:
 
     path = Path(args.fmu)
     if not path.is_file():
-        from fmus import FMUS_DIR
-
-        candidate = Path(FMUS_DIR) / f"{args.fmu}.fmu"
+        candidate = config.fmu_dir() / f"{args.fmu}.fmu"
         if not candidate.is_file():
             raise CliError(f"no FMU file {args.fmu!r} (nor {candidate})")
         path = candidate
@@ -77,14 +79,12 @@ def cmd_info(args) -> int:
 
 
 def _default_out(scenario_name: str) -> Path:
-    from fmus import PROJECT_ROOT
-
-    return PROJECT_ROOT / "results" / scenario_name
+    return config.results_dir() / scenario_name
 
 
 def cmd_run(args) -> int:
-    from orchestration.run import run_scenario
-    from orchestration.scenario import load_scenario
+    from .core.run import run_scenario
+    from .core.scenario import load_scenario
 
     scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
     out = Path(args.out) if args.out else _default_out(scenario.name)
@@ -102,7 +102,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from orchestration.paper import run_paper, sensitivity
+    from .studies.paper import run_paper
+    from .studies.sensitivity import sensitivity
 
     report = run_paper(Path(args.out) if args.out else None, progress=not args.quiet,
                        duration=args.duration)
@@ -118,8 +119,8 @@ def cmd_paper(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
-    from orchestration.scenario import load_scenario
-    from orchestration.ssp import export_ssp
+    from .core.scenario import load_scenario
+    from .interop.ssp import export_ssp
 
     scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
     print(f"wrote {export_ssp(scenario, Path(args.out))}")
@@ -127,8 +128,8 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_crosscheck(args) -> int:
-    from orchestration.scenario import load_scenario
-    from orchestration.ssp import crosscheck, format_crosscheck
+    from .core.scenario import load_scenario
+    from .interop.crosscheck import crosscheck, format_crosscheck
 
     scenario = load_scenario(args.scenario).with_overrides(sets=args.set)
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
@@ -140,7 +141,7 @@ def cmd_crosscheck(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from orchestration.bench import bench, format_bench
+    from .interop.bench import bench, format_bench
 
     tools = [t for t in args.tools.split(",") if t] if args.tools else []
     result = bench(args.scenario, args.duration, args.repeats, tools, memory=not args.no_memory)
@@ -151,8 +152,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from fmus import FMU_SOURCES, FMUS_DIR
-    from orchestration.scenario import SYSTEM_DIR, list_scenarios, load_scenario
+    from .core.scenario import list_scenarios, load_scenario
 
     print("scenarios:")
     for name in list_scenarios():
@@ -160,22 +160,24 @@ def cmd_list(args) -> int:
         first = s.description.strip().splitlines()[0] if s.description.strip() else ""
         print(f"  {name:20s} {first}")
     print("systems:")
-    for p in sorted(SYSTEM_DIR.glob("*.ssd")):
+    for p in sorted(config.SYSTEM_DIR.glob("*.ssd")):
         print(f"  {p.stem}")
-    print(f"FMUs (in {FMUS_DIR}):")
-    for name in FMU_SOURCES:
-        path = Path(FMUS_DIR) / f"{name}.fmu"
+    print(f"FMUs (in {config.fmu_dir()}):")
+    for name in config.FMUS:
+        path = config.fmu_dir() / f"{name}.fmu"
         print(f"  {name:28s} {'built' if path.is_file() else 'not built (odin-cosim build)'}")
     return 0
 
 
 def cmd_sweep(args) -> int:
-    from orchestration.sweep import load_sweep, plan, run_sweep
+    from .campaign.executor import run_sweep
+    from .campaign.plan import plan
+    from .campaign.spec import load_sweep
 
     sweep = load_sweep(args.sweep)
     out = Path(args.out) if args.out else None
     if args.dry_run:
-        from orchestration.sweep import default_out, read_row
+        from .campaign.plan import default_out, read_row
 
         out = out or default_out(sweep)
         points, todo, kept = plan(sweep, out, args.retry_failed)
@@ -198,7 +200,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_sweep_report(args) -> int:
-    from orchestration.sweep_report import make_report
+    from .campaign.report import make_report
 
     out = Path(args.out)
     if not (out / "summary.parquet").is_file():
@@ -210,14 +212,13 @@ def cmd_sweep_report(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fmus import FMUS_DIR
-
     parser = argparse.ArgumentParser(prog="odin-cosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build every FMU into build/fmus/<ModelName>.fmu")
     p.add_argument("models", nargs="*", help="model names (default: all)")
-    p.add_argument("--out", default=str(FMUS_DIR), help="destination folder (default: %(default)s)")
+    p.add_argument("--out", default=str(config.fmu_dir()),
+                   help="destination folder (default: %(default)s, or $ODIN_COSIM_FMU_DIR)")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("validate", help="fmpy's checks and ours on every FMU; non-zero exit on a problem")
@@ -295,36 +296,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _save_traceback(command: str) -> str:
+    """Write the current exception's traceback to a fresh file in the temp folder."""
+    import os
+    import tempfile
+    import traceback
+
+    fd, path = tempfile.mkstemp(prefix=f"odin-cosim-{command}-", suffix=".traceback.txt")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"odin-cosim {config.version()} {' '.join(sys.argv[1:])}\n")
+        traceback.print_exc(file=fh)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; the error boundary (see the module docstring)."""
+    from fmus.build import BuildError
+
     parser = build_parser()
     args = parser.parse_args(argv)
-    from fmus.build import BuildError
-    from orchestration.master import MasterError
-    from orchestration.scenario import ScenarioError
-
     try:
         return args.func(args)
-    except (CliError, BuildError, MasterError, ScenarioError) as exc:
+    except (OdinCosimError, BuildError) as exc:
         print(f"odin-cosim {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"odin-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        try:
+            where = f"traceback saved to {_save_traceback(args.command)}"
+        except OSError:
+            where = "the traceback could not be saved"
+        print(f"odin-cosim {args.command}: internal error (this is a bug, please report it): "
+              f"{type(exc).__name__}: {exc}; {where}", file=sys.stderr)
+        return 1
 
 
 def entry() -> None:
-    """Console-script entry point.
+    """Console-script entry point: :func:`main`, then a hard exit (orchestration/procs.py)."""
+    from .procs import run_and_exit
 
-    Leaves with ``os._exit`` once the work is done and the output flushed: the native
-    libraries of pythonfmu 0.7 FMUs can corrupt the heap during interpreter teardown,
-    which would turn a finished run into a crash at exit.
-    """
-    import os
-
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    run_and_exit(main)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fmus import FMU_SOURCES
+from fmus import FMUS
 from fmus.build import build_all
 
 
@@ -21,7 +21,7 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def fmu_paths(fmu_dir) -> dict[str, Path]:
-    return {name: fmu_dir / f"{name}.fmu" for name in FMU_SOURCES}
+    return {name: fmu_dir / f"{name}.fmu" for name in FMUS}
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -50,8 +50,6 @@ def pytest_sessionfinish(session, exitstatus):
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
     if _EXIT_STATUS:
-        import sys
+        from orchestration.procs import hard_exit
 
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_EXIT_STATUS[-1])
+        hard_exit(_EXIT_STATUS[-1])

@@ -8,7 +8,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from orchestration.fmi_callbacks import logging_callbacks
+from orchestration.core.fmi import logging_callbacks
 
 
 class DirectFmu:

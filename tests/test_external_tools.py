@@ -3,7 +3,7 @@
 The reference is independent of both tools and of our master: fmpy's own
 single-FMU simulation of the same FMU with the same parameters, and the analytic
 free-sinking law of (A.1). Each tool runs in a fresh subprocess
-(orchestration.external), so an FMU crash fails a test instead of killing pytest.
+(orchestration.interop.external), so an FMU crash fails a test instead of killing pytest.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from odin_model.params import OdinParameters
-from orchestration.external import run_ecos, run_libcosim, tool_versions
+from orchestration.interop.external import run_ecos, run_libcosim, tool_versions
 
 P = OdinParameters()
 STOP, STEP = 10.0, 0.05

@@ -28,10 +28,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestration.external import run_ecos
-from orchestration.scenario import load_scenario
-from orchestration.ssp import crosscheck, export_ssp, run_ssp, swap_source
-from orchestration.system import read_ssd
+from orchestration.interop.external import run_ecos
+from orchestration.core.scenario import load_scenario
+from orchestration.interop.crosscheck import crosscheck
+from orchestration.interop.ssp import export_ssp, run_ssp, swap_source
+from orchestration.core.system import read_ssd
 
 DURATION = 20.0
 POSITION_TOL = 1e-9  # m, the acceptance criterion
@@ -85,7 +86,7 @@ def test_export_ssp_contents(paper_ssp):
 
 def test_scenario_runs_an_ssp_file(paper_ssp, tmp_path):
     """``system = "x.ssp"`` in a scenario: the master runs the archive itself."""
-    from orchestration.run import run_scenario
+    from orchestration.core.run import run_scenario
 
     toml = tmp_path / "from-ssp.toml"
     toml.write_text(f'name = "from-ssp"\nsystem = "{paper_ssp}"\nduration = 0.5\nstep = 0.01\n'

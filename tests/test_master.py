@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from orchestration import cli
-from orchestration.results import read_run
-from orchestration.run import build_master, run_scenario
-from orchestration.scenario import load_scenario
+from orchestration.core.results import read_run
+from orchestration.core.run import build_master, run_scenario
+from orchestration.core.scenario import load_scenario
 
 POS = [f"plant.eta[{i}]" for i in (1, 2, 3)]
 

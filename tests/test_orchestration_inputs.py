@@ -1,7 +1,7 @@
 """Bad input to the master, the scenarios and the CLI: every class is an error naming the culprit.
 
-Expected messages come from the contract in orchestration/system.py (check_connections),
-orchestration/scenario.py and orchestration/master.py.
+Expected messages come from the contract in orchestration/core/system.py (check_connections),
+orchestration/core/scenario.py and orchestration/core/master.py.
 """
 
 from __future__ import annotations
@@ -18,11 +18,13 @@ import pandas as pd
 import pytest
 
 from orchestration import cli
-from orchestration.master import Master, MasterError
-from orchestration.results import read_run
-from orchestration.run import run_scenario
-from orchestration.scenario import ScenarioError, load_scenario, parse_set
-from orchestration.system import Component, Connection, System, read_ssd, write_ssd
+from orchestration.core.master import Master
+from orchestration.errors import MasterError
+from orchestration.core.results import read_run
+from orchestration.core.run import run_scenario
+from orchestration.core.scenario import load_scenario, parse_set
+from orchestration.errors import ScenarioError
+from orchestration.core.system import Component, Connection, System, read_ssd, write_ssd
 
 HOVER = 2.0772774003366976 / 4  # W - B shared by the four vertical thrusters (appendix)
 

@@ -23,12 +23,12 @@ from xml.etree import ElementTree as ET
 import pytest
 from fmpy import read_model_description
 
-from fmus import FMU_SOURCES
+from fmus import FMUS
 from fmus.osp import MAX_PHYSICAL, OSP_NS, SUFFIX, TYPE_ORDER, osp_path
 from odin_model.names import UNIT_EXPONENTS
-from orchestration.external import _child_env, run_libcosim
-from orchestration.scenario import SYSTEM_DIR
-from orchestration.ssp import _add_connectors
+from orchestration.interop.external import _child_env, run_libcosim
+from orchestration.config import SYSTEM_DIR
+from orchestration.interop.ssp import _add_connectors
 
 Q = f"{{{OSP_NS}}}"
 STEP, STEPS = 0.01, 30
@@ -52,7 +52,7 @@ def _groups(osp_file: Path) -> dict[str, tuple[str, list[tuple[str, str]]]]:
             for g in root.find(f"{Q}VariableGroups")}
 
 
-@pytest.mark.parametrize("model", list(FMU_SOURCES))
+@pytest.mark.parametrize("model", list(FMUS))
 def test_osp_file_is_well_formed_and_matches_the_fmu(fmu_dir, model):
     fmu = fmu_dir / f"{model}.fmu"
     path = fmu_dir / f"{model}{SUFFIX}"
@@ -89,7 +89,7 @@ def test_osp_file_is_well_formed_and_matches_the_fmu(fmu_dir, model):
 
 def test_every_input_of_every_fmu_is_in_a_group(fmu_dir):
     """Only scalars are left for plain VariableConnections: no FMU has one as input."""
-    for model in FMU_SOURCES:
+    for model in FMUS:
         grouped = {ref for _, vs in _groups(fmu_dir / f"{model}{SUFFIX}").values() for ref, _ in vs}
         inputs = {n for n, d in _md(fmu_dir / f"{model}.fmu").items() if d["causality"] == "input"}
         assert inputs <= grouped, f"{model}: ungrouped inputs {sorted(inputs - grouped)}"
@@ -146,7 +146,7 @@ def osp_system_structure(fmu_dir: Path) -> str:
 
 # The child: libcosimpy loads the OspSystemStructure.xml and records the plant's
 # pose after initialization and after every step. It leaves with os._exit, as
-# orchestration.external does: unloading pythonfmu libraries crashes Python.
+# orchestration.interop.external does: unloading pythonfmu libraries crashes Python.
 CHILD = r"""
 import json, os, sys
 from libcosimpy.CosimExecution import CosimExecution

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestration import paper
+from orchestration.studies import experiments, metrics, paper, sensitivity
 
 DURATION = 12.0
 VERTICAL_COLS = [f"plant.thrust_applied[{i}]" for i in (5, 6, 7, 8)]
@@ -28,19 +28,19 @@ def _series(run_dir) -> pd.DataFrame:
 
 
 def test_paper_total_norm_reproduces_the_papers_own_check():
-    assert paper.total_norm([45.20, 71.38, 45.38, 66.96]) == pytest.approx(116.97, abs=0.005)
-    assert paper.total_norm([42.20, 66.80, 42.78, 65.69]) == pytest.approx(111.30, abs=0.005)
-    assert paper.PAPER_RATIO == pytest.approx(0.952, abs=5e-4)
+    assert metrics.total_norm([45.20, 71.38, 45.38, 66.96]) == pytest.approx(116.97, abs=0.005)
+    assert metrics.total_norm([42.20, 66.80, 42.78, 65.69]) == pytest.approx(111.30, abs=0.005)
+    assert experiments.PAPER_RATIO == pytest.approx(0.952, abs=5e-4)
 
 
 def test_run_directories_are_complete_runs(report_dir):
-    for name in paper.PAPER_SCENARIOS:
+    for name in experiments.PAPER_SCENARIOS:
         meta = json.loads((report_dir / name / "run.json").read_text())
         assert meta["status"] == "complete"
         assert meta["duration"] == DURATION
         assert (report_dir / name / "scenario.toml").is_file()
     # Same environment and the same shared gains in both runs of each experiment.
-    for base, prop in paper.EXPERIMENTS.values():
+    for base, prop in experiments.EXPERIMENTS.values():
         pb, pp = (json.loads((report_dir / n / "run.json").read_text())["parameters"] for n in (base, prop))
         assert pb["current"] == pp["current"]
         for k in ("alpha", "k_p", "kappa_r", "nominal_m", *[f"K[{i}]" for i in range(1, 7)]):
@@ -51,8 +51,8 @@ def test_table1_recomputed_from_the_saved_series(report_dir):
     with open(report_dir / "table1.csv") as fh:
         rows = list(csv.DictReader(fh))
     md = (report_dir / "table1.md").read_text()
-    assert {r["experiment"] for r in rows} == set(paper.EXPERIMENTS)
-    for exp, (base, prop) in paper.EXPERIMENTS.items():
+    assert {r["experiment"] for r in rows} == set(experiments.EXPERIMENTS)
+    for exp, (base, prop) in experiments.EXPERIMENTS.items():
         mine = [r for r in rows if r["experiment"] == exp]
         assert len(mine) == 5 and mine[-1]["quantity"] == "Total input"
         got = {}
@@ -74,7 +74,7 @@ def test_table1_recomputed_from_the_saved_series(report_dir):
         assert float(mine[4]["ratio"]) == pytest.approx(ratio, rel=1e-12)
         assert float(mine[4]["paper_ratio"]) == pytest.approx(111.30 / 116.97)
         # The Markdown table carries the same numbers (rounded) and the sampling.
-        section = md.split(f"## {paper.EXPERIMENT_TITLES[exp]}")[1].split("\n## ")[0]
+        section = md.split(f"## {experiments.EXPERIMENT_TITLES[exp]}")[1].split("\n## ")[0]
         total_line = next(line for line in section.splitlines() if line.startswith("| Total input"))
         cells = [c.strip() for c in total_line.strip("|").split("|")]
         assert float(cells[1]) == pytest.approx(got["baseline"], abs=0.006)
@@ -110,7 +110,7 @@ def test_figures_exist_and_plot_the_saved_series(report_dir):
                 checked += 1
     assert checked > 30
     # f(t) against 0, with the inside share (recomputed here) in the legend.
-    for exp, (base, prop) in paper.EXPERIMENTS.items():
+    for exp, (base, prop) in experiments.EXPERIMENTS.items():
         fig = data[f"region_f_{exp}"]
         assert fig["series"]["zero"] == 0.0
         for run in (base, prop):
@@ -135,7 +135,7 @@ def test_summary_states_the_comparison_plainly(report_dir):
                          r"total vertical thrust", text), exp
     assert "No gain was tuned for this comparison" in text
     assert "beta and kappa" in text and "`alpha` = 1.0" in text and "`k_p` = 100.0" in text
-    for name in paper.PAPER_SCENARIOS:
+    for name in experiments.PAPER_SCENARIOS:
         assert f"`{name}`" in text
     # Thrust energy recomputed independently for one run.
     df = _series(report_dir / "station-hinf")
@@ -154,7 +154,7 @@ def test_make_report_is_reproducible_from_the_run_directories(report_dir):
 def test_sensitivity_writes_the_ratio_per_variant(tmp_path, fmu_dir):
     variants = [("nominal", "scenario values", []),
                 ("nominal_m", "125.0 kg", ["controller.nominal_m=125.0"])]
-    rows = paper.sensitivity(tmp_path, duration=3.0, variants=variants)
+    rows = sensitivity.sensitivity(tmp_path, duration=3.0, variants=variants)
     with open(tmp_path / "sensitivity.csv") as fh:
         written = list(csv.DictReader(fh))
     assert [r["parameter"] for r in written] == ["nominal", "nominal_m"]
@@ -168,12 +168,12 @@ def test_sensitivity_variants_scale_the_scenario_values():
     # K and the disturbance std come from the station-hinf scenario, the mass errors are
     # relative to the plant's m (OdinParameters), not copies of them.
     from odin_model.params import OdinParameters
-    from orchestration.scenario import load_scenario
+    from orchestration.core.scenario import load_scenario
 
-    params = load_scenario(paper.SENSITIVITY_SCENARIO).parameters
+    params = load_scenario(sensitivity.SENSITIVITY_SCENARIO).parameters
     K = [params["controller"][f"K[{i}]"] for i in range(1, 7)]
     dist = [params["current"][f"disturbance_std[{i}]"] for i in range(1, 7)]
-    variants = {(p, label): sets for p, label, sets in paper.sensitivity_variants()}
+    variants = {(p, label): sets for p, label, sets in sensitivity.sensitivity_variants()}
     assert variants[("K", "2 x [200,200,200,20,20,20]")] == [f"controller.K={[2 * k for k in K]!r}"]
     assert variants[("disturbance_std", "2 x [2,2,2,0.5,0.5,0.5]")] == [
         f"current.disturbance_std={[2 * d for d in dist]!r}"

@@ -1,8 +1,8 @@
-"""Campaigns (orchestration/sweep.py): expansion, ids, validation, a campaign on Dask, resume.
+"""Campaigns (orchestration/campaign/): expansion, ids, validation, a campaign on Dask, resume.
 
 Expected values come from the sweep file itself (cartesian product, ids from hashes) and
 from recomputing every metric from the saved run directories with the functions of
-orchestration/paper.py (the same functions the paper report uses).
+orchestration/studies/metrics.py (the same functions the paper report uses).
 """
 
 from __future__ import annotations
@@ -19,12 +19,13 @@ import pytest
 
 pytest.importorskip("dask.distributed")
 
-from orchestration.paper import VERTICAL, thruster_norms, tracking_metrics  # noqa: E402
-from orchestration.results import read_run  # noqa: E402
-from orchestration.sweep import (  # noqa: E402
-    SweepError, check_parameters, draw_sample, expand, load_sweep, run_sweep, start_client,
-)
-from orchestration.sweep_report import make_report  # noqa: E402
+from orchestration.campaign.executor import run_sweep, start_client  # noqa: E402
+from orchestration.campaign.plan import check_parameters, draw_sample, expand  # noqa: E402
+from orchestration.campaign.report import make_report  # noqa: E402
+from orchestration.campaign.spec import load_sweep  # noqa: E402
+from orchestration.core.results import read_run  # noqa: E402
+from orchestration.errors import SweepError  # noqa: E402
+from orchestration.studies.metrics import VERTICAL, thruster_norms, tracking_metrics  # noqa: E402
 
 PAIR = """
 baseline = "setpoint"
@@ -294,7 +295,7 @@ seed = [31]
 
 
 def test_shipped_seeds_sweep_is_valid():
-    from orchestration.sweep import SWEEP_DIR
+    from orchestration.config import SWEEP_DIR
 
     s = load_sweep(SWEEP_DIR / "seeds.toml")
     points = expand(s)

@@ -32,22 +32,27 @@ worse logged during a call makes that call fail here.
 from __future__ import annotations
 
 import shutil
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 
-from .fmi_callbacks import logging_callbacks
+from ..errors import MasterError
+from .fmi import logging_callbacks
 from .system import System, check_connections
+from .validate import FMI_EXPECTED, SCHEMES, fits_fmi_type
 
-SCHEMES = ("gauss-seidel", "jacobi")
+__all__ = ["FmiCallLogger", "LogRecord", "Master", "MasterError", "SCHEMES"]
+
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
-
-class MasterError(RuntimeError):
-    """A co-simulation could not be set up or a step failed; the message says where."""
+#: ``logger(instance, function, seconds)``: called after each hot-path FMI call
+#: (fmi2DoStep, fmi2GetReal, fmi2SetReal) with the time it took, when given to the master.
+FmiCallLogger = Callable[[str, str, float], None]
 
 
 @dataclass
@@ -108,7 +113,7 @@ class _Link:
 
 
 class Master:
-    """Run a :class:`~orchestration.system.System` on a fixed communication grid.
+    """Run a :class:`~orchestration.core.system.System` on a fixed communication grid.
 
     Parameters
     ----------
@@ -124,6 +129,11 @@ class Master:
         ``{instance: {variable: value}}`` applied after the system file's own.
     allow_unconnected : bool
         Let unconnected inputs keep their start values instead of failing.
+    fmi_call_logger : callable, optional
+        ``logger(instance, function, seconds)``, called after every fmi2DoStep,
+        fmi2GetReal and fmi2SetReal of the step loop with its duration (in the
+        spirit of fmpy's ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without
+        it the loop calls the C functions directly, with nothing in between.
     """
 
     def __init__(
@@ -134,6 +144,7 @@ class Master:
         scheme: str = "gauss-seidel",
         parameters: dict[str, dict[str, Any]] | None = None,
         allow_unconnected: bool = False,
+        fmi_call_logger: FmiCallLogger | None = None,
     ):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -154,6 +165,7 @@ class Master:
         self.k = 0
         self._running = False
         self._callbacks = self._make_callbacks()
+        self._fmi_call_logger = fmi_call_logger
 
         mds = {}
         for name in system.components:
@@ -279,7 +291,9 @@ class Master:
             self._call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
             self._apply_parameters(inst)
             dll = inst.slave.dll
-            inst.do_step, inst.get_real, inst.set_real = dll.fmi2DoStep, dll.fmi2GetReal, dll.fmi2SetReal
+            inst.do_step, inst.get_real, inst.set_real = (
+                self._timed(inst.name, name, getattr(dll, name))
+                for name in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal"))
         initialized: set[int] = set()
         for i, inst in enumerate(self._instances):
             for src in initialized:
@@ -292,6 +306,21 @@ class Master:
             self._read(i)
         self._running = True
 
+    def _timed(self, instance: str, function: str, fn: Callable) -> Callable:
+        """``fn`` itself, or ``fn`` timed for the ``fmi_call_logger`` if there is one."""
+        logger = self._fmi_call_logger
+        if logger is None:
+            return fn
+        clock = time.perf_counter
+
+        def timed(*args):
+            t = clock()
+            try:
+                return fn(*args)
+            finally:
+                logger(instance, function, clock() - t)
+        return timed
+
     def _apply_parameters(self, inst: _Instance) -> None:
         setters = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
                    "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean,
@@ -302,19 +331,6 @@ class Master:
             self._call(inst, f"setting {pname}", setters[v.type], [v.valueReference], [value])
 
     # ------------------------------------------------------------ validation
-    _EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
-                 "Boolean": "true or false", "String": "a string"}
-
-    @staticmethod
-    def _type_ok(kind: str, value: Any) -> bool:
-        if kind == "Real":
-            return isinstance(value, (int, float)) and not isinstance(value, bool)
-        if kind in ("Integer", "Enumeration"):
-            return isinstance(value, int) and not isinstance(value, bool)
-        if kind == "Boolean":
-            return isinstance(value, bool)
-        return isinstance(value, str)
-
     def _check_parameter_types(self) -> list[str]:
         """Every parameter value whose type does not fit its FMU variable (before any run)."""
         problems = []
@@ -322,9 +338,9 @@ class Master:
             variables = {v.name: v for v in self._mds[inst].modelVariables}
             for pname, value in values.items():
                 v = variables.get(pname)
-                if v is not None and not self._type_ok(v.type, value):
+                if v is not None and not fits_fmi_type(v.type, value):
                     problems.append(f"parameter {inst}.{pname} is {v.type}: expected "
-                                    f"{self._EXPECTED.get(v.type, v.type)}, got {value!r}")
+                                    f"{FMI_EXPECTED.get(v.type, v.type)}, got {value!r}")
         return problems
 
     # ------------------------------------------------------------- data moves
@@ -403,6 +419,15 @@ class Master:
 
     def value(self, instance: str, variable: str) -> float:
         return float(self.values[self._pos[(instance, variable)]])
+
+    @property
+    def model_descriptions(self) -> dict[str, Any]:
+        """Instance name -> fmpy ``ModelDescription`` of its FMU (read-only use)."""
+        return dict(self._mds)
+
+    def fmu_path(self, instance: str) -> Path:
+        """The FMU file instance ``instance`` runs."""
+        return self.system.fmu_path(instance)
 
     def guids(self) -> dict[str, str]:
         return {n: md.guid for n, md in self._mds.items()}

@@ -1,6 +1,6 @@
 """``odin-cosim bench``: speed and memory of a scenario, our master next to libcosim and Ecos.
 
-Every measurement runs in a fresh interpreter (``python -m orchestration.bench
+Every measurement runs in a fresh interpreter (``python -m orchestration.interop.bench
 --child ...``), so the FMUs' libraries, the memory peak and the timings of one run
 never leak into the next; repeats of the three masters are interleaved, so a
 busy machine slows them alike, and the figures printed are medians.
@@ -9,7 +9,8 @@ Printed per master: wall time of the run, real-time factor (simulated seconds pe
 wall second). For our master also: the time spent inside the FMUs' FMI calls
 (fmi2DoStep, fmi2GetReal, fmi2SetReal) per instance and the rest (the master: the
 algorithm, bookkeeping and the result writer), measured in a separate run whose
-FMI calls are wrapped with timers (the wrappers themselves count as master time);
+hot-path FMI calls are timed through the master's ``fmi_call_logger`` hook (the timing
+itself counts as master time);
 and the peak resident memory of a run and of a run 10 times longer.
 """
 
@@ -26,46 +27,26 @@ import tempfile
 import time
 from pathlib import Path
 
-TOOLS = ("libcosim", "ecos")
+from ..procs import hard_exit
+from .external import TOOLS
 
 
 # ------------------------------------------------------------------ the child
-def _timed_master_setup(timing: dict[str, float]):
-    """Patch Master.setup so that every FMI call of every instance is timed."""
-    from .master import Master
-
-    original = Master.setup
-
-    def setup(self):
-        original(self)
-        for inst in self._instances:
-            for attr in ("do_step", "get_real", "set_real"):  # the master's hot-path C calls
-                fn = getattr(inst, attr)
-
-                def timed(*args, _fn=fn, _name=inst.name):
-                    t = time.perf_counter()
-                    try:
-                        return _fn(*args)
-                    finally:
-                        timing[_name] = timing.get(_name, 0.0) + time.perf_counter() - t
-
-                setattr(inst, attr, timed)
-
-    Master.setup = setup
-
-
 def child(scenario_name: str, duration: float, timed: bool) -> dict:
     """One run of our master (in this fresh process); returns its figures."""
-    from .run import run_scenario
-    from .scenario import load_scenario
+    from ..core.run import run_scenario
+    from ..core.scenario import load_scenario
 
     scenario = load_scenario(scenario_name).with_overrides(duration=duration)
     timing: dict[str, float] = {}
-    if timed:
-        _timed_master_setup(timing)
+
+    def on_fmi_call(instance: str, function: str, seconds: float) -> None:
+        timing[instance] = timing.get(instance, 0.0) + seconds
+
     with tempfile.TemporaryDirectory(prefix="odin-bench-") as tmp:
         t = time.perf_counter()
-        result = run_scenario(scenario, Path(tmp) / "run", progress=False)
+        result = run_scenario(scenario, Path(tmp) / "run", progress=False,
+                              fmi_call_logger=on_fmi_call if timed else None)
         wall = time.perf_counter() - t
     if result.status != "complete":
         raise RuntimeError(f"benchmark run {result.status}: {result.error}")
@@ -81,7 +62,7 @@ def child(scenario_name: str, duration: float, timed: bool) -> dict:
 
 def _run_child(scenario: str, duration: float, timed: bool) -> dict:
     out = subprocess.run(
-        [sys.executable, "-m", "orchestration.bench", "--child", scenario, str(duration)]
+        [sys.executable, "-m", "orchestration.interop.bench", "--child", scenario, str(duration)]
         + (["--timed"] if timed else []),
         capture_output=True, text=True, env=dict(os.environ),
     )
@@ -94,10 +75,11 @@ def _run_child(scenario: str, duration: float, timed: bool) -> dict:
 def bench(scenario: str = "lawnmower-hinf", duration: float = 60.0, repeats: int = 3,
           tools=TOOLS, memory: bool = True) -> dict:
     """Measure and return every figure (see the module docstring)."""
+    from ..core.scenario import load_scenario
+    from ..core.system import read_ssd
+    from .crosscheck import real_outputs
     from .external import run_ecos, run_libcosim
-    from .scenario import load_scenario
-    from .ssp import export_ssp, real_outputs
-    from .system import read_ssd
+    from .ssp import export_ssp
 
     sc = load_scenario(scenario).with_overrides(duration=duration)
     runners = {"libcosim": run_libcosim, "ecos": run_ecos}
@@ -148,14 +130,13 @@ def format_bench(r: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m orchestration.bench")
+    p = argparse.ArgumentParser(prog="python -m orchestration.interop.bench")
     p.add_argument("--child", nargs=2, metavar=("SCENARIO", "DURATION"))
     p.add_argument("--timed", action="store_true")
     args = p.parse_args(argv)
     if args.child:
         print(json.dumps(child(args.child[0], float(args.child[1]), args.timed)))
-        sys.stdout.flush()
-        os._exit(0)  # skip the FMU libraries' teardown (see orchestration/cli.py: entry)
+        hard_exit(0)  # skip the FMU libraries' teardown (orchestration/procs.py)
     p.error("use `odin-cosim bench`")
     return 2
 

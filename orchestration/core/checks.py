@@ -1,5 +1,6 @@
 """Checks of built FMUs: fmpy's validation plus the project's interface contract.
 
+The contract of each FMU is its entry in the registry (:data:`orchestration.config.FMUS`).
 ``check_fmu`` returns a list of problems (empty: fine), in the style of
 ``fmpy.validation.validate_fmu``.
 """
@@ -8,28 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from odin_model import names
-
-#: Interface contract of DESIGN.md section 1: model name -> (inputs, outputs) vectors.
-INTERFACES: dict[str, tuple[tuple[names.Vector, ...], tuple[names.Vector, ...]]] = {
-    "OdinPlant": (
-        (names.THRUST, names.CURRENT_NED, names.DISTURBANCE),
-        (names.ETA, names.NU, names.TAU, names.THRUST_APPLIED),
-    ),
-    "LawnmowerReference": (
-        (),
-        (names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
-    ),
-    "RegionHinfController": (
-        (names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
-        (names.THRUST, names.TAU, names.E_B, names.R_FILTERED),
-    ),
-    "RegionTrackingController": (
-        (names.ETA, names.NU, names.ETA_D, names.ETA_D_DOT, names.ETA_D_DDOT, names.REGION_SCALE),
-        (names.THRUST, names.TAU, names.E_B, names.R_FILTERED),
-    ),
-    "OceanCurrent": ((), (names.CURRENT_NED, names.DISTURBANCE)),
-}
+from .. import config
 
 
 def check_fmu(path: str | Path) -> list[str]:
@@ -50,14 +30,14 @@ def check_fmu(path: str | Path) -> list[str]:
             problems.append(f"{path.name}: variable {v.name} has no unit")
     if md.coSimulation is None:
         problems.append(f"{path.name}: not a co-simulation FMU")
-    contract = INTERFACES.get(md.modelName)
-    if contract is not None:
-        for causality, vectors in zip(("input", "output"), contract):
+    spec = config.FMUS.get(md.modelName)
+    if spec is not None:
+        for causality, vectors in (("input", spec.inputs), ("output", spec.outputs)):
             for vec in vectors:
                 for el in vec.elements():
                     var = by_name.get(el)
                     if var is None:
-                        problems.append(f"{path.name}: missing {causality} {el} (DESIGN.md section 1)")
+                        problems.append(f"{path.name}: missing {causality} {el} (docs/design.md section 1)")
                     elif var.causality != causality:
                         problems.append(
                             f"{path.name}: {el} has causality {var.causality}, expected {causality}"

@@ -1,6 +1,6 @@
 """Run a scenario: master + recorder + metadata, robust to failures and Ctrl-C.
 
-:func:`run_scenario` writes a run directory (see :mod:`orchestration.results`).
+:func:`run_scenario` writes a run directory (see :mod:`orchestration.core.results`).
 Whatever happens after the master is set up, the time series holds every
 recorded row up to the last completed step and ``run.json`` says whether the run
 is ``complete``, ``failed`` (with the error and the time it stopped at) or
@@ -24,9 +24,10 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from .master import Master, MasterError
+from ..errors import MasterError, ScenarioError
+from .master import Master
 from .results import TimeSeriesWriter, write_json_atomic
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario
 from .system import read_ssd
 
 PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "pandas", "pyarrow")
@@ -73,8 +74,11 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def build_master(scenario: Scenario) -> Master:
-    """The system of the scenario with its component swaps, seeds and parameters applied."""
+def build_master(scenario: Scenario, fmi_call_logger=None) -> Master:
+    """The system of the scenario with its component swaps, seeds and parameters applied.
+
+    ``fmi_call_logger`` is passed to the :class:`Master` (timing of the FMI calls).
+    """
     system = read_ssd(scenario.system)
     for inst, source in scenario.components.items():
         system = system.with_source(inst, source)
@@ -86,9 +90,10 @@ def build_master(scenario: Scenario) -> Master:
             f"instances: {list(system.components)}"
         )
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
-                    allow_unconnected=scenario.allow_unconnected_inputs)
+                    allow_unconnected=scenario.allow_unconnected_inputs,
+                    fmi_call_logger=fmi_call_logger)
     if scenario.seed is not None:
-        for name, md in master._mds.items():
+        for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
                 master.parameters[name].setdefault("seed", scenario.seed)
     return master
@@ -107,10 +112,13 @@ def _selection(names: list[str], patterns: tuple[str, ...], where: str) -> np.nd
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
-                 progress: bool = True) -> RunResult:
-    """Run ``scenario`` and write its run directory ``out_dir``."""
+                 progress: bool = True, fmi_call_logger=None) -> RunResult:
+    """Run ``scenario`` and write its run directory ``out_dir``.
+
+    ``fmi_call_logger``: see :class:`~orchestration.core.master.Master`.
+    """
     out_dir = Path(out_dir)
-    master = build_master(scenario)
+    master = build_master(scenario, fmi_call_logger)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "scenario.toml").write_text(tomli_w.dumps(scenario.to_toml_dict()))
     meta: dict[str, Any] = {
@@ -124,9 +132,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         "seed": scenario.seed,
         "order": master.order,
         "fmus": {
-            name: {"file": str(master.system.fmu_path(name)), "guid": md.guid,
-                   "model": md.modelName, "sha256": _sha256(master.system.fmu_path(name))}
-            for name, md in master._mds.items()
+            name: {"file": str(master.fmu_path(name)), "guid": md.guid,
+                   "model": md.modelName, "sha256": _sha256(master.fmu_path(name))}
+            for name, md in master.model_descriptions.items()
         },
         "parameters": master.parameters,
         "versions": _versions(),

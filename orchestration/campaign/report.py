@@ -1,7 +1,7 @@
 """The report of a campaign: metric distributions per controller and paired ratios.
 
 :func:`make_report` reads only ``OUT/summary.parquet`` and ``OUT/campaign.json``
-(written by :func:`orchestration.sweep.run_sweep`) and writes ``OUT/report/``:
+(written by :func:`orchestration.campaign.executor.run_sweep`) and writes ``OUT/report/``:
 
 - ``report.md``: run counts per controller and status (with the errors of the runs
   that did not complete), a table of every metric per controller (n, mean, std,

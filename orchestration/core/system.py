@@ -7,7 +7,8 @@ the OSP fixed-step annotation); :func:`write_ssd` writes it back.
 
 FMU sources are resolved relative to the SSD file, as SSP prescribes; a bare file
 name that is not found there is looked up in the build folder (``build/fmus``),
-so the shipped systems name FMUs as ``OdinPlant.fmu``.
+so the shipped systems name FMUs as ``OdinPlant.fmu`` (the FMU folder is
+:func:`orchestration.config.fmu_dir`).
 
 :func:`check_connections` checks a system against the FMUs' model descriptions
 before anything runs and reports every problem with its name.
@@ -15,12 +16,14 @@ before anything runs and reports every problem with its name.
 
 from __future__ import annotations
 
-import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
+
+from .. import config
+from ..errors import SystemFileError
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -34,10 +37,6 @@ FMU_MIME = "application/x-fmu-sharedlibrary"
 #: Name of every inline parameter set written by :func:`write_ssd`. One common name:
 #: Ecos applies one parameter set, chosen by name, to all components.
 PARAMETER_SET = "parameters"
-
-
-class SystemError_(ValueError):
-    """The system description is invalid; the message names the culprit."""
 
 
 @dataclass
@@ -76,16 +75,14 @@ class System:
 
     def fmu_path(self, name: str) -> Path:
         """Resolve the FMU file of component ``name``."""
-        from fmus import FMUS_DIR
-
         source = self.components[name].source
         path = (self.base / source) if not Path(source).is_absolute() else Path(source)
         if path.is_file():
             return path
-        fallback = Path(os.environ.get("ODIN_COSIM_FMU_DIR", FMUS_DIR)) / Path(source).name
+        fallback = config.fmu_dir() / Path(source).name
         if fallback.is_file():
             return fallback
-        raise SystemError_(
+        raise SystemFileError(
             f"component {name!r}: FMU {source!r} not found (looked in {path} and {fallback}); "
             f"run 'odin-cosim build' first"
         )
@@ -93,7 +90,7 @@ class System:
     def with_source(self, name: str, source: str) -> "System":
         """A copy with one component's FMU replaced (e.g. swapping the controller)."""
         if name not in self.components:
-            raise SystemError_(f"unknown component {name!r}; components: {list(self.components)}")
+            raise SystemFileError(f"unknown component {name!r}; components: {list(self.components)}")
         comps = {
             n: Component(c.name, source if n == name else c.source, dict(c.parameters))
             for n, c in self.components.items()
@@ -123,7 +120,7 @@ def read_ssd(path: str | Path) -> System:
     """Read a ``SystemStructure.ssd`` file, or an ``.ssp`` archive (extracted next to it)."""
     path = Path(path)
     if not path.is_file():
-        raise SystemError_(f"system file {path} does not exist")
+        raise SystemFileError(f"system file {path} does not exist")
     if path.suffix == ".ssp":
         target = path.with_suffix(".ssp.d")
         with zipfile.ZipFile(path) as z:
@@ -132,25 +129,25 @@ def read_ssd(path: str | Path) -> System:
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
-        raise SystemError_(f"{path}: not valid XML: {exc}") from None
+        raise SystemFileError(f"{path}: not valid XML: {exc}") from None
     if root.tag != _q("ssd:SystemStructureDescription"):
-        raise SystemError_(f"{path}: root element is not ssd:SystemStructureDescription")
+        raise SystemFileError(f"{path}: root element is not ssd:SystemStructureDescription")
     sys_el = root.find("ssd:System", NS)
     if sys_el is None:
-        raise SystemError_(f"{path}: no ssd:System element")
+        raise SystemFileError(f"{path}: no ssd:System element")
     components: dict[str, Component] = {}
     for comp in sys_el.findall("ssd:Elements/ssd:Component", NS):
         name, source = comp.get("name"), comp.get("source")
         if not name or not source:
-            raise SystemError_(f"{path}: a component lacks a name or a source")
+            raise SystemFileError(f"{path}: a component lacks a name or a source")
         if name in components:
-            raise SystemError_(f"{path}: component name {name!r} used twice")
+            raise SystemFileError(f"{path}: component name {name!r} used twice")
         params: dict[str, Any] = {}
         for p in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding/"
                               "ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
             value_el = next(iter(p), None)
             if value_el is None:
-                raise SystemError_(f"{path}: parameter {name}.{p.get('name')} has no value")
+                raise SystemFileError(f"{path}: parameter {name}.{p.get('name')} has no value")
             params[p.get("name")] = _parse_value(value_el)
         components[name] = Component(name, source, params)
     connections = [

@@ -1,4 +1,4 @@
-"""SSP 1.0 archives of scenarios, and the cross-check against libcosim and Ecos.
+"""SSP 1.0 archives of scenarios: export, controller swap, and running one in our master.
 
 :func:`export_ssp` writes one ``.ssp`` file that holds everything a scenario needs:
 ``SystemStructure.ssd`` (components with sources ``resources/<Model>.fmu``, the
@@ -7,9 +7,7 @@ connections, every parameter of the scenario inline in one parameter set named
 ``FixedStepAlgorithm`` annotation with the step) and the FMUs under ``resources/``.
 Our master, libcosim and Ecos all run that file as it is (:func:`run_ssp` for ours).
 
-:func:`crosscheck` runs one exported scenario in our master (Jacobi), libcosim and
-Ecos and returns the largest absolute difference per output group (``plant.eta``,
-``controller.thrust``, ...) of each tool against our master.
+The cross-check against libcosim and Ecos is in :mod:`.crosscheck`.
 """
 
 from __future__ import annotations
@@ -26,21 +24,10 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pandas as pd
 
-from .system import NS, Component, System, read_ssd, write_ssd
+from ..core.system import NS, Component, System, read_ssd, write_ssd
+from ..core.validate import to_fmi_type
 
-TOOLS = ("libcosim", "ecos")
 SSD_NAME = "SystemStructure.ssd"
-
-
-def _typed(value: Any, kind: str) -> Any:
-    """A parameter value converted to the FMU variable's type (TOML ``4`` for a Real)."""
-    if kind == "Real":
-        return float(value)
-    if kind in ("Integer", "Enumeration"):
-        return int(value)
-    if kind == "Boolean":
-        return bool(value)
-    return str(value)
 
 
 def _atomic_zip(out_file: Path, members: dict[str, Path]) -> Path:
@@ -62,31 +49,31 @@ def _atomic_zip(out_file: Path, members: dict[str, Path]) -> Path:
 def export_ssp(scenario, out_file: str | Path) -> Path:
     """Write ``scenario`` as a self-contained SSP 1.0 archive ``out_file``.
 
-    Parameters are those the master would apply (:func:`orchestration.run.build_master`:
+    Parameters are those the master would apply (:func:`orchestration.core.run.build_master`:
     system file, then scenario, then the seed), each converted to its FMU variable's
     type. The step goes into the OSP annotation, ``start_time`` and
     ``start_time + duration`` into ``ssd:DefaultExperiment``. The coupling scheme is
     not part of SSP: libcosim and Ecos always use Jacobi.
     """
-    from .run import build_master
+    from ..core.run import build_master
 
     out_file = Path(out_file)
     master = build_master(scenario)
     system = master.system
     components, sources, members = {}, {}, {}
     for name, comp in system.components.items():
-        md = master._mds[name]
+        md = master.model_descriptions[name]
         kinds = {v.name: v.type for v in md.modelVariables}
-        params = {p: _typed(v, kinds[p]) for p, v in master.parameters[name].items()}
+        params = {p: to_fmi_type(v, kinds[p]) for p, v in master.parameters[name].items()}
         components[name] = Component(name, comp.source, params)
         member = f"resources/{md.modelName}.fmu"
         sources[name] = member
-        members[member] = system.fmu_path(name)
+        members[member] = master.fmu_path(name)
     exported = System(system.name, components, list(system.connections), system.base,
                       scenario.step, scenario.start_time, scenario.start_time + scenario.duration)
     with tempfile.TemporaryDirectory(prefix="odin-ssp-") as tmp:
         ssd = write_ssd(exported, Path(tmp) / SSD_NAME, sources=sources)
-        _add_connectors(ssd, master._mds)
+        _add_connectors(ssd, master.model_descriptions)
         return _atomic_zip(out_file, {SSD_NAME: ssd, **members})
 
 
@@ -154,12 +141,13 @@ def run_ssp(ssp: str | Path, stop_time: float | None = None, scheme: str = "jaco
             variables: list[str] | None = None) -> pd.DataFrame:
     """Run an ``.ssp`` (or ``.ssd``) in our master, with its own step, start time and parameters.
 
-    Returns a table like :func:`orchestration.external.run_libcosim`: ``time`` and one
+    Returns a table like :func:`orchestration.interop.external.run_libcosim`: ``time`` and one
     column per ``instance.variable`` (default every output), row 0 after
     initialization, row k after k steps. ``stop_time`` defaults to the
     DefaultExperiment's.
     """
-    from .master import Master, MasterError
+    from ..core.master import Master
+    from ..errors import MasterError
 
     system = read_ssd(ssp)
     if system.step is None:
@@ -187,130 +175,3 @@ def run_ssp(ssp: str | Path, stop_time: float | None = None, scheme: str = "jaco
     df.insert(0, "time", times)
     df.attrs.update(tool="odin-cosim", scheme=scheme, run_s=time.perf_counter() - t_start)
     return df
-
-
-def group_of(column: str) -> str:
-    """``plant.eta[3]`` -> ``plant.eta``: the vector an output belongs to."""
-    return column.split("[", 1)[0]
-
-
-def compare(ours: pd.DataFrame, theirs: pd.DataFrame, first: int = 0) -> dict[str, float]:
-    """Largest absolute difference per output group over the common communication points.
-
-    ``first=1`` leaves out the point after initialization (t0).
-
-    Rows are matched by index (communication point k); the times of both tables
-    must agree to within a nanosecond (they differ in the last bits: t0 + k h here,
-    integer nanoseconds in libcosim, a running sum in Ecos).
-    """
-    n = min(len(ours), len(theirs))
-    dt = np.abs(ours["time"].to_numpy()[:n] - theirs["time"].to_numpy()[:n]).max()
-    if dt > 1e-9:
-        raise ValueError(f"communication points differ by {dt} s")
-    out: dict[str, float] = {}
-    for col in ours.columns:
-        if col == "time" or col not in theirs.columns:
-            continue
-        d = float(np.abs(ours[col].to_numpy(float)[first:n]
-                         - theirs[col].to_numpy(float)[first:n]).max())
-        g = group_of(col)
-        out[g] = max(out.get(g, 0.0), d)
-    out["time"] = float(dt)
-    return out
-
-
-def real_outputs(system) -> list[str]:
-    """``instance.variable`` of every Real output of a system.
-
-    libcosim's time-series observer records Real and Integer outputs only, so the
-    comparisons with it (crosscheck, bench) use these.
-    """
-    from fmpy import read_model_description
-
-    return [f"{name}.{v.name}" for name in system.components
-            for v in read_model_description(str(system.fmu_path(name))).modelVariables
-            if v.causality == "output" and v.type == "Real"]
-
-
-def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
-               ssp: str | Path | None = None, keep: str | Path | None = None) -> dict:
-    """Run ``scenario`` exported to an ``.ssp`` in our master (Jacobi), libcosim and Ecos.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Exported with :func:`export_ssp` (``duration`` overrides its duration).
-    tools : sequence of {"libcosim", "ecos"}
-    ssp : path, optional
-        Run this ``.ssp`` instead of exporting ``scenario`` (``scenario`` may then be None).
-    keep : path, optional
-        Where to write the exported ``.ssp`` (default: a temporary file).
-
-    Returns
-    -------
-    dict
-        ``differences``: tool -> {group: max |tool - ours|} (plus ``time``: the largest
-        difference of the communication times); ``points``: communication points
-        compared; ``runtime_s``: wall time per run; ``versions``; ``errors``: tool ->
-        message of each tool that failed (then absent from ``differences``).
-        ``differences_after_init``: as ``differences`` without the point t0.
-    """
-    from .external import run_ecos, run_libcosim, tool_versions
-
-    unknown = [t for t in tools if t not in TOOLS]
-    if unknown:
-        raise ValueError(f"unknown tool(s) {unknown}; choose from {TOOLS}")
-    runners = {"libcosim": run_libcosim, "ecos": run_ecos}
-    with tempfile.TemporaryDirectory(prefix="odin-crosscheck-") as tmp:
-        if ssp is None:
-            if duration is not None:
-                scenario = scenario.with_overrides(duration=duration)
-            ssp = export_ssp(scenario, Path(keep) if keep else Path(tmp) / f"{scenario.name}.ssp")
-        else:
-            ssp = Path(ssp)
-        system = read_ssd(ssp)
-        t0 = system.start_time or 0.0
-        stop = system.stop_time if duration is None or scenario is None else t0 + duration
-        t = time.perf_counter()
-        ours = run_ssp(ssp, stop, "jacobi")
-        result: dict[str, Any] = {
-            "ssp": str(ssp), "step": system.step, "start_time": t0, "stop_time": stop,
-            "points": len(ours), "differences": {}, "differences_after_init": {}, "errors": {},
-            "runtime_s": {"odin-cosim": time.perf_counter() - t},
-        }
-        real = real_outputs(system)
-        ours = ours[["time"] + real]
-        for tool in tools:
-            t = time.perf_counter()
-            try:
-                theirs = runners[tool](ssp, stop, system.step, variables=real, start_time=t0)
-            except RuntimeError as exc:
-                result["errors"][tool] = str(exc)
-                continue
-            result["runtime_s"][tool] = time.perf_counter() - t
-            if len(theirs) != len(ours):
-                result["errors"][tool] = f"{len(theirs)} communication points, ours {len(ours)}"
-                continue
-            result["differences"][tool] = compare(ours, theirs)
-            result["differences_after_init"][tool] = compare(ours, theirs, first=1)
-        result["versions"] = tool_versions()
-    return result
-
-
-def format_crosscheck(result: dict) -> str:
-    """The table ``odin-cosim crosscheck`` prints: one row per group, one column per tool."""
-    tools = list(result["differences"])
-    groups = sorted({g for d in result["differences"].values() for g in d if g != "time"})
-    lines = [f"{result['points']} communication points, step {result['step']} s, "
-             f"t = {result['start_time']:g} .. {result['stop_time']:g} s; "
-             f"max |tool - odin-cosim (jacobi)|"]
-    lines.append(f"{'group':28s}" + "".join(f"{t:>14s}{t + ' k>0':>14s}" for t in tools))
-    for g in groups + ["time"]:
-        lines.append(f"{g:28s}" + "".join(
-            f"{result['differences'][t].get(g, float('nan')):14.3e}"
-            f"{result['differences_after_init'][t].get(g, float('nan')):14.3e}" for t in tools))
-    runtimes = ", ".join(f"{k} {v:.2f} s" for k, v in result["runtime_s"].items())
-    lines.append(f"wall time: {runtimes}")
-    for tool, err in result["errors"].items():
-        lines.append(f"{tool}: FAILED: {err.splitlines()[0]}")
-    return "\n".join(lines)

@@ -4,7 +4,7 @@ A scenario file::
 
     name = "lawnmower-hinf"             # default: the file name
     description = "..."
-    system = "closed_loop"              # a shipped system (orchestration/systems/*.ssd) or a path
+    system = "closed_loop"              # a shipped system (orchestration/data/systems/*.ssd) or a path
     duration = 200.0                    # s, > 0
     step = 0.01                         # s, communication step, > 0 and <= duration
     start_time = 0.0                    # s
@@ -23,7 +23,7 @@ A scenario file::
 
 Unknown keys, wrong types and impossible values raise :class:`ScenarioError`
 naming the file and the key. Parameter names are checked against the FMUs when
-the master sets up (orchestration/system.py: check_connections).
+the master sets up (orchestration/core/system.py: check_connections).
 """
 
 from __future__ import annotations
@@ -39,19 +39,15 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-HERE = Path(__file__).resolve().parent
-SCENARIO_DIR = HERE / "scenarios"
-SYSTEM_DIR = HERE / "systems"
+from ..config import SCENARIO_DIR, SYSTEM_DIR
+from ..errors import ScenarioError
+from .validate import NUMBER, SCHEMES, check_table, expand_vectors
 
 _KEYS = {
-    "name": str, "description": str, "system": str, "duration": (int, float), "step": (int, float),
-    "start_time": (int, float), "scheme": str, "seed": int, "record": list, "record_every": int,
+    "name": str, "description": str, "system": str, "duration": NUMBER, "step": NUMBER,
+    "start_time": NUMBER, "scheme": str, "seed": int, "record": list, "record_every": int,
     "components": dict, "parameters": dict, "allow_unconnected_inputs": bool,
 }
-
-
-class ScenarioError(ValueError):
-    """An invalid scenario; the message names the file and the key."""
 
 
 @dataclass(frozen=True)
@@ -99,7 +95,7 @@ class Scenario:
         params = {k: dict(v) for k, v in self.parameters.items()}
         for item in sets or []:
             inst, pname, value = parse_set(item)
-            params.setdefault(inst, {}).update(_expand({pname: value}, f"--set {item}"))
+            params.setdefault(inst, {}).update(expand_vectors({pname: value}, f"--set {item}"))
         new = replace(self, parameters=params, scheme=scheme or self.scheme,
                       duration=self.duration if duration is None else float(duration))
         _check_values(new, "command line" if (scheme or duration is not None) else new.source)
@@ -117,21 +113,6 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     except tomllib.TOMLDecodeError:
         value = rhs.strip()  # a bare word is a string
     return inst, pname, value
-
-
-def _expand(values: dict[str, Any], where: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in values.items():
-        if isinstance(v, list):
-            if not v or not all(isinstance(x, (int, float, bool)) for x in v):
-                raise ScenarioError(f"{where}: {k} must be a list of numbers, got {v!r}")
-            for i, x in enumerate(v):
-                out[f"{k}[{i + 1}]"] = x
-        elif isinstance(v, (int, float, bool, str)):
-            out[k] = v
-        else:
-            raise ScenarioError(f"{where}: {k} must be a number, a boolean, a string or a list, got {v!r}")
-    return out
 
 
 def resolve_system(name: str, base: Path) -> Path:
@@ -173,12 +154,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
     where = str(path)
-    for key, value in data.items():
-        if key not in _KEYS:
-            raise ScenarioError(f"{where}: unknown key {key!r}; known keys: {', '.join(_KEYS)}")
-        want = _KEYS[key]
-        if isinstance(value, bool) and want in (int, (int, float)) or not isinstance(value, want):
-            raise ScenarioError(f"{where}: key {key!r} has the wrong type ({type(value).__name__}: {value!r})")
+    check_table(where, "", data, _KEYS)
     for key in ("system", "duration", "step"):
         if key not in data:
             raise ScenarioError(f"{where}: missing key {key!r}")
@@ -190,7 +166,7 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
     for inst, values in data.get("parameters", {}).items():
         if not isinstance(values, dict):
             raise ScenarioError(f"{where}: parameters.{inst} must be a table of parameter values")
-        params[inst] = _expand(values, f"{where}: parameters.{inst}")
+        params[inst] = expand_vectors(values, f"{where}: parameters.{inst}")
     record = data.get("record", [])
     if not all(isinstance(r, str) for r in record):
         raise ScenarioError(f"{where}: record must be a list of 'instance.variable' patterns")
@@ -215,8 +191,6 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
 
 
 def _check_values(s: Scenario, where: str) -> None:
-    from .master import SCHEMES
-
     for key in ("duration", "step", "start_time"):
         if not math.isfinite(getattr(s, key)):
             raise ScenarioError(f"{where}: {key} must be finite, got {getattr(s, key)!r}")

@@ -3,7 +3,7 @@
 Both tools are C++ libraries with Python bindings (``libcosimpy``, ``ecospy``).
 A pythonfmu FMU runs Python inside the host process, so an FMU error can corrupt
 the host's heap, and unloading a pythonfmu library crashes Python later. Each run
-therefore happens in a fresh interpreter (``python -m orchestration.external``)
+therefore happens in a fresh interpreter (``python -m orchestration.interop.external``)
 that writes its result to a file; the caller only reads that file.
 
 What the two tools do with an SSP (libcosimpy 0.0.6 / libcosim 0.11.2, ecospy 0.7.2;
@@ -43,6 +43,7 @@ import pandas as pd
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 OSP_TYPE = "com.opensimulationplatform"
+#: The external FMI masters the project runs its FMUs in (the one list of them).
 TOOLS = ("libcosim", "ecos")
 #: Characters of the tool's output (stdout and stderr) quoted in a RuntimeError.
 STDERR_TAIL = 3000
@@ -118,7 +119,7 @@ def tool_versions() -> dict[str, str | None]:
         ``libcosim``, ``libcosimc`` and ``ecos``; ``None`` where a package is missing
         or its library cannot be loaded (Ecos needs ``libtbb.so.12``).
     """
-    proc = subprocess.run([sys.executable, "-m", "orchestration.external", "versions"],
+    proc = subprocess.run([sys.executable, "-m", "orchestration.interop.external", "versions"],
                           capture_output=True, text=True, env=_child_env(), timeout=120)
     if proc.returncode != 0:
         raise RuntimeError(_failure("versions", proc.returncode, proc.stderr))
@@ -232,7 +233,7 @@ def _child_env(tmp: str | None = None) -> dict[str, str]:
     env = dict(os.environ)
     if tmp:
         env["TMPDIR"] = tmp
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     return env
 
@@ -256,7 +257,7 @@ def _run(tool, path, stop_time, step, variables, start_time, timeout) -> pd.Data
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(
-                [sys.executable, "-m", "orchestration.external", tool, str(Path(tmp) / "spec.json"),
+                [sys.executable, "-m", "orchestration.interop.external", tool, str(Path(tmp) / "spec.json"),
                  str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                 env=_child_env(tmp), timeout=timeout)  # libcosim logs to stdout: one stream
         except subprocess.TimeoutExpired as exc:
@@ -416,13 +417,13 @@ def _versions() -> dict[str, str | None]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Child entry point: ``python -m orchestration.external TOOL SPEC.json OUT.parquet``.
+    """Child entry point: ``python -m orchestration.interop.external TOOL SPEC.json OUT.parquet``.
 
     Writes ``OUT.parquet`` (the table) and ``OUT.json`` (tool, versions, timings),
     then leaves with ``os._exit``: the tools' destructors unload the pythonfmu
     libraries, which is what crashes Python afterwards.
     """
-    parser = argparse.ArgumentParser(prog="python -m orchestration.external")
+    parser = argparse.ArgumentParser(prog="python -m orchestration.interop.external")
     parser.add_argument("tool", choices=TOOLS + ("versions",))
     parser.add_argument("spec", nargs="?")
     parser.add_argument("out", nargs="?")
@@ -449,10 +450,10 @@ def main(argv: list[str] | None = None) -> int:
                 versions=versions)
     out.with_suffix(".json").write_text(json.dumps(info))
     os.replace(out.with_suffix(".tmp"), out)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from orchestration.procs import run_and_exit
+
+    run_and_exit(main)

@@ -1,0 +1,230 @@
+"""Planning a campaign: its runs (expansion and run ids) and what a resume keeps.
+
+The runs are controllers x grid points x sample points. The sample is drawn
+once (the same n points for every controller and grid point, so runs that differ
+only by controller are paired), one independent stream per parameter
+(``numpy.random.default_rng([seed, crc32(name)])``): raising ``n`` keeps the
+first points and their run ids, so a campaign can be extended.
+
+Run ids are ``<controller>-<12 hex>``, a SHA-256 of the controller label, the
+swept values and the fully resolved scenario (parameters, components, duration,
+step, scheme, seed, system file): deterministic, and a change of the base
+scenario gives new ids instead of silently reusing old results. ``point_id``
+hashes the swept values only; runs with the same ``point_id`` are paired.
+
+
+Resume: a re-run of the same sweep skips every run whose ``metrics.json`` says
+``complete`` or ``failed`` (the simulation reported an error: deterministic, it
+would fail again) and runs the others (never run, ``interrupted``, ``crashed``,
+or without ``metrics.json``). ``retry_failed=True`` (``--retry-failed``) also
+re-runs the ``failed`` ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import config
+from ..core.scenario import Scenario, load_scenario
+from ..core.validate import type_ok
+from ..errors import ScenarioError, SweepError, SystemFileError
+from .spec import Controller, Sweep
+
+#: Statuses a resume keeps (``failed`` only without ``retry_failed``).
+DONE = ("complete", "failed")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of the campaign."""
+
+    run_id: str
+    point_id: str
+    controller: str
+    values: dict[str, Any]
+    scenario: Scenario
+
+
+def _py(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def draw_sample(sweep: Sweep) -> list[dict[str, Any]]:
+    """The ``n`` sample points: one RNG stream per parameter (prefix-stable in n)."""
+    cols = {}
+    for p in sweep.sample:
+        rng = np.random.default_rng([sweep.sample_seed, zlib.crc32(p.key.encode())])
+        n = sweep.n_sample
+        if p.distribution == "uniform":
+            vals = rng.uniform(p.args[0], p.args[1], n).tolist()
+        elif p.distribution == "normal":
+            vals = rng.normal(p.args[0], p.args[1], n).tolist()
+        elif p.distribution == "randint":
+            vals = rng.integers(p.args[0], p.args[1], n, endpoint=True).tolist()
+        else:
+            vals = [p.args[i] for i in rng.integers(0, len(p.args), n).tolist()]
+        cols[p.key] = [_py(v) for v in vals]
+    return [{k: cols[k][i] for k in cols} for i in range(sweep.n_sample)]
+
+
+def value_points(sweep: Sweep) -> list[dict[str, Any]]:
+    """Every combination of grid values and sample points (without the controller)."""
+    grid = [dict(zip([p.key for p in sweep.grid], combo))
+            for combo in itertools.product(*[p.values for p in sweep.grid])]
+    sample = draw_sample(sweep) if sweep.sample else [{}]
+    return [{**g, **s} for g in grid for s in sample]
+
+
+def _toml_literal(v: Any) -> str:
+    import tomli_w
+
+    return tomli_w.dumps({"v": v}).split("=", 1)[1].strip()
+
+
+def _scaled(scenario: Scenario, key: str, factor: float, where: str) -> Any:
+    inst, pname = key.split(".", 1)
+    params = scenario.parameters.get(inst, {})
+    if pname in params and type_ok(params[pname], (int, float)):
+        return params[pname] * factor
+    vec = sorted((int(k[len(pname) + 1:-1]), v) for k, v in params.items()
+                 if k.startswith(pname + "[") and k.endswith("]") and k[len(pname) + 1:-1].isdigit())
+    if vec:
+        return [v * factor for _, v in vec]
+    raise SweepError(f"{where}: {key}: scale = true needs a numeric value of {key} in the scenario "
+                     f"{scenario.source}, which has none")
+
+
+def _hash(obj: Any, n: int = 12) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
+
+
+def _fingerprint(s: Scenario) -> dict[str, Any]:
+    d = s.to_toml_dict()
+    for k in ("name", "description"):
+        d.pop(k, None)
+    d["system"] = {"file": Path(s.system).name, "sha256": hashlib.sha256(Path(s.system).read_bytes()).hexdigest()}
+    return d
+
+
+def resolve(sweep: Sweep, controller: Controller, values: dict[str, Any],
+            cache: dict[str, Scenario] | None = None) -> Scenario:
+    """The scenario of one run: the controller's scenario with its and the point's overrides."""
+    cache = {} if cache is None else cache
+    if controller.scenario not in cache:
+        try:
+            cache[controller.scenario] = load_scenario(controller.scenario)
+        except ScenarioError as exc:
+            raise SweepError(f"{sweep.source}: controllers.{controller.label}: {exc}") from None
+    s = cache[controller.scenario]
+    if controller.fmu:
+        s = dataclasses.replace(s, components={**s.components, "controller": controller.fmu})
+    specs = {p.key: p for p in (*sweep.grid, *sweep.sample)}
+    sets = [f"{k}={_toml_literal(v)}" for k, v in controller.parameters.items() if k != "seed"]
+    seed = controller.parameters.get("seed", s.seed)
+    for k, v in values.items():
+        if k == "seed":
+            seed = v
+            continue
+        if specs[k].scale:
+            v = _scaled(s, k, v, sweep.source)
+        sets.append(f"{k}={_toml_literal(v)}")
+    s = dataclasses.replace(s, seed=seed)
+    try:
+        return s.with_overrides(sweep.scheme, sets, sweep.duration)
+    except ScenarioError as exc:
+        raise SweepError(f"{sweep.source}: controller {controller.label}, point {values}: {exc}") from None
+
+
+def expand(sweep: Sweep) -> list[Point]:
+    """Every run of the campaign, in a deterministic order (point, then controller)."""
+    cache: dict[str, Scenario] = {}
+    points = []
+    for values in value_points(sweep):
+        pid = "pt-" + _hash(values)
+        for c in sweep.controllers:
+            s = resolve(sweep, c, values, cache)
+            rid = f"{c.label}-{_hash({'controller': c.label, 'values': values, 'scenario': _fingerprint(s)})}"
+            points.append(Point(rid, pid, c.label, values, dataclasses.replace(s, name=rid)))
+    ids = [p.run_id for p in points]
+    if len(set(ids)) != len(ids):  # only if two controllers resolve identically
+        raise SweepError(f"{sweep.source}: two runs resolve to the same scenario and id")
+    return points
+
+
+def check_parameters(sweep: Sweep, points: list[Point]) -> None:
+    """Every swept or overridden ``instance.parameter`` exists in its FMU (read from the FMU's
+    modelDescription.xml, no library loaded). Skipped for FMUs not found here (a remote cluster
+    may have its own); a bad *value* is the run's own failure, recorded in the summary."""
+    from fmpy import read_model_description
+
+    from ..core.system import read_ssd
+
+    mds: dict[str, Any] = {}
+    seen = set()
+    for p in points:
+        key = (p.controller, tuple(p.values))
+        if key in seen:
+            continue
+        seen.add(key)
+        system = read_ssd(p.scenario.system)
+        for inst, src in p.scenario.components.items():
+            system = system.with_source(inst, src)
+        ctrl = next(c for c in sweep.controllers if c.label == p.controller)
+        keys = [(k, f"grid/sample {k}") for k in p.values if k != "seed"]
+        keys += [(k, f"controllers.{ctrl.label}.parameters.{k}") for k in ctrl.parameters if k != "seed"]
+        for k, label in keys:
+            inst, pname = k.split(".", 1)
+            if inst not in system.components:
+                raise SweepError(f"{sweep.source}: {label}: unknown instance {inst!r}; "
+                                 f"instances: {', '.join(system.components)}")
+            try:
+                fmu = system.fmu_path(inst)
+            except SystemFileError:
+                continue
+            if str(fmu) not in mds:
+                mds[str(fmu)] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+            vs = mds[str(fmu)]
+            v = vs.get(pname) or vs.get(f"{pname}[1]")
+            if v is None:
+                raise SweepError(f"{sweep.source}: {label}: FMU {fmu.name} ({p.controller}) has no "
+                                 f"parameter {pname!r}")
+            if v.causality not in ("parameter", "input"):
+                raise SweepError(f"{sweep.source}: {label}: {inst}.{pname} has causality "
+                                 f"{v.causality!r}; cannot be set")
+
+
+def default_out(sweep: Sweep) -> Path:
+    """``<results>/sweeps/<name>`` (:func:`orchestration.config.results_dir`)."""
+    return config.results_dir() / "sweeps" / sweep.name
+
+
+def read_row(out: Path, run_id: str) -> dict | None:
+    p = Path(out) / "runs" / run_id / "metrics.json"
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except ValueError:
+        return None
+
+
+def plan(sweep: Sweep, out: Path, retry_failed: bool = False) -> tuple[list[Point], list[Point], list[Point]]:
+    """(all points, points to run, points kept from an earlier invocation)."""
+    points = expand(sweep)
+    keep = ("complete",) if retry_failed else DONE
+    todo, kept = [], []
+    for p in points:
+        row = read_row(out, p.run_id)
+        (kept if row is not None and row.get("status") in keep else todo).append(p)
+    return points, todo, kept

@@ -1,0 +1,288 @@
+"""Sweep files: the schema of a campaign (a grid or a random sample of scenario parameters).
+
+A sweep file (TOML)::
+
+    name = "seeds"                      # default: the file name
+    description = "..."
+    base = "station-hinf"               # scenario (shipped name, or path relative to this file)
+    duration = 10.0                     # optional: every run's duration [s]
+    scheme = "gauss-seidel"             # optional: every run's coupling scheme
+    baseline = "setpoint"               # the controller the report divides by (default: the first)
+    timeout = 600.0                     # optional: a run still going after this many s is "crashed"
+
+    [controllers.setpoint]              # one table per controller to compare (label: [A-Za-z0-9_-]+)
+    scenario = "station-setpoint"       # its scenario (default: base)
+    # fmu = "RegionTrackingController.fmu"          # swap the "controller" component
+    # parameters = { "controller.setpoint_mode" = true }   # extra overrides, TOML values
+    [controllers.hinf]
+    scenario = "station-hinf"
+
+    [grid]                              # cartesian product of every list
+    seed = [1, 2, 3, 4]                 # the scenario seed (disturbance and current realization)
+    "current.speed_mean" = [0.05, 0.1]  # instance.parameter = [values]; a list value sets a vector
+    "controller.K" = { values = [0.5, 1.0, 2.0], scale = true }   # factors on the scenario's value
+
+    [sample]                            # n random points, drawn from the distributions below
+    n = 100
+    seed = 1                            # the RNG seed of the draw (not the scenario seed)
+    [sample.params]
+    seed = { randint = [0, 1000000] }                # inclusive bounds
+    "current.beta_c" = { uniform = [0.0, 6.283185307179586] }
+    "controller.nominal_m" = { normal = [125.25, 0.5] }
+    "current.disturbance_std" = { uniform = [0.5, 2.0], scale = true }
+    "controller.kappa_r" = { choice = [0.2, 0.25, 0.3] }
+
+:func:`load_sweep` reads and validates a file (unknown keys, wrong types and
+impossible values are :class:`~orchestration.errors.SweepError` naming the file and
+the key); :mod:`.plan` expands it into runs, :mod:`.executor` runs them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..config import SWEEP_DIR
+from ..core.scenario import ScenarioError, find_scenario, tomllib
+from ..core.validate import NUMBER, SCHEMES, check_table, type_ok
+from ..errors import SweepError
+
+_KEYS = {"name": str, "description": str, "base": str, "duration": NUMBER, "scheme": str,
+         "baseline": str, "timeout": NUMBER, "controllers": dict, "grid": dict, "sample": dict}
+_CONTROLLER_KEYS = {"scenario": str, "fmu": str, "parameters": dict}
+_SAMPLE_KEYS = {"n": int, "seed": int, "params": dict}
+DISTRIBUTIONS = ("uniform", "normal", "randint", "choice")
+_LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One swept parameter: ``seed`` or ``instance.parameter``."""
+
+    key: str
+    values: tuple = ()                 # grid values
+    distribution: str | None = None    # sample: uniform, normal, randint, choice
+    args: tuple = ()
+    scale: bool = False                # values are factors on the scenario's value
+
+
+@dataclass(frozen=True)
+class Controller:
+    label: str
+    scenario: str
+    fmu: str | None = None
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    source: str
+    base: str
+    controllers: tuple[Controller, ...]
+    grid: tuple[ParamSpec, ...] = ()
+    sample: tuple[ParamSpec, ...] = ()
+    n_sample: int = 0
+    sample_seed: int = 0
+    description: str = ""
+    duration: float | None = None
+    scheme: str | None = None
+    baseline: str | None = None
+    timeout: float | None = None
+    text: str = ""
+
+    @property
+    def baseline_label(self) -> str:
+        return self.baseline or self.controllers[0].label
+
+# --------------------------------------------------------------------------- loading
+
+
+def _check_value(where: str, key: str, v: Any, seed: bool = False) -> None:
+    """A parameter value: number, boolean, string or a non-empty list of numbers
+    (``key`` is the label in the file; one ending in ``seed`` must be a seed)."""
+    if seed or key == "seed" or key.endswith(".seed"):
+        if not type_ok(v, int) or not 0 <= v < 2 ** 31:
+            raise SweepError(f"{where}: {key}: a seed must be an integer in [0, 2^31), got {v!r}")
+        return
+    if isinstance(v, list):
+        if not v or not all(type_ok(x, (int, float)) or isinstance(x, bool) for x in v):
+            raise SweepError(f"{where}: {key}: a list value must be a non-empty list of numbers, got {v!r}")
+    elif not isinstance(v, (int, float, bool, str)):
+        raise SweepError(f"{where}: {key}: a value must be a number, a boolean, a string or a list, got {v!r}")
+
+
+def _param_key(where: str, section: str, key: str) -> None:
+    if key == "seed":
+        return
+    if "." not in key or not all(key.split(".", 1)):
+        raise SweepError(f"{where}: {section}.{key!r}: expected 'seed' or 'instance.parameter'")
+
+
+def _grid_spec(where: str, key: str, raw: Any) -> ParamSpec:
+    _param_key(where, "grid", key)
+    scale = False
+    if isinstance(raw, dict):
+        check_table(where, f"grid.{key}.", raw, {"values": list, "scale": bool}, SweepError)
+        if "values" not in raw:
+            raise SweepError(f"{where}: grid.{key!r}: missing key 'values'")
+        scale, raw = raw.get("scale", False), raw["values"]
+    if not isinstance(raw, list) or not raw:
+        raise SweepError(f"{where}: grid.{key!r} must be a non-empty list of values, got {raw!r}")
+    for v in raw:
+        _check_value(where, f"grid.{key}", v)
+        if scale and not type_ok(v, (int, float)):
+            raise SweepError(f"{where}: grid.{key!r}: scale factors must be numbers, got {v!r}")
+    if scale and key == "seed":
+        raise SweepError(f"{where}: grid.{key!r}: a seed cannot be scaled")
+    if len({json.dumps(v) for v in raw}) != len(raw):
+        raise SweepError(f"{where}: grid.{key!r} has repeated values: {raw!r}")
+    return ParamSpec(key, tuple(raw), scale=scale)
+
+
+def _sample_spec(where: str, key: str, raw: Any) -> ParamSpec:
+    _param_key(where, "sample.params", key)
+    k = f"sample.params.{key}"
+    if not isinstance(raw, dict):
+        raise SweepError(f"{where}: {k!r} must be a table such as {{ uniform = [lo, hi] }}, got {raw!r}")
+    check_table(where, f"{k}.", raw, {**{d: list for d in DISTRIBUTIONS}, "scale": bool}, SweepError)
+    dists = [d for d in DISTRIBUTIONS if d in raw]
+    if len(dists) != 1:
+        raise SweepError(f"{where}: {k!r} needs exactly one of {', '.join(DISTRIBUTIONS)}")
+    dist, args, scale = dists[0], raw[dists[0]], raw.get("scale", False)
+    if scale and (key == "seed" or dist == "randint"):
+        raise SweepError(f"{where}: {k!r}: scale applies to real-valued parameters only")
+    if dist == "choice":
+        if not args:
+            raise SweepError(f"{where}: {k}.choice must be a non-empty list")
+        for v in args:
+            _check_value(where, f"{k}.choice", v, seed=key == "seed")
+    else:
+        if len(args) != 2 or not all(type_ok(a, (int, float)) for a in args):
+            raise SweepError(f"{where}: {k}.{dist} must be two numbers, got {args!r}")
+        a, b = args
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise SweepError(f"{where}: {k}.{dist}: bounds must be finite, got {args!r}")
+        if dist == "uniform" and not a < b:
+            raise SweepError(f"{where}: {k}.uniform needs lo < hi, got {args!r}")
+        if dist == "normal" and not b > 0:
+            raise SweepError(f"{where}: {k}.normal needs [mean, std] with std > 0, got {args!r}")
+        if dist == "randint":
+            if not all(isinstance(x, int) for x in args) or a > b:
+                raise SweepError(f"{where}: {k}.randint needs integers lo <= hi, got {args!r}")
+            if key == "seed" and not (0 <= a and b < 2 ** 31):
+                raise SweepError(f"{where}: {k}.randint: seeds must lie in [0, 2^31), got {args!r}")
+        elif key == "seed":
+            raise SweepError(f"{where}: {k!r}: a seed needs randint or choice, not {dist}")
+    return ParamSpec(key, distribution=dist, args=tuple(args), scale=scale)
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file (a path, or the name of a shipped one in
+    orchestration/data/sweeps). Scenario names/paths are checked here, parameter names by
+    :func:`orchestration.campaign.plan.check_parameters`."""
+    path = Path(path)
+    if not path.is_file() and (SWEEP_DIR / f"{path}.toml").is_file():
+        path = SWEEP_DIR / f"{path}.toml"
+    if not path.is_file():
+        shipped = ", ".join(sorted(q.stem for q in SWEEP_DIR.glob("*.toml")))
+        raise SweepError(f"{path}: no such sweep file (shipped: {shipped})")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    return sweep_from_dict(data, path, text)
+
+
+def _scenario_ref(where: str, key: str, ref: str, base_dir: Path) -> str:
+    cand = base_dir / ref
+    if cand.is_file():
+        return str(cand.resolve())
+    try:
+        return str(find_scenario(ref).resolve())
+    except ScenarioError as exc:
+        raise SweepError(f"{where}: {key}: {exc}") from None
+
+
+def sweep_from_dict(data: dict[str, Any], path: Path, text: str = "") -> Sweep:
+    where = str(path)
+    check_table(where, "", data, _KEYS, SweepError)
+    base_ref = data.get("base")
+    ctrl_raw = data.get("controllers", {})
+    if base_ref is None and not ctrl_raw:
+        raise SweepError(f"{where}: missing key 'base' (or a [controllers.<label>] table with a scenario)")
+    base = _scenario_ref(where, "base", base_ref, path.parent) if base_ref is not None else None
+    controllers = []
+    for label, spec in ctrl_raw.items():
+        if not _LABEL.match(label):
+            raise SweepError(f"{where}: controllers.{label!r}: a label may use letters, digits, '_' and '-' only")
+        if not isinstance(spec, dict):
+            raise SweepError(f"{where}: controllers.{label!r} must be a table (scenario, fmu, parameters)")
+        check_table(where, f"controllers.{label}.", spec, _CONTROLLER_KEYS, SweepError)
+        if "scenario" in spec:
+            scen = _scenario_ref(where, f"controllers.{label}.scenario", spec["scenario"], path.parent)
+        elif base is not None:
+            scen = base
+        else:
+            raise SweepError(f"{where}: controllers.{label}: missing key 'scenario' (and no 'base')")
+        params = spec.get("parameters", {})
+        for k, v in params.items():
+            _param_key(where, f"controllers.{label}.parameters", k)
+            _check_value(where, f"controllers.{label}.parameters.{k}", v)
+        if "fmu" in spec and not spec["fmu"].endswith(".fmu"):
+            raise SweepError(f"{where}: controllers.{label}.fmu must name an .fmu file, got {spec['fmu']!r}")
+        controllers.append(Controller(label, scen, spec.get("fmu"), dict(params)))
+    if not controllers:
+        controllers.append(Controller(Path(base).stem if _LABEL.match(Path(base).stem) else "base", base))
+    labels = [c.label for c in controllers]
+
+    grid = tuple(_grid_spec(where, k, v) for k, v in data.get("grid", {}).items())
+    sample, n, sseed = (), 0, 0
+    if "sample" in data:
+        s = data["sample"]
+        check_table(where, "sample.", s, _SAMPLE_KEYS, SweepError)
+        if "n" not in s:
+            raise SweepError(f"{where}: missing key 'sample.n'")
+        n, sseed = s["n"], s.get("seed", 0)
+        if n < 1:
+            raise SweepError(f"{where}: sample.n must be >= 1, got {n!r}")
+        if not 0 <= sseed < 2 ** 63:
+            raise SweepError(f"{where}: sample.seed must be a non-negative integer, got {sseed!r}")
+        if not s.get("params"):
+            raise SweepError(f"{where}: missing or empty table 'sample.params' (the distributions)")
+        sample = tuple(_sample_spec(where, k, v) for k, v in s["params"].items())
+    both = {p.key for p in grid} & {p.key for p in sample}
+    if both:
+        raise SweepError(f"{where}: {sorted(both)} both in [grid] and in [sample.params]")
+    swept = {p.key for p in grid} | {p.key for p in sample}
+    for c in controllers:
+        clash = swept & set(c.parameters)
+        if clash:
+            raise SweepError(f"{where}: controllers.{c.label}.parameters sets swept parameter(s) {sorted(clash)}")
+
+    duration = data.get("duration")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise SweepError(f"{where}: duration must be > 0 s, got {duration!r}")
+    timeout = data.get("timeout")
+    if timeout is not None and not timeout > 0:
+        raise SweepError(f"{where}: timeout must be > 0 s, got {timeout!r}")
+    if data.get("scheme") is not None:
+        if data["scheme"] not in SCHEMES:
+            raise SweepError(f"{where}: scheme must be one of {', '.join(SCHEMES)}, got {data['scheme']!r}")
+    baseline = data.get("baseline")
+    if baseline is not None and baseline not in labels:
+        raise SweepError(f"{where}: baseline {baseline!r} is not a controller; controllers: {', '.join(labels)}")
+    name = data.get("name", path.stem)
+    if not _LABEL.match(name):
+        raise SweepError(f"{where}: name {name!r}: letters, digits, '_' and '-' only")
+    return Sweep(name=name, source=where, base=base or controllers[0].scenario,
+                 controllers=tuple(controllers), grid=grid, sample=sample, n_sample=n, sample_seed=sseed,
+                 description=data.get("description", ""),
+                 duration=None if duration is None else float(duration), scheme=data.get("scheme"),
+                 baseline=baseline, timeout=None if timeout is None else float(timeout), text=text)
+

@@ -1,0 +1,72 @@
+"""Configuration: where things are, read when asked (never frozen at import).
+
+* :func:`fmu_dir`: the built FMUs, ``$ODIN_COSIM_FMU_DIR`` or ``<root>/build/fmus``;
+* :func:`results_dir`: run results, ``$ODIN_COSIM_RESULTS_DIR`` or ``<root>/results``;
+* ``<root>`` is the source checkout (an editable install) or, for an installed
+  package, the current working directory;
+* :data:`SCENARIO_DIR`, :data:`SYSTEM_DIR`, :data:`SWEEP_DIR`: the shipped data,
+  all under ``orchestration/data/``;
+* :func:`version`: the package version from its metadata;
+* :data:`FMUS`: the FMU registry (defined in :mod:`fmus`, the one list of FMUs), and
+  :func:`fmu_file`, which resolves a model name to its built file or says how to build it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from fmus import FMUS, FmuSpec  # noqa: F401  (re-exported: the one registry)
+
+from .errors import ConfigError
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+DATA_DIR = PACKAGE_DIR / "data"
+SCENARIO_DIR = DATA_DIR / "scenarios"
+SYSTEM_DIR = DATA_DIR / "systems"
+SWEEP_DIR = DATA_DIR / "sweeps"
+
+#: Environment variables that override the defaults.
+FMU_DIR_ENV = "ODIN_COSIM_FMU_DIR"
+RESULTS_DIR_ENV = "ODIN_COSIM_RESULTS_DIR"
+
+
+def project_root() -> Path:
+    """The source checkout holding this package, or the working directory if installed."""
+    root = PACKAGE_DIR.parent
+    return root if (root / "pyproject.toml").is_file() else Path.cwd()
+
+
+def fmu_dir() -> Path:
+    """Folder of the built FMUs: ``$ODIN_COSIM_FMU_DIR``, else ``<root>/build/fmus``."""
+    env = os.environ.get(FMU_DIR_ENV)
+    return Path(env) if env else project_root() / "build" / "fmus"
+
+
+def results_dir() -> Path:
+    """Folder of run results: ``$ODIN_COSIM_RESULTS_DIR``, else ``<root>/results``."""
+    env = os.environ.get(RESULTS_DIR_ENV)
+    return Path(env) if env else project_root() / "results"
+
+
+def fmu_file(model_name: str) -> Path:
+    """The built FMU of ``model_name``; :class:`ConfigError` if unknown or not built."""
+    if model_name not in FMUS:
+        raise ConfigError(f"unknown FMU {model_name!r}; the project's FMUs: {', '.join(FMUS)}")
+    path = fmu_dir() / f"{model_name}.fmu"
+    if not path.is_file():
+        raise ConfigError(f"FMU {model_name} is not built ({path} does not exist); "
+                          f"run 'odin-cosim build' first")
+    return path
+
+
+def version() -> str:
+    """The installed package's version (package metadata; the source's if not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("odin-cosim")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        from odin_model import __version__
+
+        return __version__

@@ -1,0 +1,10 @@
+"""The co-simulation engine: the master, system files, scenarios, runs and their results.
+
+``core`` imports nothing of ``orchestration`` above it (only :mod:`orchestration.config`
+and :mod:`orchestration.errors` beside it); studies, campaigns and interop build on it.
+
+Modules: :mod:`.master` (the algorithm), :mod:`.system` (SSP 1.0 systems and wiring
+checks), :mod:`.scenario` (TOML scenarios), :mod:`.run` (one run: master, recorder,
+metadata), :mod:`.results` (parquet/CSV, ``run.json``), :mod:`.checks` (FMU contract),
+:mod:`.fmi` (FMI callbacks), :mod:`.validate` (validators shared by all of them).
+"""

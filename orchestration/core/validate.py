@@ -1,0 +1,86 @@
+"""Validators shared by scenarios, sweeps, system files and the master: one module.
+
+TOML values (scenario files, sweep files, ``--set``) and FMU variables are checked
+here, so that every reader applies the same rules and words its errors the same way:
+
+* :func:`type_ok`: a TOML value against a Python type; a boolean is never a number;
+* :func:`check_table`: unknown keys and wrong types of one TOML table;
+* :func:`expand_vectors`: ``K = [1, 2, ...]`` -> ``K[1] = 1, K[2] = 2, ...``;
+* :func:`fits_fmi_type` / :func:`to_fmi_type`: a value against, and converted to, the
+  type of an FMU variable (``Real``, ``Integer``, ``Boolean``, ``String``);
+* :data:`SCHEMES`: the coupling schemes of the master.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..errors import ScenarioError
+
+#: Coupling schemes of :class:`orchestration.core.master.Master`.
+SCHEMES = ("gauss-seidel", "jacobi")
+
+NUMBER = (int, float)
+
+
+def type_ok(value: Any, want: type | tuple[type, ...]) -> bool:
+    """``isinstance(value, want)``, except that a bool is not an int or a float."""
+    if isinstance(value, bool):
+        wanted = want if isinstance(want, tuple) else (want,)
+        return bool in wanted
+    return isinstance(value, want)
+
+
+def check_table(where: str, prefix: str, data: dict[str, Any], keys: dict[str, Any],
+                error: type[ScenarioError] = ScenarioError) -> None:
+    """Raise ``error`` naming ``where`` and the key for an unknown key or a wrong type."""
+    for key, value in data.items():
+        if key not in keys:
+            raise error(f"{where}: unknown key {prefix}{key!r}; known keys: {', '.join(keys)}")
+        if not type_ok(value, keys[key]):
+            raise error(f"{where}: key {prefix}{key!r} has the wrong type "
+                        f"({type(value).__name__}: {value!r})")
+
+
+def expand_vectors(values: dict[str, Any], where: str,
+                   error: type[ScenarioError] = ScenarioError) -> dict[str, Any]:
+    """Parameter values with every list ``name = [a, b, ...]`` written as ``name[1] = a, ...``."""
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if isinstance(v, list):
+            if not v or not all(isinstance(x, (int, float, bool)) for x in v):
+                raise error(f"{where}: {k} must be a list of numbers, got {v!r}")
+            for i, x in enumerate(v):
+                out[f"{k}[{i + 1}]"] = x
+        elif isinstance(v, (int, float, bool, str)):
+            out[k] = v
+        else:
+            raise error(f"{where}: {k} must be a number, a boolean, a string or a list, got {v!r}")
+    return out
+
+
+#: What each FMI type accepts, in words (for error messages).
+FMI_EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
+                "Boolean": "true or false", "String": "a string"}
+
+
+def fits_fmi_type(kind: str, value: Any) -> bool:
+    """Whether a TOML value may be given to an FMU variable of type ``kind``."""
+    if kind == "Real":
+        return type_ok(value, NUMBER)
+    if kind in ("Integer", "Enumeration"):
+        return type_ok(value, int)
+    if kind == "Boolean":
+        return isinstance(value, bool)
+    return isinstance(value, str)
+
+
+def to_fmi_type(value: Any, kind: str) -> Any:
+    """``value`` as the Python type of FMI type ``kind`` (a TOML ``4`` for a Real is ``4.0``)."""
+    if kind == "Real":
+        return float(value)
+    if kind in ("Integer", "Enumeration"):
+        return int(value)
+    if kind == "Boolean":
+        return bool(value)
+    return str(value)

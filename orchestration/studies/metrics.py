@@ -1,0 +1,116 @@
+"""Metrics of runs, computed from saved run directories only.
+
+Table 1 of the paper gives, per vertical thruster, the 2-norm of its sampled force
+series and as "Total input" the 2-norm of the four values (the paper's own numbers
+check: sqrt(45.20^2 + 71.38^2 + 45.38^2 + 66.96^2) = 116.97). The paper's
+"Thrusters 1-4" are our vertical thrusters 5-8; we use the force the plant actually
+applied (``plant.thrust_applied[5..8]``, after saturation). A 2-norm of samples
+grows with sqrt(sample count), so the RMS (2-norm / sqrt(N)) is given too.
+
+:func:`tracking_metrics` gives the time inside the region, the excursion outside it,
+thrust energies and the position error; :func:`run_metrics` the row a campaign
+records for one run (:data:`METRIC_COLUMNS`).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..errors import ReportError
+
+VERTICAL = (5, 6, 7, 8)  # our vertical thrusters = the paper's thrusters 1-4
+THRUST_COLUMNS = [f"plant.thrust_applied[{i}]" for i in VERTICAL]
+ALL_THRUST_COLUMNS = [f"plant.thrust_applied[{i}]" for i in range(1, 9)]
+
+
+def total_norm(values: Iterable[float]) -> float:
+    """'Total input' of Table 1: the 2-norm of the per-thruster 2-norms."""
+    v = np.asarray(list(values), dtype=float)
+    return float(np.sqrt(np.sum(v * v)))
+
+
+def thruster_norms(df, columns: list[str] = THRUST_COLUMNS) -> dict[str, Any]:
+    """2-norm and RMS of each thruster's sampled force series, and their totals."""
+    x = df[columns].to_numpy(dtype=float)
+    n = x.shape[0]
+    norms = np.sqrt(np.sum(x * x, axis=0))
+    rms = norms / math.sqrt(n)
+    return {"norms": [float(v) for v in norms], "total": total_norm(norms),
+            "rms": [float(v) for v in rms], "rms_total": total_norm(rms), "samples": int(n)}
+
+
+def sampling(meta: dict, df) -> dict[str, float]:
+    t = df["time"].to_numpy(dtype=float)
+    return {"step": float(meta.get("step", float(np.median(np.diff(t))) if len(t) > 1 else 0.0)),
+            "duration": float(t[-1] - t[0]) if len(t) else 0.0, "samples": int(len(t))}
+
+
+def read_complete_run(run_dir: Path):
+    """(run.json, time series) of a run directory; :class:`ReportError` unless complete."""
+    from ..core.results import read_run
+
+    meta, df = read_run(run_dir)
+    if meta.get("status") != "complete":
+        raise ReportError(f"{run_dir}: run status {meta.get('status')!r}, not complete")
+    return meta, df
+
+
+def table1_pair(baseline_dir: Path, proposed_dir: Path) -> dict[str, Any]:
+    """Table 1 for one (baseline, proposed) pair of run directories."""
+    mb, db = read_complete_run(Path(baseline_dir))
+    mp, dp = read_complete_run(Path(proposed_dir))
+    b, p = thruster_norms(db), thruster_norms(dp)
+    sb, sp = sampling(mb, db), sampling(mp, dp)
+    return {"baseline": b, "proposed": p, "ratio": p["total"] / b["total"],
+            "rms_ratio": p["rms_total"] / b["rms_total"], "sampling_baseline": sb,
+            "sampling_proposed": sp}
+
+
+def tracking_metrics(meta: dict, df) -> dict[str, float]:
+    """Time inside the region, excursion outside it, thrust energy, position error."""
+    t = df["time"].to_numpy(dtype=float)
+    dt = np.diff(t)
+    duration = float(t[-1] - t[0])
+    kappa_r = float(meta["parameters"]["controller"].get("kappa_r", 0.25))
+    f = df["controller.region_f"].to_numpy(dtype=float)
+    inside = df["controller.inside_region"].to_numpy(dtype=bool)
+    t_inside = float(np.sum(dt * inside[:-1]))  # sample-and-hold over each interval
+    exc = np.maximum(0.0, np.sqrt(np.maximum(f + kappa_r ** 2, 0.0)) - kappa_r)
+    th = df[ALL_THRUST_COLUMNS].to_numpy(dtype=float)
+    tv = df[THRUST_COLUMNS].to_numpy(dtype=float)
+    p = np.sum(th * th, axis=1)
+    pv = np.sum(tv * tv, axis=1)
+    e_pos = np.linalg.norm(df[[f"plant.eta[{i}]" for i in (1, 2, 3)]].to_numpy(dtype=float)
+                           - df[[f"reference.eta_d[{i}]" for i in (1, 2, 3)]].to_numpy(dtype=float), axis=1)
+    return {
+        "duration_s": duration, "kappa_r": kappa_r,
+        "inside_s": t_inside, "inside_percent": 100.0 * t_inside / duration if duration else float("nan"),
+        "max_excursion_m": float(np.max(exc)), "rms_excursion_m": float(np.sqrt(np.mean(exc * exc))),
+        "thrust_energy_N2s": float(np.trapezoid(p, t)),
+        "vertical_thrust_energy_N2s": float(np.trapezoid(pv, t)),
+        "rms_position_error_m": float(np.sqrt(np.mean(e_pos * e_pos))),
+        "max_position_error_m": float(np.max(e_pos)),
+    }
+
+
+#: The metrics a campaign records per run (:func:`run_metrics`).
+METRIC_COLUMNS = ["inside_percent", "inside_s", "max_excursion_m", "rms_excursion_m", "thrust_energy_N2s",
+                  "vertical_thrust_energy_N2s", "rms_position_error_m", "max_position_error_m",
+                  "table1_total_N", "table1_rms_total_N", "table1_thruster5_N", "table1_thruster6_N",
+                  "table1_thruster7_N", "table1_thruster8_N", "samples", "duration_s"]
+
+
+def run_metrics(run_dir: Path) -> dict[str, Any]:
+    """The :data:`METRIC_COLUMNS` of one complete run directory."""
+    meta, df = read_complete_run(run_dir)
+    m = tracking_metrics(meta, df)
+    t = thruster_norms(df)
+    out = {k: m[k] for k in METRIC_COLUMNS if k in m}
+    out.update(table1_total_N=t["total"], table1_rms_total_N=t["rms_total"], samples=t["samples"])
+    for i, v in zip(VERTICAL, t["norms"]):
+        out[f"table1_thruster{i}_N"] = v
+    return out
