@@ -180,6 +180,7 @@ def test_outputs_at_t0_are_the_initial_state(fmu_paths):
     assert out[9] == 0.1
 
 
+@pytest.mark.slow
 def test_speed_stays_within_bounds_and_direction_is_fixed_over_a_long_run(fmu_paths):
     # 20000 s (1000 correlation times) with a noise large enough (stationary std
     # 0.063 m/s around 0.1 m/s) that the bounds [0.05, 0.2] m/s are hit often.
@@ -200,6 +201,7 @@ def test_speed_stays_within_bounds_and_direction_is_fixed_over_a_long_run(fmu_pa
     np.testing.assert_array_equal(speed, v[::10])
 
 
+@pytest.mark.slow
 def test_statistics_through_the_fmu(fmu_paths):
     # Unbounded speed (bounds [0, 10] m/s, mean 1 m/s, std 0.1 m/s) with mu = 0.2 1/s, and
     # the disturbance with T_f = 1 s, both read at the communication points t_k = k s:

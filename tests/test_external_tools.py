@@ -21,6 +21,8 @@ import pytest
 from odin_model.params import OdinParameters
 from orchestration.interop.external import run_ecos, run_libcosim, tool_versions
 
+pytestmark = pytest.mark.interop
+
 P = OdinParameters()
 STOP, STEP = 10.0, 0.05
 PARAMS = {"eta0[1]": 2.0, "substeps": 2}  # no inputs: the plant sinks freely from x = 2 m

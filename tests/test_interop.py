@@ -34,6 +34,8 @@ from orchestration.interop.crosscheck import crosscheck
 from orchestration.interop.ssp import export_ssp, run_ssp, swap_source
 from orchestration.core.system import read_ssd
 
+pytestmark = [pytest.mark.interop, pytest.mark.slow]
+
 DURATION = 20.0
 POSITION_TOL = 1e-9  # m, the acceptance criterion
 STATES = ("plant.eta", "plant.nu", "reference.eta_d", "reference.eta_d_dot",

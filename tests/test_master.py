@@ -37,6 +37,7 @@ def scheme_difference(tmp_path, h, duration=20.0):
     return float(np.abs(gs.loc[common].to_numpy() - ja.loc[common].to_numpy()).max())
 
 
+@pytest.mark.slow
 def test_gauss_seidel_and_jacobi_agree_as_the_step_shrinks(tmp_path):
     d = {h: scheme_difference(tmp_path, h) for h in (0.04, 0.02, 0.01)}
     # First order: halving h roughly halves the difference (ratio > 1.5 each time).
@@ -66,6 +67,7 @@ def test_initial_values_are_propagated_before_the_first_step():
         master.close()
 
 
+@pytest.mark.slow
 def test_paper_scenario_end_to_end_from_the_cli(tmp_path):
     # The full lawnmower-hinf scenario (120 s, 12000 steps) through `odin-cosim run`.
     out = tmp_path / "run"

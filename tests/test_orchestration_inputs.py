@@ -207,6 +207,7 @@ def test_run_failing_midway_keeps_rows_and_says_where(tmp_path, monkeypatch):
     assert len(csv) == 701
 
 
+@pytest.mark.slow
 def test_killed_run_keeps_a_readable_parquet(tmp_path):
     # SIGTERM to a running `odin-cosim run`: the handler stops the loop, the parquet file
     # is closed with every row so far, run.json says "interrupted".

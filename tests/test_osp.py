@@ -172,6 +172,7 @@ os._exit(0)
 
 @pytest.mark.skipif(importlib.util.find_spec("libcosimpy") is None,
                     reason="libcosimpy not installed")
+@pytest.mark.interop
 def test_libcosim_runs_the_closed_loop_connected_by_groups(fmu_dir, tmp_path):
     for model in COMPONENTS.values():
         shutil.copy(fmu_dir / f"{model}.fmu", tmp_path)

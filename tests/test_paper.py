@@ -12,6 +12,8 @@ import pytest
 
 from orchestration.studies import experiments, metrics, paper, sensitivity
 
+pytestmark = pytest.mark.slow
+
 DURATION = 12.0
 VERTICAL_COLS = [f"plant.thrust_applied[{i}]" for i in (5, 6, 7, 8)]
 

@@ -53,6 +53,7 @@ def test_free_sinking_follows_the_analytic_tanh_law(plant):
     np.testing.assert_allclose(rec[:, [6, 7, 9, 10, 11]], 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_terminal_surge_speed_under_constant_thrust(plant):
     # Thrusters 1 and 3 push F each along x (row X of T), the vertical ones carry
     # W - B. Steady state of (A.1): -d_t1 u^2 = 2 F, theta = 0 (z_G W sin(theta) = 0).
@@ -113,6 +114,7 @@ def _final_state(path, substeps):
         f.close()
 
 
+@pytest.mark.slow
 def test_rk4_converges_with_fourth_order(fmu_paths):
     # RK4 has global error O(dt^4): halving dt divides the change of the state after
     # 60 s by ~2^4. dt = 0.04 s / substeps; from 4 substeps (dt = 10 ms, half the fastest

@@ -333,6 +333,7 @@ def _bound_constants(plant, gains):
     return gamma, upsilon, factor, rate
 
 
+@pytest.mark.slow
 def test_theorem2_bound_17_holds_from_rest_on_the_reference():
     # The vehicle starts at rest at eta_d(0) and the reference starts at rest, so r(0) = 0.
     # From (21) and gamma |r|^2 / 2 <= V <= Upsilon |r|^2 / 2 (Property 1), by comparison,
@@ -349,6 +350,7 @@ def test_theorem2_bound_17_holds_from_rest_on_the_reference():
     assert (r[1:] / bound[1:]).max() < 0.9
 
 
+@pytest.mark.slow
 def test_theorem2_ultimate_bound_after_the_initial_transient():
     # Start 0.6 m off the reference and moving: r(0) != 0. Assert the comparison bound
     # |r(t)|^2 <= (Upsilon/gamma) |r0|^2 exp(-rate t) + (17)^2 at every t, and that after the

@@ -27,6 +27,8 @@ from orchestration.core.results import read_run  # noqa: E402
 from orchestration.errors import SweepError  # noqa: E402
 from orchestration.studies.metrics import VERTICAL, thruster_norms, tracking_metrics  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 PAIR = """
 baseline = "setpoint"
 [controllers.setpoint]
