@@ -4,7 +4,7 @@
 
 The campaign is the station-keeping pair (set-point tracking and region H-infinity) over
 ``--runs-per-controller`` seeds, ``--duration`` simulated seconds each: the shipped
-``orchestration/sweeps/seeds.toml`` with its seed list and duration replaced. Both clusters
+``orchestration/data/sweeps/seeds.toml`` with its seed list and duration replaced. Both clusters
 (LocalCluster, processes, one thread per worker) are started first and kept; the repeats
 alternate 1 and 2 workers, each into a fresh folder, and time ``run_sweep`` from planning to
 the last run's metrics (cluster start-up excluded, printed separately). Prints runs per

@@ -4,7 +4,7 @@ of Ismail & Dunnigan (2013) and the conventional region tracking baseline.
 Notation: eta, nu as in (1); the nominal model (hat quantities) is a
 :class:`~odin_model.dynamics.PlantModel` built from an
 :class:`~odin_model.params.OdinParameters` that may differ from the plant's
-(parameter uncertainty). Sign convention of the model (DESIGN.md section 2)::
+(parameter uncertainty). Sign convention of the model (docs/design.md section 2)::
 
     M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau (+ disturbances)
 

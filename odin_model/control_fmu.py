@@ -5,7 +5,7 @@ used by ``RegionHinfController`` and ``RegionTrackingController``
 (``fmus/controller/``). It registers
 
 * inputs ``eta``, ``nu``, ``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``
-  (DESIGN.md section 1);
+  (docs/design.md section 1);
 * outputs ``thrust[1..8]`` (saturation-aware weighted pseudo-inverse allocation,
   :func:`odin_model.thrusters.allocate`, with the controller's own thruster
   geometry), the commanded ``tau[1..6]``, ``region_f``, ``inside_region``,

@@ -1,6 +1,6 @@
 """ODIN 6-DOF dynamics, appendix eqs. (A.1)-(A.3), with ocean current.
 
-The plant integrated by the ``OdinPlant`` FMU is (DESIGN.md section 2)::
+The plant integrated by the ``OdinPlant`` FMU is (docs/design.md section 2)::
 
     M nu_dot + C_RB(nu) nu + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau + tau_dist
     eta_dot  = J(eta_2) nu                                           (1)
@@ -72,7 +72,7 @@ def C_a(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
     The appendix prints the entries with the vehicle mass m (``added_mass_coriolis
     = "paper"``, the default). Fossen's added-mass form (2011, eq. 6.43) for
     M_A = diag(a, a, a, 0, 0, 0) has the same pattern with a = X_u_dot in place of
-    m (``"fossen"``). DESIGN.md section 2 and docs/model.md discuss the difference.
+    m (``"fossen"``). docs/design.md section 2 and docs/model.md discuss the difference.
     """
     u1, u2, u3 = nu[0], nu[1], nu[2]
     k = p.m if p.added_mass_coriolis == "paper" else p.added_mass

@@ -1,6 +1,6 @@
 """Variable names, sizes and units of the FMU interfaces: the one place for them.
 
-The interface is fixed by DESIGN.md section 1: FMI structured names
+The interface is fixed by docs/design.md section 1: FMI structured names
 (``eta[1]`` ... ``eta[6]``), SI units, the unit in each description. The FMU
 adapters, the master, the tests and the plots all take names from here.
 """

@@ -44,12 +44,12 @@ class OdinParameters:
     added_mass_coriolis : {"paper", "fossen"}
         ``"paper"``: C_A(v) as printed in (A.3), with the mass m in its entries.
         ``"fossen"``: the added-mass form of Fossen (2011), eq. (6.43), with X_u_dot
-        in place of m. Default ``"paper"`` (DESIGN.md section 2).
+        in place of m. Default ``"paper"`` (docs/design.md section 2).
 
     Notes
     -----
     The damping factors are negative as printed; D(v) carries minus signs, so
-    D is positive definite (DESIGN.md section 2).
+    D is positive definite (docs/design.md section 2).
     """
 
     r: float = 0.31
@@ -115,7 +115,7 @@ class OdinParameters:
 
 @dataclass(frozen=True)
 class ThrusterParameters:
-    """Geometry and limits of ODIN's eight thrusters (*assumption*, DESIGN.md section 2).
+    """Geometry and limits of ODIN's eight thrusters (*assumption*, docs/design.md section 2).
 
     Attributes
     ----------
@@ -170,5 +170,5 @@ THRUSTER_PARAMETER_TABLE: tuple[tuple[str, str, str], ...] = (
 
 
 #: Initial pose of the paper's experiments: eta(0) = [1.5, 0, -1.2] m, attitude 0
-#: (Section 4). The depth -1.2 m is used literally as z = -1.2 in NED (DESIGN.md).
+#: (Section 4). The depth -1.2 m is used literally as z = -1.2 in NED (docs/design.md).
 PAPER_ETA0 = (1.5, 0.0, -1.2, 0.0, 0.0, 0.0)

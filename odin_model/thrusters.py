@@ -1,6 +1,6 @@
 """ODIN's eight thrusters: the thruster matrix, saturation and allocation.
 
-``tau = T @ thrust`` with T (6 x 8) of DESIGN.md section 2: thrusters 1-4 are
+``tau = T @ thrust`` with T (6 x 8) of docs/design.md section 2: thrusters 1-4 are
 horizontal, on the equator, 5-8 vertical at 90 deg spacing, arms d_h and d_v.
 The paper gives no geometry; this layout matches an ODIN thruster map published
 in an open-source vehicle simulator and is an *assumption* (docs/model.md).
@@ -14,7 +14,7 @@ N_THRUSTERS = 8
 
 
 def thruster_matrix(d_h: float, d_v: float) -> np.ndarray:
-    """The 6 x 8 thruster configuration matrix T (DESIGN.md section 2).
+    """The 6 x 8 thruster configuration matrix T (docs/design.md section 2).
 
     Rows X, Y, Z, K, M, N; columns thrusters 1..8. Positive vertical thrust
     pushes the vehicle up (towards negative z in NED).
