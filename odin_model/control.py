@@ -19,6 +19,22 @@ Region H-infinity law (the paper, with B = diag(s))::
     tau   = -K_v r + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)         (11)
     K_v   = K + I / kappa^2
 
+tau is computed as the sum of its five terms, in this order (:data:`TAU_TERMS`), and the
+terms are returned too: ``feedback`` (-K_v r), ``inertia`` (M^ v_r_dot), ``coriolis``
+(C^(nu) v_r), ``damping`` (D^(nu) v_r, zero without damping compensation) and
+``restoring`` (g^(eta) as compensated).
+
+Two options change (11), with the same meaning in both laws:
+
+* ``restoring_compensation`` (:data:`RESTORING_COMPENSATION`): ``"full"`` is g^(eta) of
+  (11) as printed; ``"forces"`` keeps only its three force rows (W^ - B^ rotated into the
+  body frame) and feeds no restoring *moment* forward, so the vehicle's own pendulum
+  stability z_G W acts on roll and pitch; ``"none"`` drops g^ altogether.
+* ``inside_region_control`` (:data:`INSIDE_REGION_CONTROL`): ``"law"`` is (11) everywhere,
+  as printed; ``"off"`` is the paper's text, "as long as the AUV is inside the desired
+  region, the control input is turned off": tau = 0 (every term) while f <= 0 (3), the law
+  outside. A switching law: tau jumps at the boundary f = 0.
+
 and the analytic derivative of (9)::
 
     v_r_dot = d/dt(J^-1) (eta_d_dot - alpha e_B - beta int e_B)
@@ -67,6 +83,32 @@ from .region import RegionState, potential, region_state, validate_scale
 
 #: Default diagonal of K [N s/m x3, N m s x3] (our choice, see docs/control.md).
 DEFAULT_K = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+
+#: Values of ``restoring_compensation`` (the g^(eta) term of (11)); the first is the default.
+RESTORING_COMPENSATION = ("full", "forces", "none")
+#: Values of ``inside_region_control``; the first is the default (eq. 11 as printed).
+INSIDE_REGION_CONTROL = ("law", "off")
+#: The terms of tau, in the order they are summed.
+TAU_TERMS = ("feedback", "inertia", "coriolis", "damping", "restoring")
+
+
+class TauTerms(NamedTuple):
+    """The terms of tau (6-vectors [N, N m]); tau is their sum in this order."""
+
+    feedback: np.ndarray
+    inertia: np.ndarray
+    coriolis: np.ndarray
+    damping: np.ndarray
+    restoring: np.ndarray
+
+    def total(self) -> np.ndarray:
+        return self.feedback + self.inertia + self.coriolis + self.damping + self.restoring
+
+
+def _check_option(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+    return value
 
 
 def _check_K(K) -> np.ndarray:
@@ -195,6 +237,8 @@ class ControlResult(NamedTuple):
         Reference velocity (9) [m/s, rad/s].
     v_r_dot : ndarray (6,)
         Its analytic time derivative [m/s^2, rad/s^2].
+    terms : TauTerms
+        The terms of tau; ``tau == terms.total()`` exactly.
     """
 
     tau: np.ndarray
@@ -205,6 +249,7 @@ class ControlResult(NamedTuple):
     P: float
     v_r: np.ndarray
     v_r_dot: np.ndarray
+    terms: TauTerms
 
 
 def nominal_model(params: OdinParameters | PlantModel) -> PlantModel:
@@ -214,6 +259,33 @@ def nominal_model(params: OdinParameters | PlantModel) -> PlantModel:
     return PlantModel.from_params(params)
 
 
+def restoring_feedforward(eta: np.ndarray, model: PlantModel, mode: str = "full") -> np.ndarray:
+    """g^(eta) as compensated in (11): all of it, its force rows only, or nothing (``mode``)."""
+    _check_option("restoring_compensation", mode, RESTORING_COMPENSATION)
+    g = g_vec(eta, model.params)
+    if mode == "forces":
+        g[3:] = 0.0
+    elif mode == "none":
+        g[:] = 0.0
+    return g
+
+
+def model_terms(
+    eta: np.ndarray,
+    nu: np.ndarray,
+    v_r: np.ndarray,
+    v_r_dot: np.ndarray,
+    model: PlantModel,
+    damping_compensation: bool = True,
+    restoring_compensation: str = "full",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(M^ v_r_dot, C^(nu) v_r, D^(nu) v_r or 0, g^(eta) as compensated): the model terms of (11)."""
+    p = model.params
+    damping = D(nu, p) @ v_r if damping_compensation else np.zeros(6)
+    return (model.M @ v_r_dot, coriolis(nu, p) @ v_r, damping,
+            restoring_feedforward(eta, model, restoring_compensation))
+
+
 def model_compensation(
     eta: np.ndarray,
     nu: np.ndarray,
@@ -221,13 +293,25 @@ def model_compensation(
     v_r_dot: np.ndarray,
     model: PlantModel,
     damping_compensation: bool = True,
+    restoring_compensation: str = "full",
 ) -> np.ndarray:
-    """M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta): the model terms of (11)."""
-    p = model.params
-    out = model.M @ v_r_dot + coriolis(nu, p) @ v_r + g_vec(eta, p)
-    if damping_compensation:
-        out = out + D(nu, p) @ v_r
-    return out
+    """M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta): the sum of the model terms of (11)."""
+    inertia, cor, damp, rest = model_terms(eta, nu, v_r, v_r_dot, model, damping_compensation,
+                                           restoring_compensation)
+    return inertia + cor + damp + rest
+
+
+def _result(feedback, eta, nu, v_r, v_r_dot, reg_f, inside, e, r, P, model, damping_compensation,
+            restoring_compensation, inside_region_control) -> ControlResult:
+    """Assemble tau from its terms (zero inside the region with ``inside_region_control="off"``)."""
+    _check_option("inside_region_control", inside_region_control, INSIDE_REGION_CONTROL)
+    if inside and inside_region_control == "off":
+        z = np.zeros(6)
+        terms = TauTerms(z, z.copy(), z.copy(), z.copy(), z.copy())
+    else:
+        terms = TauTerms(feedback, *model_terms(eta, nu, v_r, v_r_dot, model,
+                                                damping_compensation, restoring_compensation))
+    return ControlResult(terms.total(), reg_f, inside, e, r, P, v_r, v_r_dot, terms)
 
 
 def _reference_velocity(eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, integral, alpha, beta):
@@ -255,6 +339,8 @@ def region_hinf_control(
     gains: RegionHinfGains,
     nominal: OdinParameters | PlantModel,
     damping_compensation: bool = True,
+    restoring_compensation: str = "full",
+    inside_region_control: str = "law",
 ) -> ControlResult:
     """Region-based nonlinear H-infinity law, eqs. (8)-(12).
 
@@ -273,6 +359,10 @@ def region_hinf_control(
         Nominal model (hat quantities of (11)).
     damping_compensation : bool
         Include D^(nu) v_r in (11) (the paper's C includes damping).
+    restoring_compensation : {"full", "forces", "none"}
+        How much of g^(eta) (11) feeds forward (module docstring).
+    inside_region_control : {"law", "off"}
+        "off": tau = 0 while inside the region (the paper's text).
 
     Returns
     -------
@@ -289,10 +379,9 @@ def region_hinf_control(
         eta, nu, eta_d_dot, eta_d_ddot, reg.e_B, reg.e_B_dot, integral, gains.alpha, gains.beta
     )
     r = nu - v_r
-    tau = -gains.K_v @ r + model_compensation(eta, nu, v_r, v_r_dot, model, damping_compensation)
-    return ControlResult(
-        tau, reg.f, reg.inside, reg.e_B, r, potential(reg.f, gains.k_p), v_r, v_r_dot
-    )
+    return _result(-gains.K_v @ r, eta, nu, v_r, v_r_dot, reg.f, reg.inside, reg.e_B, r,
+                   potential(reg.f, gains.k_p), model, damping_compensation,
+                   restoring_compensation, inside_region_control)
 
 
 def region_tracking_control(
@@ -305,12 +394,15 @@ def region_tracking_control(
     gains: RegionTrackingGains,
     nominal: OdinParameters | PlantModel,
     damping_compensation: bool = True,
+    restoring_compensation: str = "full",
+    inside_region_control: str = "law",
 ) -> ControlResult:
     """Conventional region tracking control (baseline), or point tracking in set-point mode.
 
     ``v_r = J^-1 (eta_d_dot - alpha e)``, ``s = nu - v_r``,
     ``tau = -K s - J^T k_p e + M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta)``
-    with e = e_B (8), or e = delta_eta in set-point mode. ``ControlResult.r`` is s.
+    with e = e_B (8), or e = delta_eta in set-point mode. ``ControlResult.r`` is s; the
+    feedback term is -K s - J^T k_p e. The options as in :func:`region_hinf_control`.
     """
     eta, nu, eta_d, eta_d_dot, eta_d_ddot = _as_arrays(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
     model = nominal_model(nominal)
@@ -326,12 +418,9 @@ def region_tracking_control(
         eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, zero, gains.alpha, 0.0
     )
     s_vec = nu - v_r
-    tau = (
-        -np.asarray(gains.K, dtype=float) * s_vec
-        - J(eta).T @ (gains.k_p * e)
-        + model_compensation(eta, nu, v_r, v_r_dot, model, damping_compensation)
-    )
-    return ControlResult(tau, reg.f, reg.inside, e, s_vec, P, v_r, v_r_dot)
+    feedback = -np.asarray(gains.K, dtype=float) * s_vec - J(eta).T @ (gains.k_p * e)
+    return _result(feedback, eta, nu, v_r, v_r_dot, reg.f, reg.inside, e, s_vec, P, model,
+                   damping_compensation, restoring_compensation, inside_region_control)
 
 
 def integrate_region_error(integral: np.ndarray, e_B: np.ndarray, h: float) -> np.ndarray:
@@ -341,11 +430,17 @@ def integrate_region_error(integral: np.ndarray, e_B: np.ndarray, h: float) -> n
 
 __all__ = [
     "DEFAULT_K",
+    "INSIDE_REGION_CONTROL",
+    "RESTORING_COMPENSATION",
+    "TAU_TERMS",
     "ControlResult",
+    "TauTerms",
     "RegionHinfGains",
     "RegionTrackingGains",
     "integrate_region_error",
     "model_compensation",
+    "model_terms",
+    "restoring_feedforward",
     "nominal_model",
     "region_hinf_control",
     "region_tracking_control",
