@@ -261,6 +261,63 @@ def low_pass_noise(d0: np.ndarray, zeta: np.ndarray, phi: float, s: np.ndarray) 
     return out
 
 
+class NormalStream:
+    """Unit normal draws of one ``numpy.random.Generator``, taken from a buffer.
+
+    Drawing ``block`` normals at once and handing them out in order gives exactly the
+    numbers of ``block`` single draws (the generator fills arrays element by element), at a
+    fraction of the cost per draw. :meth:`state` / :meth:`from_state` capture and restore the
+    position exactly (the generator's state before the block, and the index in it).
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096):
+        self.rng, self.block = rng, int(block)
+        self._fill_state = rng.bit_generator.state
+        self._buf: list[float] = []
+        self._pos = 0
+
+    def _fill(self) -> None:
+        self._fill_state = self.rng.bit_generator.state
+        self._buf = self.rng.standard_normal(self.block).tolist()
+        self._pos = 0
+
+    def take(self, n: int) -> list[float]:
+        """The next ``n`` draws."""
+        out: list[float] = []
+        while n > 0:
+            if self._pos == len(self._buf):
+                self._fill()
+            k = min(n, len(self._buf) - self._pos)
+            out.extend(self._buf[self._pos:self._pos + k])
+            self._pos += k
+            n -= k
+        return out
+
+    def next(self) -> float:
+        """The next draw."""
+        if self._pos == len(self._buf):
+            self._fill()
+        x = self._buf[self._pos]
+        self._pos += 1
+        return x
+
+    def state(self) -> dict:
+        """JSON-able state: the generator's state at the last fill, and the position."""
+        return {"fill_state": self._fill_state, "filled": bool(self._buf), "pos": self._pos,
+                "block": self.block}
+
+    def restore(self, state: dict) -> None:
+        """Return to :meth:`state` exactly."""
+        self.block = int(state["block"])
+        self.rng.bit_generator.state = state["fill_state"]
+        if state["filled"]:
+            self._fill()
+        else:
+            self._buf, self._pos = [], 0
+            self._fill_state = self.rng.bit_generator.state
+        self._pos = int(state["pos"])
+
+
 class OceanGenerator:
     """State of both processes on the grid t_j = t0 + j dt, advanced in grid order.
 
@@ -271,6 +328,10 @@ class OceanGenerator:
     t0 : float
         Start time [s]: the grid origin, where the speed is ``speed0`` and the
         disturbance its first (stationary) sample.
+
+    The arithmetic is that of :func:`bounded_gauss_markov` and :func:`low_pass_noise` on
+    Python floats (tests/test_current.py checks they agree); the normal draws come from
+    :class:`NormalStream` s, in the order the module docstring fixes.
     """
 
     def __init__(self, params: CurrentParameters, t0: float = 0.0):
@@ -279,43 +340,48 @@ class OceanGenerator:
         self.t0 = float(t0)
         p = params
         current_seq, disturbance_seq = np.random.SeedSequence(int(p.seed)).spawn(2)
-        self._rng_current = np.random.Generator(np.random.PCG64(current_seq))
-        self._rng_disturbance = np.random.Generator(np.random.PCG64(disturbance_seq))
+        self._normal_current = NormalStream(np.random.Generator(np.random.PCG64(current_seq)))
+        self._normal_disturbance = NormalStream(
+            np.random.Generator(np.random.PCG64(disturbance_seq)))
         self.phi_c, self.sigma_d = gauss_markov_coefficients(p.mu, p.speed_noise_intensity, p.dt)
-        self._std = np.array(p.disturbance_std, dtype=float)
-        self.phi_d, self.s_d = low_pass_coefficients(self._std, p.disturbance_time_constant, p.dt)
-        self.direction = current_direction(p.beta_c, p.alpha_c)
+        self._std = [float(x) for x in p.disturbance_std]
+        phi_d, s_d = low_pass_coefficients(np.array(self._std), p.disturbance_time_constant, p.dt)
+        self.phi_d, self.s_d = float(phi_d), [float(x) for x in s_d]
+        self.direction = [float(x) for x in current_direction(p.beta_c, p.alpha_c)]
         #: index j of the grid time of the present samples
         self.j = 0
         self.speed = float(p.speed0)
-        self.dist = self._std * self._rng_disturbance.standard_normal(N_DISTURBANCE)
+        self.dist = [s * z for s, z in zip(self._std, self._normal_disturbance.take(N_DISTURBANCE))]
 
     def grid_index(self, t: float) -> int:
         """Index of the last grid time <= t (with a 1e-10 relative tolerance for rounding)."""
         k = (t - self.t0) / self.params.dt
         return math.floor(k + 1e-10 * max(1.0, abs(k)))
 
-    def advance(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Advance n grid steps; returns the new speeds (n,) and disturbances (n, 6)."""
+    def advance(self, n: int) -> None:
+        """Advance n grid steps (the speed process, then the disturbance, each in grid order)."""
         p = self.params
         if n <= 0:
-            return np.empty(0), np.empty((0, N_DISTURBANCE))
+            return
         if p.current_enabled:
-            xi = self._rng_current.standard_normal(n)
-            speeds = bounded_gauss_markov(
-                self.speed, xi, self.phi_c, self.sigma_d, p.speed_mean, p.speed_min, p.speed_max
-            )
-            self.speed = float(speeds[-1])
-        else:
-            speeds = np.zeros(n)
+            v, mean, phi, sd = self.speed, p.speed_mean, self.phi_c, self.sigma_d
+            lo, hi = p.speed_min, p.speed_max
+            for xi in self._normal_current.take(n):
+                proposed = mean + phi * (v - mean) + sd * xi
+                if lo <= proposed <= hi:
+                    v = proposed
+            self.speed = v
         if p.disturbance_enabled:
-            zeta = self._rng_disturbance.standard_normal((n, N_DISTURBANCE))
-            dists = low_pass_noise(self.dist, zeta, self.phi_d, self.s_d)
-            self.dist = dists[-1].copy()
-        else:
-            dists = np.zeros((n, N_DISTURBANCE))
+            zeta = self._normal_disturbance.take(N_DISTURBANCE * n)
+            d, phi, s = self.dist, self.phi_d, self.s_d
+            for j in range(n):
+                z = zeta[N_DISTURBANCE * j:N_DISTURBANCE * (j + 1)]
+                if phi == 0.0:
+                    d = [zi * si for zi, si in zip(z, s)]
+                else:
+                    d = [phi * di + zi * si for di, zi, si in zip(d, z, s)]
+            self.dist = d
         self.j += n
-        return speeds, dists
 
     def advance_to(self, t: float) -> None:
         """Advance to the last grid time <= t (zero-order hold in between)."""
@@ -327,16 +393,30 @@ class OceanGenerator:
         return self.speed if self.params.current_enabled else 0.0
 
     @property
-    def current_ned(self) -> np.ndarray:
-        """v_c in NED [m/s], shape (3,)."""
-        return self.current_speed * self.direction
+    def current_ned(self) -> list[float]:
+        """v_c in NED [m/s], 3 floats."""
+        v = self.current_speed
+        return [v * d for d in self.direction]
 
     @property
-    def disturbance(self) -> np.ndarray:
-        """Generalized disturbance [N, N m], shape (6,) (zero when off)."""
+    def disturbance(self) -> list[float]:
+        """Generalized disturbance [N, N m], 6 floats (zero when off)."""
         if not self.params.disturbance_enabled:
-            return np.zeros(N_DISTURBANCE)
-        return self.dist.copy()
+            return [0.0] * N_DISTURBANCE
+        return list(self.dist)
+
+    def state(self) -> dict:
+        """JSON-able state of both processes and their random streams."""
+        return {"j": self.j, "speed": self.speed, "dist": list(self.dist),
+                "current": self._normal_current.state(),
+                "disturbance": self._normal_disturbance.state()}
+
+    def restore(self, state: dict) -> None:
+        """Return to :meth:`state` exactly (the parameters must be the same)."""
+        self.j, self.speed = int(state["j"]), float(state["speed"])
+        self.dist = [float(x) for x in state["dist"]]
+        self._normal_current.restore(state["current"])
+        self._normal_disturbance.restore(state["disturbance"])
 
 
 def sample_series(params: CurrentParameters, n: int, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -345,6 +425,9 @@ def sample_series(params: CurrentParameters, n: int, t0: float = 0.0) -> tuple[n
     Exactly the samples the FMU outputs at those grid times for the same parameters.
     """
     gen = OceanGenerator(params, t0)
-    v0, d0 = gen.current_speed, gen.disturbance
-    speeds, dists = gen.advance(n)
-    return np.concatenate([[v0], speeds]), np.vstack([d0, dists])
+    speeds, dists = [gen.current_speed], [gen.disturbance]
+    for _ in range(n):
+        gen.advance(1)
+        speeds.append(gen.current_speed)
+        dists.append(gen.disturbance)
+    return np.array(speeds), np.array(dists)
