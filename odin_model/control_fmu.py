@@ -1,33 +1,37 @@
 """What the two controller FMUs share: interface, parameters, nominal model, allocation.
 
 :class:`RegionControllerSlave` is the thin FMI adapter over :mod:`odin_model.control`
-used by ``RegionHinfController`` and ``RegionTrackingController``
-(``fmus/controller/``). It registers
+(evaluated through its float form :mod:`odin_model.kernels.control`) used by
+``RegionHinfController`` and ``RegionTrackingController`` (``fmus/controller/``). It registers
 
 * inputs ``eta``, ``nu``, ``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``
   (docs/design.md section 1);
 * outputs ``thrust[1..8]`` (saturation-aware weighted pseudo-inverse allocation,
-  :func:`odin_model.thrusters.allocate`, with the controller's own thruster
-  geometry), the commanded ``tau[1..6]``, ``region_f``, ``inside_region``,
-  ``e_B[1..6]``, ``r[1..6]`` and ``potential``; the law is static in the inputs,
-  and each output declares exactly the inputs it reads (:func:`output_dependencies`);
+  :func:`odin_model.thrusters.allocate`, with the controller's own thruster geometry), the
+  commanded ``tau[1..6]`` and its terms ``tau_feedback``, ``tau_inertia``,
+  ``tau_coriolis``, ``tau_damping``, ``tau_restoring`` (``[1..6]`` each; tau is their sum,
+  :data:`odin_model.control.TAU_TERMS`), ``region_f``, ``inside_region``, ``e_B[1..6]``,
+  ``r[1..6]`` and ``potential``; the law is static in the inputs, and each output declares
+  exactly the inputs it reads (:func:`output_dependencies`);
 * the shared parameters ``alpha``, ``K[1..6]``, ``k_p``, ``kappa_r``,
-  ``damping_compensation``, the nominal model ``nominal_*`` (defaults: the plant's
-  appendix values exactly), ``d_h``, ``d_v``, ``max_thrust`` and
+  ``damping_compensation``, ``restoring_compensation`` (full, forces, none),
+  ``inside_region_control`` (law, off), the nominal model ``nominal_*`` (defaults: the
+  plant's appendix values exactly), ``d_h``, ``d_v``, ``max_thrust`` and
   ``allocation_weights[1..8]``.
 
-Subclasses add their own parameters and implement :meth:`law` (inputs -> ControlResult)
-and, if they have state, :meth:`advance`.
+Subclasses add their own parameters, set :attr:`hinf`, and implement
+:meth:`configure_gains` and, if they have state, :meth:`advance` (with
+:meth:`hidden_state`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu.enums import Fmi2Status
 
 from . import names
-from .control import ControlResult, RegionTrackingGains, nominal_model
-from .fmu_support import OdinSlave
+from .control import INSIDE_REGION_CONTROL, RESTORING_COMPENSATION, RegionTrackingGains, nominal_model
+from .fmu_support import InputError, OdinSlave
+from .kernels.control import Allocation, NominalConstants, law
 from .params import (
     ODIN_PARAMETER_TABLE,
     THRUSTER_PARAMETER_TABLE,
@@ -35,7 +39,7 @@ from .params import (
     ThrusterParameters,
 )
 from .region import validate_scale
-from .thrusters import N_THRUSTERS, allocate, thruster_matrix, weighted_pinv
+from .thrusters import N_THRUSTERS, thruster_matrix, weighted_pinv
 
 #: Diagonal gain K[1..6] of the laws (a parameter vector of the controllers).
 K_GAIN = names.Vector(
@@ -71,23 +75,32 @@ def output_dependencies() -> dict[str, list[str]]:
     """Output element -> the input elements it depends on directly, for both laws.
 
     Derived from the laws (odin_model/control.py, odin_model/region.py), as the union
-    over the parameters (set-point mode, weights, saturation) at a generic point
-    (outside the region, no zero velocity or angle), so it is exact there:
+    over the parameters (set-point mode, weights, saturation, the options) at a generic
+    point (outside the region, no zero velocity or angle), so it is exact there:
 
     * ``region_f``, ``inside_region``, ``potential``, ``e_B[i]``: f (22) and e_B = f
       grad f (8) read every eta, eta_d and region_scale (set-point mode: e_B[i] =
       delta_eta_i and P read fewer, a subset);
     * ``r[i]`` = nu_i - v_r,i with v_r = J^-1(eta) (eta_d_dot - alpha e_B - beta int e_B)
       (9), (10): eta, eta_d, region_scale (through e_B), nu[i], and eta_d_dot[j]
-      where J^-1[i, j] is not structurally zero (J2^-1 has zeros);
-    * ``tau[i]``: every input but eta_d_ddot, which enters only through
-      M^ J^-1 eta_d_ddot in M^ v_r_dot (11): eta_d_ddot[j] where (M^ J^-1)[i, j] is not
+      where J^-1[i, j] is not structurally zero (J2^-1 has zeros); ``tau_feedback[i]``
+      (-K_v r, or -K s - J^T k_p e) reads the same;
+    * ``tau[i]`` and ``tau_inertia[i]`` (M^ v_r_dot): every input but eta_d_ddot, which
+      enters only through M^ J^-1 eta_d_ddot: eta_d_ddot[j] where (M^ J^-1)[i, j] is not
       structurally zero (M^ with the default nominal parameters, z_G != 0);
+    * ``tau_coriolis[i]`` (C^(nu) v_r): the region inputs (v_r reads e_B), the nu[k] that
+      appear in row i of C^(nu), and eta_d_dot[l] where J^-1[j, l] != 0 for a j with
+      C^[i, j] not identically zero; ``tau_damping[i]`` (D^(nu) v_r, diagonal): the region
+      inputs, nu[i] and eta_d_dot[l] with J^-1[i, l] != 0;
+    * ``tau_restoring[i]`` (g^(eta)): roll and pitch (eta[4], eta[5]) where row i of g reads
+      them, and, because ``inside_region_control = "off"`` switches every term to zero
+      inside the region, the region inputs too (row 6 of g is zero: nothing);
     * ``thrust[k]``: the tau[i] that the allocation couples to thruster k; with
       general weights and the redistribution after saturation that is every tau row
-      connected to k through T (horizontal: X, Y, N; vertical: Z, K, M).
+      connected to k through T (horizontal: X, Y, N; vertical: Z, K, M);
+    * ``e_B_integral[i]`` (the H-infinity state): nothing; doStep advances it.
     """
-    from .dynamics import mass_matrix
+    from .dynamics import C, g_vec, mass_matrix
     from .kinematics import J_inv
 
     region = [*names.ETA.elements(), *names.ETA_D.elements(), *names.REGION_SCALE.elements()]
@@ -97,38 +110,63 @@ def output_dependencies() -> dict[str, list[str]]:
         deps = set(deps)
         return [e for e in order if e in deps]
 
+    defaults = OdinParameters()
     Ji = J_inv(_GENERIC_ATTITUDE) != 0.0
-    MJ = (mass_matrix(OdinParameters()) != 0.0).astype(int) @ Ji.astype(int) > 0
+    MJ = (mass_matrix(defaults) != 0.0).astype(int) @ Ji.astype(int) > 0
     tdefaults = ThrusterParameters()
     T = thruster_matrix(tdefaults.d_h, tdefaults.d_v) != 0.0
     coupled = T.T.astype(int) @ _closure(T.astype(int) @ T.T.astype(int) > 0).astype(int) > 0
+    # C(nu) is linear in nu: C(nu) = sum_k nu_k C(e_k).
+    C_k = [C(np.eye(6)[k], defaults) != 0.0 for k in range(6)]
+    C_any = np.any(C_k, axis=0)
+    # g(eta) reads roll and pitch only: which rows read which (perturbation of a generic pose).
+    g0 = g_vec(_GENERIC_ATTITUDE, defaults)
+    g_reads = {}
+    for k in (3, 4):
+        bumped = _GENERIC_ATTITUDE.copy()
+        bumped[k] += 1e-3
+        g_reads[k] = np.abs(g_vec(bumped, defaults) - g0) > 0.0
+    eta_d_dot = names.ETA_D_DOT.element
+    nu = names.NU.element
 
     deps: dict[str, list[str]] = {}
     for name in ("region_f", "inside_region", "potential", *names.E_B.elements()):
         deps[name] = ordered(region)
     for i in range(6):
-        deps[names.R_FILTERED.element(i)] = ordered(
-            region + [names.NU.element(i)]
-            + [names.ETA_D_DOT.element(j) for j in np.flatnonzero(Ji[i])]
-        )
-        deps[names.TAU.element(i)] = ordered(
+        r_deps = ordered(region + [nu(i)] + [eta_d_dot(j) for j in np.flatnonzero(Ji[i])])
+        deps[names.R_FILTERED.element(i)] = r_deps
+        deps[names.TAU_FEEDBACK.element(i)] = r_deps
+        tau_deps = ordered(
             region + names.NU.elements() + names.ETA_D_DOT.elements()
             + [names.ETA_D_DDOT.element(j) for j in np.flatnonzero(MJ[i])]
         )
+        deps[names.TAU.element(i)] = tau_deps
+        deps[names.TAU_INERTIA.element(i)] = tau_deps
+        js = np.flatnonzero(C_any[i])
+        deps[names.TAU_CORIOLIS.element(i)] = ordered(
+            region + [nu(k) for k in range(6) if C_k[k][i].any()]
+            + [eta_d_dot(l) for j in js for l in np.flatnonzero(Ji[j])]
+        )
+        deps[names.TAU_DAMPING.element(i)] = ordered(
+            region + [nu(i)] + [eta_d_dot(l) for l in np.flatnonzero(Ji[i])])
+        reads = [names.ETA.element(k) for k in (3, 4) if g_reads[k][i]]
+        deps[names.TAU_RESTORING.element(i)] = ordered(reads + region) if reads else []
     for k in range(N_THRUSTERS):
         deps[names.THRUST.element(k)] = ordered(
             d for i in np.flatnonzero(coupled[k]) for d in deps[names.TAU.element(i)]
         )
+    for i in range(6):
+        deps[names.E_B_INTEGRAL.element(i)] = []  # a state: advanced by doStep only
     return deps
 
 
 class RegionControllerSlave(OdinSlave):
     """Base of the region controller FMUs (see the module docstring)."""
 
-    #: Label used in error messages.
-    law_name = "controller"
     #: Gains dataclass of the law (odin_model.control): its defaults are the parameters'.
     gains_class: type = RegionTrackingGains
+    #: The region H-infinity law (with the integral) or the baseline.
+    hinf: bool = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -137,9 +175,7 @@ class RegionControllerSlave(OdinSlave):
             "alpha", gains.alpha, "1/s", "weight of the region error e_B in v_r (eq. 9), > 0"
         )
         self.K = self.add_vector(K_GAIN, "parameter", start=gains.K)
-        self.add_parameter(
-            "k_p", gains.k_p, "1", "potential gain of eqs. (5)-(6), > 0"
-        )
+        self.add_parameter("k_p", gains.k_p, "1", "potential gain of eqs. (5)-(6), > 0")
         self.add_parameter(
             "kappa_r", gains.kappa_r, "1",
             "region tolerance kappa_r of eq. (22), >= 0 (paper: 0.25)",
@@ -148,6 +184,18 @@ class RegionControllerSlave(OdinSlave):
             "damping_compensation", True,
             "add the nominal damping D^(nu) v_r to the model compensation (the paper's C(v) "
             "includes hydrodynamic damping)",
+        )
+        self.add_string_parameter(
+            "restoring_compensation", RESTORING_COMPENSATION[0],
+            "how much of the nominal restoring vector g^(eta) of eq. (11) is fed forward: full "
+            "(as printed), forces (the three force rows only, no restoring moment), none",
+            choices=RESTORING_COMPENSATION,
+        )
+        self.add_string_parameter(
+            "inside_region_control", INSIDE_REGION_CONTROL[0],
+            "law: eq. (11) everywhere (as printed); off: tau = 0 while inside the region "
+            "(f <= 0), the paper's text 'the control input is turned off'",
+            choices=INSIDE_REGION_CONTROL,
         )
         defaults = OdinParameters()
         for field, unit, text in ODIN_PARAMETER_TABLE:
@@ -178,10 +226,15 @@ class RegionControllerSlave(OdinSlave):
             names.TAU, "output", depends_on=per_element(names.TAU),
             description="commanded generalized body force (before allocation), element {i}",
         )
+        self.tau_terms = [self.add_vector(v, "output", depends_on=per_element(v))
+                          for v in names.TAU_TERMS]
         self.e_B = self.add_vector(names.E_B, "output", depends_on=per_element(names.E_B))
         self.r = self.add_vector(
             names.R_FILTERED, "output", depends_on=per_element(names.R_FILTERED)
         )
+        if self.hinf:
+            self.e_B_integral = self.add_vector(names.E_B_INTEGRAL, "output",
+                                                depends_on=per_element(names.E_B_INTEGRAL))
         self._f = 0.0
         self._inside = True
         self._P = 0.0
@@ -197,74 +250,89 @@ class RegionControllerSlave(OdinSlave):
             "potential", lambda: self._P, "1", "potential P of eq. (6)",
             depends_on=deps["potential"],
         )
+        self.integral = [0.0] * 6
 
     # --------------------------------------------------------------- configure
-    def nominal_parameters(self) -> OdinParameters:
-        return OdinParameters(
-            **{f: getattr(self, f"nominal_{f}") for f, _, _ in ODIN_PARAMETER_TABLE}
-        )
-
     def configure(self) -> None:
         prefix = f"{self.modelName}: parameter "
+        p = self.parameter_values()
         try:
-            self.configure_gains()
+            self.configure_gains(p)
         except ValueError as exc:
             raise ValueError(prefix + str(exc)) from None
+        nominal = OdinParameters(**{f: p[f"nominal_{f}"] for f, _, _ in ODIN_PARAMETER_TABLE})
         try:
-            self.nominal_parameters().validate()
+            nominal.validate()
         except ValueError as exc:
             raise ValueError(prefix + "nominal_" + str(exc)) from None
         try:
-            thr = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETER_TABLE})
+            thr = ThrusterParameters(**{f: p[f] for f, _, _ in THRUSTER_PARAMETER_TABLE})
             thr.validate()
         except ValueError as exc:
             raise ValueError(prefix + str(exc)) from None
-        for i, w in enumerate(self.weights):
+        weights = np.array(self.parameter_vector(self.weights))
+        for i, w in enumerate(weights):
             if not w > 0.0:
                 raise ValueError(f"{prefix}allocation_weights[{i + 1}] must be > 0, got {float(w)!r}")
-        validate_scale(self.region_scale)
-        self.model = nominal_model(self.nominal_parameters())
-        self.T = thruster_matrix(thr.d_h, thr.d_v)
-        self.max_thrust = thr.max_thrust
-        self.allocation_w = self.weights.copy()
-        self.T_pinv = weighted_pinv(self.T, self.allocation_w)
-        self.reset_state()
+        try:
+            validate_scale(self.get(self.region_scale))
+        except ValueError as exc:
+            raise ValueError(f"{self.modelName}: input {exc}") from None
+        self.model = nominal_model(nominal)
+        self.nominal = NominalConstants.from_model(self.model)
+        T = thruster_matrix(thr.d_h, thr.d_v)
+        self.allocation = Allocation(T, weighted_pinv(T, weights), thr.max_thrust, weights)
+        self.options = dict(
+            damping=bool(p["damping_compensation"]), restoring=p["restoring_compensation"],
+            off_inside=p["inside_region_control"] == "off",
+        )
 
-    def configure_gains(self) -> None:  # pragma: no cover - abstract
-        """Build and validate the gains; ``ValueError`` naming the parameter."""
+    def configure_gains(self, p: dict) -> None:  # pragma: no cover - abstract
+        """Build and validate the gains from the parameters ``p``; ``ValueError`` naming one."""
         raise NotImplementedError
 
-    def warn(self, message: str) -> None:
-        """Log a warning (fmi2Warning) naming this instance."""
-        self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.warning)
+    def law_arguments(self) -> dict:
+        """The gains as the keyword arguments of :func:`odin_model.kernels.control.law`."""
+        raise NotImplementedError  # pragma: no cover - abstract
 
-    def reset_state(self) -> None:
-        """Reset internal state at the end of initialization."""
+    def initialize_state(self) -> None:
+        self.integral = [0.0] * 6
+
+    def hidden_state(self) -> dict:
+        return {"integral": list(self.integral)}
+
+    def restore_hidden_state(self, state: dict) -> None:
+        self.integral = [float(x) for x in state["integral"]]
 
     # ------------------------------------------------------------------- law
-    def law(self) -> ControlResult:  # pragma: no cover - abstract
-        raise NotImplementedError
-
     def advance(self, h: float) -> None:
         """Update internal state over a step of size h (inputs held); none by default."""
 
-    def step(self, t: float, h: float) -> bool:
-        try:
-            validate_scale(self.region_scale)
-        except ValueError as exc:
-            return self.fail(f"{exc} at t = {t:g} s; step refused")
+    def step(self, t: float, h: float) -> str | None:
+        s = self.get(self.region_scale)
+        if not min(s) > 0.0:
+            try:
+                validate_scale(s)
+            except ValueError as exc:
+                raise InputError(str(exc)) from None
         self.advance(h)
-        return True
+        return None
 
     def compute_outputs(self) -> None:
-        if not getattr(self, "_configured", False):
-            return
-        validate_scale(self.region_scale)
-        res = self.law()
-        self.tau[:] = res.tau
-        self.thrust[:] = allocate(res.tau, self.T, self.max_thrust, self.allocation_w, self.T_pinv)
-        self.e_B[:] = res.e_B
-        self.r[:] = res.r
-        self._f = float(res.f)
-        self._inside = bool(res.inside)
-        self._P = float(res.P)
+        s = self.get(self.region_scale)
+        if not min(s) > 0.0:
+            validate_scale(s)  # raises, naming the element (the inputs are finite)
+        res = law(self.get(self.eta), self.get(self.nu), self.get(self.eta_d),
+                  self.get(self.eta_d_dot), self.get(self.eta_d_ddot), s, self.integral,
+                  nominal=self.nominal, **self.law_arguments(), **self.options)
+        self.put(self.tau, res.tau)
+        self.put(self.thrust, self.allocation(res.tau))
+        for slot, term in zip(self.tau_terms, res.terms):
+            self.put(slot, term)
+        self.put(self.e_B, res.region.e)
+        self.put(self.r, res.r)
+        if self.hinf:
+            self.put(self.e_B_integral, self.integral)
+        self._f = res.region.f
+        self._inside = res.region.inside
+        self._P = res.region.P

@@ -1,53 +1,185 @@
-"""Thin adapter layer between the pure model functions and pythonfmu.
+"""The thin adapter between the pure model functions and pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0).
 
-Every FMU of the project derives from :class:`OdinSlave`. It registers vector
-variables (``eta[1..6]``) backed by numpy arrays, records units and output
-dependencies for the build step (pythonfmu 0.7 writes neither units nor
-dependencies), checks parameters at the end of initialization and inputs before
-each step, and turns model errors into FMI statuses:
+Every FMU of the project derives from :class:`OdinSlave`. A slave script registers its
+variables in ``__init__`` (:meth:`OdinSlave.add_vector`, :meth:`~OdinSlave.add_parameter`,
+:meth:`~OdinSlave.add_output`, ...) and implements the hooks :meth:`~OdinSlave.configure`,
+:meth:`~OdinSlave.initialize_state`, :meth:`~OdinSlave.step`,
+:meth:`~OdinSlave.compute_outputs` and, if it has state beyond its variables,
+:meth:`~OdinSlave.hidden_state` / :meth:`~OdinSlave.restore_hidden_state`. Everything an
+importer can see is implemented once, here:
 
-* no Python exception ever reaches pythonfmu: pythonfmu 0.7 turns one into
-  ``fmi2Fatal`` and then corrupts the heap of the host process (seen here:
-  "corrupted double-linked list" at exit). Every method pythonfmu calls
-  (setupExperiment, enter/exitInitializationMode, doStep, terminate, get/set of
-  Real, Integer, Boolean, String) is defined here, guarded, and may not be
-  overridden (subclasses implement hooks). A value reference that is unknown or of
-  the wrong type logs an ``fmi2Error`` naming it; a get then returns NaN (Real),
-  0, false or '' for every requested value, a set applies none of the values;
-* a bad parameter is reported in ``exitInitializationMode`` by a log message of
-  status ``fmi2Error`` that names the parameter (pythonfmu 0.7 cannot return a
-  status other than OK from that call); every later ``doStep`` repeats the message
-  and returns ``fmi2Discard``. The project's master turns the logged error into a
-  failed initialization;
-* a non-finite input or state makes ``doStep`` log an error naming the variable
-  and return ``fmi2Discard``; the state is left as it was before the step.
+**Value store.** All values live in two flat Python lists indexed by value reference
+(``_real`` for Reals, ``_other`` for Integers, Booleans and Strings; ``None`` where the
+reference is of the other kind), so ``fmi2GetReal``/``fmi2SetReal`` are one list
+comprehension or slice each (pythonfmu's own bodies look up and call one getter per
+variable). A vector ``eta[1..6]`` is a :class:`Slot` of consecutive references; hooks read
+it with :meth:`~OdinSlave.get` and write it with :meth:`~OdinSlave.put`, on Python floats.
 
-Outputs are evaluated lazily: :meth:`OdinSlave.compute_outputs` runs when an
-output is read after an input, a parameter or the state has changed. An output
-that depends on an input therefore has true direct feedthrough, and the
-dependencies declared in ``ModelStructure`` say so.
+**The FMI state machine** (FMI 2.0 section 4.2.4; the same states serve FMI 3.0's
+Co-Simulation without event mode):
 
-This is the only module of ``odin_model`` that knows about FMI; the physics
-modules never import it.
+=================  ===========================================================
+state              entered by
+=================  ===========================================================
+INSTANTIATED       instantiation (and fmi2Reset, which makes a new instance)
+INITIALIZATION     EnterInitializationMode
+STEP_COMPLETE      ExitInitializationMode; a successful DoStep
+STEP_FAILED        a DoStep that returned Discard (the state was kept)
+TERMINATED         Terminate
+ERROR              an unexpected failure inside a model hook (a bug)
+=================  ===========================================================
+
+Allowed calls (as the Modelica Association's Reference FMUs): SetupExperiment and
+EnterInitializationMode in INSTANTIATED; ExitInitializationMode in INITIALIZATION; DoStep
+in STEP_COMPLETE; Terminate in STEP_COMPLETE and STEP_FAILED; Get* in every state but
+INSTANTIATED; Set* in INSTANTIATED, INITIALIZATION and STEP_COMPLETE; the FMU-state
+functions in every state. Parameters are ``fixed``: they may be set before
+ExitInitializationMode only. Inputs may be set in all three.
+
+**Statuses.** A call the FMU cannot honour logs a message naming the variable and the rule,
+with status fmi2Error (fmi2Discard where the standard says so: a DoStep that cannot be
+completed, whose state is then kept), and changes nothing. pythonfmu returns fmi2OK from
+every call but DoStep; the project's loader shim in front of it (``fmus/native``) returns
+the worst status logged during a call, so the importer *receives* fmi2Error. The rules:
+
+* unknown value references, or references of another type, in any Get*/Set*;
+* a call in a state where it is not allowed, a parameter set after initialization, an
+  output set at all;
+* a non-finite Real for an input or parameter (the value is not applied);
+* a DoStep whose ``currentCommunicationPoint`` is not the end of the previous step (or the
+  start time) — gaps and rewinds are refused; after SetFMUstate the restored point counts;
+* a non-positive or non-finite step size;
+* outputs that would not be finite (the previous values are kept and Get* returns Error);
+* parameters that are not physical: ExitInitializationMode logs which and stays in
+  INITIALIZATION, so the parameter can be corrected.
+
+No Python exception ever reaches pythonfmu (it would turn it into fmi2Fatal and can
+corrupt the host's heap): every entry point is defined here, guarded, and may not be
+overridden (subclasses implement the hooks; ``__init_subclass__`` refuses an override).
+
+**FMU state.** ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` are true: a state is a
+snapshot of both value lists, the state-machine state, the expected communication point and
+:meth:`~OdinSlave.hidden_state` (integrator state, integrals, random generators). Setting
+it restores all of that and rebuilds the model objects from the restored parameters
+(:meth:`~OdinSlave.configure`), so a rollback reproduces the continuation bit for bit.
+Serialized states are JSON (floats as ``repr``, exact; never pickle).
+
+**Outputs are evaluated lazily**: :meth:`~OdinSlave.compute_outputs` runs when an output is
+read after an input, a parameter or the state changed, so an output that depends on an
+input has true direct feedthrough, as ``ModelStructure`` declares.
+
+This is the only module of ``odin_model`` (with control_fmu.py, its controller part) that
+knows about FMI; the physics modules never import it.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from typing import Callable, Iterable, Sequence
-
-import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Initial, Fmi2Status
+from typing import Any, Callable, Iterable, Sequence
 
 from . import __version__
+from ._target import FMI_VERSION
 from .names import Vector
 
-_CAUSALITY = {
-    "parameter": Fmi2Causality.parameter,
-    "input": Fmi2Causality.input,
-    "output": Fmi2Causality.output,
-}
+if FMI_VERSION == 3:
+    from pythonfmu3 import Fmi3Slave as _PySlave
+    from pythonfmu3.default_experiment import DefaultExperiment
+    from pythonfmu3.enums import Fmi3Causality as _Causality
+    from pythonfmu3.enums import Fmi3Initial as _Initial
+    from pythonfmu3.enums import Fmi3Status as _Status
+    from pythonfmu3.enums import Fmi3Variability as _Variability
+    from pythonfmu3.fmi3slave import Fmi3StepResult
+    from pythonfmu3.variables import Boolean as _Boolean
+    from pythonfmu3.variables import Float64 as _Real
+    from pythonfmu3.variables import Int32 as _Integer
+    from pythonfmu3.variables import String as _String
+
+    _CALL = {"real_get": "fmi3GetFloat64", "real_set": "fmi3SetFloat64",
+             "integer_get": "fmi3GetInt32", "integer_set": "fmi3SetInt32",
+             "boolean_get": "fmi3GetBoolean", "boolean_set": "fmi3SetBoolean",
+             "string_get": "fmi3GetString", "string_set": "fmi3SetString",
+             "do_step": "fmi3DoStep", "enter": "fmi3EnterInitializationMode",
+             "exit": "fmi3ExitInitializationMode", "setup": "fmi3EnterInitializationMode",
+             "terminate": "fmi3Terminate", "get_state": "fmi3GetFMUState",
+             "set_state": "fmi3SetFMUState"}
+    _GET_SET = {"real": ("get_float64", "set_float64"), "integer": ("get_int32", "set_int32"),
+                "boolean": ("get_boolean", "set_boolean"), "string": ("get_string", "set_string")}
+else:
+    from pythonfmu import Fmi2Slave as _PySlave
+    from pythonfmu.default_experiment import DefaultExperiment
+    from pythonfmu.enums import Fmi2Causality as _Causality
+    from pythonfmu.enums import Fmi2Initial as _Initial
+    from pythonfmu.enums import Fmi2Status as _Status
+    from pythonfmu.enums import Fmi2Variability as _Variability
+    from pythonfmu.variables import Boolean as _Boolean
+    from pythonfmu.variables import Integer as _Integer
+    from pythonfmu.variables import Real as _Real
+    from pythonfmu.variables import String as _String
+
+    _CALL = {"real_get": "fmi2GetReal", "real_set": "fmi2SetReal",
+             "integer_get": "fmi2GetInteger", "integer_set": "fmi2SetInteger",
+             "boolean_get": "fmi2GetBoolean", "boolean_set": "fmi2SetBoolean",
+             "string_get": "fmi2GetString", "string_set": "fmi2SetString",
+             "do_step": "fmi2DoStep", "enter": "fmi2EnterInitializationMode",
+             "exit": "fmi2ExitInitializationMode", "setup": "fmi2SetupExperiment",
+             "terminate": "fmi2Terminate", "get_state": "fmi2GetFMUstate",
+             "set_state": "fmi2SetFMUstate"}
+    _GET_SET = {"real": ("get_real", "set_real"), "integer": ("get_integer", "set_integer"),
+                "boolean": ("get_boolean", "set_boolean"), "string": ("get_string", "set_string")}
+
+# --------------------------------------------------------------------------- states
+__all__ = ["DefaultExperiment", "InputError", "OdinSlave", "Slot"]
+
+
+class InputError(ValueError):
+    """Raised by :meth:`OdinSlave.step` for inputs it cannot work with: DoStep returns Error,
+    names the input, and leaves state and state machine as they were."""
+
+
+INSTANTIATED, INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR = 1, 2, 4, 8, 16, 32
+STATE_NAMES = {INSTANTIATED: "Instantiated", INITIALIZATION: "InitializationMode",
+               STEP_COMPLETE: "StepComplete", STEP_FAILED: "StepFailed",
+               TERMINATED: "Terminated", ERROR: "Error"}
+_READABLE = INITIALIZATION | STEP_COMPLETE | STEP_FAILED | TERMINATED | ERROR
+_SETTABLE = INSTANTIATED | INITIALIZATION | STEP_COMPLETE
+#: In which states a variable may be set, by causality (parameters are fixed).
+_SETTABLE_BY_CAUSALITY = {"parameter": INSTANTIATED | INITIALIZATION, "input": _SETTABLE,
+                          "output": 0}
+
+#: Kinds of variables and the Python type of their values.
+_KINDS = {"real": float, "integer": int, "boolean": bool, "string": str}
+_KIND_LABEL = {"real": "Real" if FMI_VERSION == 2 else "Float64",
+               "integer": "Integer" if FMI_VERSION == 2 else "Int32",
+               "boolean": "Boolean", "string": "String", "int64": "Int64", "uint64": "UInt64"}
+_PY_VARIABLE = {"real": _Real, "integer": _Integer, "boolean": _Boolean, "string": _String}
+_PY_CAUSALITY = {"parameter": _Causality.parameter, "input": _Causality.input,
+                 "output": _Causality.output}
+#: FMI_INT range: a value that does not fit is refused, never wrapped.
+INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
+#: A communication point may differ from the expected one by rounding only:
+#: |t - expected| <= COMM_POINT_RTOL * max(1, |t|) + COMM_POINT_HTOL * h.
+COMM_POINT_RTOL, COMM_POINT_HTOL = 1e-12, 1e-9
+
+#: Format tag of serialized FMU states.
+STATE_FORMAT = "odin-cosim FMU state"
+STATE_FORMAT_VERSION = 1
+
+
+class Slot:
+    """Consecutive value references of one vector variable: ``start`` .. ``stop - 1``."""
+
+    __slots__ = ("name", "start", "stop")
+
+    def __init__(self, name: str, start: int, stop: int):
+        self.name, self.start, self.stop = name, start, stop
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+    def __repr__(self) -> str:
+        return f"Slot({self.name!r}, {self.start}, {self.stop})"
 
 
 #: Direct dependencies of one output: input vectors (all their elements) and/or names.
@@ -83,36 +215,35 @@ def _per_element_dependencies(vec: Vector, depends_on) -> list[list[str]]:
     return [list(same) for _ in range(vec.size)]
 
 
-#: The methods pythonfmu calls; OdinSlave guards each of them (none may raise).
+def _finite(x: float) -> bool:
+    return x - x == 0.0  # False for nan and +-inf, faster than math.isfinite on floats
+
+
+#: The methods pythonfmu(3) calls; OdinSlave guards each of them (none may raise).
 _ENTRY_POINTS = (
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
-    "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
-    "set_integer", "set_boolean", "set_string",
+    "terminate", "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes",
+    "_fmu_state_from_bytes", *(name for pair in _GET_SET.values() for name in pair),
+    *(("get_int64", "set_int64", "get_uint64", "set_uint64") if FMI_VERSION == 3 else ()),
 )
 
 
-class OdinSlave(Fmi2Slave):
-    """Base class of the project's FMUs (see the module docstring).
-
-    Subclasses register their variables in ``__init__`` with :meth:`add_vector`,
-    :meth:`add_parameter` and :meth:`add_output`, then implement
-    :meth:`configure` (parameters -> model objects, raising ``ValueError``
-    naming the parameter), :meth:`step` and :meth:`compute_outputs`.
-    """
+class OdinSlave(_PySlave):
+    """Base class of the project's FMUs (see the module docstring)."""
 
     #: The FMU's ``version`` attribute: the project version (odin_model.__version__).
     model_version: str = __version__
 
     def __init_subclass__(cls, **kwargs):
-        # The entry points below are guarded here; an override could let an exception
-        # reach pythonfmu. Subclasses implement the hooks (configure, step, on_*) instead.
+        # The entry points are guarded here; an override could let an exception reach
+        # pythonfmu. Subclasses implement the hooks instead.
         super().__init_subclass__(**kwargs)
         overridden = sorted(n for n in _ENTRY_POINTS if n in vars(cls))
         if overridden:
             raise TypeError(
                 f"{cls.__name__} overrides the guarded FMI entry point(s) {overridden}; "
-                "implement the hooks (on_setup_experiment, configure, step, compute_outputs, "
-                "on_terminate) instead"
+                "implement the hooks (on_setup_experiment, configure, initialize_state, step, "
+                "compute_outputs, hidden_state, restore_hidden_state, on_terminate) instead"
             )
 
     def __init__(self, **kwargs):
@@ -120,21 +251,59 @@ class OdinSlave(Fmi2Slave):
         self.author = "odin-cosim contributors"
         self.license = "MIT"
         self.version = self.model_version
+        # value store and variable table, all indexed by value reference
+        self._real: list[float | None] = []
+        self._other: list[Any] = []
+        self._kind: list[str] = []
+        self._names: list[str] = []
+        self._causality: list[str] = []
+        self._settable_in: list[int] = []
+        self._vr_by_name: dict[str, int] = {}
         self._units: dict[str, str] = {}
         self._dependencies: dict[str, list[str]] = {}
-        self._inputs: list[tuple[str, np.ndarray]] = []
-        #: names of the inputs whose current value is not finite (kept by the setters)
-        self._nonfinite_inputs: set[str] = set()
-        self._raw_setters: dict[int, Callable[[float], None]] = {}
-        self._real_params: list[str] = []
-        self._dirty = True
+        self._outputs: list[int] = []          # Real outputs, checked for finiteness
+        self._output_slices: list[tuple[int, int]] = []
+        self._slices: dict[tuple, tuple[int, int]] = {}
+        self._scalar_outputs: list[tuple[int, Callable[[], Any]]] = []
+        self._choices: dict[str, tuple[str, ...]] = {}
+        # life cycle
+        self._state = INSTANTIATED
+        self._reading_start_values = False
+        self.start_time = 0.0
+        self.stop_time: float | None = None
+        self._next_time = 0.0
         self._configured = False
-        self._init_error: str | None = None
-        #: error of setupExperiment / enterInitializationMode, reported again at exit
-        self._setup_error: str | None = None
-        self._raw_getters: dict[int, Callable[[], float]] = {}
+        self._dirty = True
+        self._message_prefix = f"{self.modelName} '{self.instance_name}'"
 
     # ------------------------------------------------------------------ registry
+    def _register(self, name: str, kind: str, causality: str, value, unit: str | None,
+                  description: str) -> int:
+        variability = {"parameter": _Variability.fixed,
+                       "input": _Variability.continuous if kind == "real" else _Variability.discrete,
+                       "output": _Variability.continuous if kind == "real" else _Variability.discrete,
+                       }[causality]
+        initial = _Initial.calculated if causality == "output" else None
+        vr = len(self._real)
+        kwargs = dict(causality=_PY_CAUSALITY[causality], variability=variability,
+                      initial=initial, description=description)
+        if FMI_VERSION == 3 and kind == "real" and unit:
+            kwargs["unit"] = unit
+        var = _PY_VARIABLE[kind](name, **kwargs)
+        self.register_variable(var)
+        if var.value_reference != vr:  # pragma: no cover - pythonfmu numbers variables 0, 1, ...
+            raise RuntimeError(f"{name}: value reference {var.value_reference}, expected {vr}")
+        self._real.append(float(value) if kind == "real" else None)
+        self._other.append(None if kind == "real" else _KINDS[kind](value))
+        self._kind.append(kind)
+        self._names.append(name)
+        self._causality.append(causality)
+        self._settable_in.append(_SETTABLE_BY_CAUSALITY[causality])
+        self._vr_by_name[name] = vr
+        if unit is not None:
+            self._units[name] = unit
+        return vr
+
     def add_vector(
         self,
         vec: Vector,
@@ -142,68 +311,51 @@ class OdinSlave(Fmi2Slave):
         start: Sequence[float] | None = None,
         depends_on: Dependencies | Sequence[Dependencies] | Callable[[int], Dependencies] = (),
         description: str | None = None,
-    ) -> np.ndarray:
-        """Register ``vec.name[1..n]`` and return the numpy array behind it.
+    ) -> Slot:
+        """Register the Reals ``vec.name[1..n]`` and return their :class:`Slot`.
 
-        ``depends_on`` gives the inputs an output depends on directly, in one of three
-        forms: the same for every element (an iterable of input :class:`Vector` s
-        and/or element names such as ``"thrust[3]"``); per element, as a sequence of
-        ``vec.size`` such iterables; or per element as a callable ``i -> iterable``
-        (i 0-based).
+        ``depends_on`` (outputs only) gives the inputs an output depends on directly, in
+        one of three forms: the same for every element (an iterable of input
+        :class:`Vector` s and/or element names such as ``"thrust[3]"``); per element, as a
+        sequence of ``vec.size`` such iterables; or per element as a callable
+        ``i -> iterable`` (i 0-based).
         """
-        values = np.zeros(vec.size) if start is None else np.array(start, dtype=float)
-        if values.shape != (vec.size,):
+        values = [0.0] * vec.size if start is None else [float(x) for x in start]
+        if len(values) != vec.size:
             raise ValueError(f"start of {vec.name} must have {vec.size} elements")
         per_element = _per_element_dependencies(vec, depends_on)
+        first = len(self._real)
         for i in range(vec.size):
             name = vec.element(i)
             desc = description.format(i=i + 1) if description else vec.description(i)
-            self._register_real(
-                name, causality, f"{desc}", vec.units[i],
-                getter=self._element_getter(values, i, causality),
-                setter=None if causality == "output" else self._element_setter(
-                    values, i, name if causality == "input" else None),
-                raw_getter=lambda values=values, i=i: values[i],
-            )
+            vr = self._register(name, "real", causality, values[i], vec.units[i], desc)
             if causality == "output":
                 self._dependencies[name] = per_element[i]
-            elif causality == "input":
-                self._inputs.append((name, values[i : i + 1]))
-            else:
-                self._real_params.append(name)
-        return values
+                self._outputs.append(vr)
+        slot = Slot(vec.name, first, first + vec.size)
+        if causality == "output":
+            self._output_slices.append((slot.start, slot.stop))
+        return slot
 
-    def add_parameter(self, name: str, value: float, unit: str, description: str) -> None:
-        """Register a fixed Real parameter stored in attribute ``name``."""
-        setattr(self, name, float(value))
-        self._register_real(
-            name, "parameter", f"{description} [{unit}]", unit,
-            getter=lambda: getattr(self, name),
-            setter=self._attr_setter(name),
-        )
-        self._real_params.append(name)
+    def add_parameter(self, name: str, value: float, unit: str, description: str) -> int:
+        """Register a fixed Real parameter; returns its value reference."""
+        return self._register(name, "real", "parameter", value, unit, f"{description} [{unit}]")
 
-    def add_integer_parameter(self, name: str, value: int, description: str) -> None:
-        """Register a fixed Integer parameter stored in attribute ``name``."""
-        setattr(self, name, int(value))
-        self.register_variable(
-            Integer(
-                name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=description, getter=lambda: getattr(self, name),
-                setter=self._attr_setter(name, int),
-            )
-        )
+    def add_integer_parameter(self, name: str, value: int, description: str) -> int:
+        """Register a fixed Integer parameter (32-bit); returns its value reference."""
+        return self._register(name, "integer", "parameter", int(value), None, description)
 
-    def add_boolean_parameter(self, name: str, value: bool, description: str) -> None:
-        """Register a fixed Boolean parameter stored in attribute ``name``."""
-        setattr(self, name, bool(value))
-        self.register_variable(
-            Boolean(
-                name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=description, getter=lambda: getattr(self, name),
-                setter=self._attr_setter(name, bool),
-            )
-        )
+    def add_boolean_parameter(self, name: str, value: bool, description: str) -> int:
+        """Register a fixed Boolean parameter; returns its value reference."""
+        return self._register(name, "boolean", "parameter", bool(value), None, description)
+
+    def add_string_parameter(self, name: str, value: str, description: str,
+                             choices: Sequence[str] | None = None) -> int:
+        """Register a fixed String parameter; ``choices``: the values it may take."""
+        if choices is not None:
+            description = f"{description} (one of: {', '.join(choices)})"
+            self._choices[name] = tuple(choices)
+        return self._register(name, "string", "parameter", str(value), None, description)
 
     def add_output(
         self,
@@ -213,194 +365,453 @@ class OdinSlave(Fmi2Slave):
         description: str,
         depends_on: Dependencies = (),
         boolean: bool = False,
-    ) -> None:
-        """Register a scalar output computed by ``getter`` (after a refresh).
+    ) -> int:
+        """Register a scalar output whose value ``getter()`` gives after :meth:`compute_outputs`.
 
-        ``depends_on``: the inputs it depends on directly (input :class:`Vector` s
-        and/or element names).
+        ``depends_on``: the inputs it depends on directly (input :class:`Vector` s and/or
+        element names).
         """
-        deps = _dependency_names(depends_on)
+        kind = "boolean" if boolean else "real"
+        vr = self._register(name, kind, "output", False if boolean else 0.0,
+                            None if boolean else unit, description if boolean else
+                            f"{description} [{unit}]")
+        if not boolean:
+            self._units[name] = unit
+            self._outputs.append(vr)
+            self._output_slices.append((vr, vr + 1))
+        self._scalar_outputs.append((vr, getter))
+        self._dependencies[name] = _dependency_names(depends_on)
+        return vr
 
-        def get():
-            self._refresh()
-            return getter()
+    # ------------------------------------------------------- access for the hooks
+    def get(self, slot: Slot) -> list[float]:
+        """The values of a vector (a new list of floats)."""
+        return self._real[slot.start:slot.stop]
 
-        if boolean:
-            self.register_variable(
-                Boolean(name, causality=Fmi2Causality.output,
-                        variability=Fmi2Variability.discrete,
-                        initial=Fmi2Initial.calculated,
-                        description=description, getter=get)
-            )
-        else:
-            self._register_real(name, "output", f"{description} [{unit}]", unit, getter=get,
-                                raw_getter=getter)
-        self._dependencies[name] = deps
+    def put(self, slot: Slot, values: Sequence[float]) -> None:
+        """Write the values of a vector (outputs: from compute_outputs or step)."""
+        self._real[slot.start:slot.stop] = values
 
-    def _register_real(self, name, causality, description, unit, getter, setter=None,
-                       raw_getter=None):
-        variability = {
-            "parameter": Fmi2Variability.fixed,
-            "input": Fmi2Variability.continuous,
-            "output": Fmi2Variability.continuous,
-        }[causality]
-        initial = Fmi2Initial.calculated if causality == "output" else None
-        self.register_variable(
-            Real(name, causality=_CAUSALITY[causality], variability=variability,
-                 initial=initial, description=description, getter=getter, setter=setter)
-        )
-        vr = self.vars[len(self.vars) - 1].value_reference
-        self._raw_getters[vr] = raw_getter or getter
-        if setter is not None:
-            self._raw_setters[vr] = setter
-        self._units[name] = unit
+    def parameter_values(self) -> dict[str, Any]:
+        """Every parameter by name (vectors element by element: ``K[1]`` ...)."""
+        return {n: (self._real[vr] if k == "real" else self._other[vr])
+                for vr, (n, k, c) in enumerate(zip(self._names, self._kind, self._causality))
+                if c == "parameter"}
 
-    def _element_getter(self, values: np.ndarray, i: int, causality: str):
-        if causality == "output":
-            def get():
-                self._refresh()
-                return values[i]
-            return get
-        return lambda: values[i]
+    def parameter_vector(self, slot: Slot) -> tuple[float, ...]:
+        """A vector parameter as a tuple."""
+        return tuple(self._real[slot.start:slot.stop])
 
-    def _element_setter(self, values: np.ndarray, i: int, input_name: str | None = None):
-        if input_name is None:
-            def set_(v):
-                values[i] = v
-                self._dirty = True
-            return set_
-        bad = self._nonfinite_inputs
-
-        def set_input(v):
-            values[i] = v
-            self._dirty = True
-            if math.isfinite(v):
-                bad.discard(input_name)
-            else:
-                bad.add(input_name)
-        return set_input
-
-    def _attr_setter(self, name: str, cast=float):
-        def set_(v):
-            setattr(self, name, cast(v))
-            self._dirty = True
-        return set_
-
-    # ------------------------------------------------- FMI get/set entry points
-    # Every entry point pythonfmu calls is defined here and never raises (see the
-    # module docstring); subclasses implement the hooks instead (__init_subclass__).
-    def get_real(self, vrs):
-        """fmi2GetReal: one refresh of the outputs, then the values (pythonfmu's hot path).
-
-        pythonfmu's own version refreshes nothing and checks types variable by
-        variable; this one refreshes the lazy outputs once per call. If a value
-        reference is not one of our Reals, an fmi2Error naming it is logged and every
-        requested value is NaN.
-        """
+    # ------------------------------------------------------------------ logging
+    def fail(self, message: str, status=None) -> bool:
+        """Log ``message`` with status fmi2Error (or ``status``) and return False."""
         try:
-            self._refresh()
-            raw = self._raw_getters
-            return [raw[vr]() for vr in vrs]
-        except Exception as exc:
-            self._access_error("fmi2GetReal", vrs, Real, exc)
-            return [math.nan] * len(vrs)
+            self.log(f"{self._message_prefix}: {message}",
+                     status=_Status.error if status is None else status)
+        except Exception:  # pragma: no cover - never raise into pythonfmu
+            pass
+        return False
 
-    def set_real(self, vrs, values):
-        """fmi2SetReal without pythonfmu's per-variable type checks (the hot path).
+    def warn(self, message: str) -> None:
+        """Log a warning (fmi2Warning) naming this instance."""
+        self.fail(message, status=_Status.warning)
 
-        All value references are looked up before any value is applied: if one is not
-        a settable Real of this FMU, an fmi2Error naming it is logged and none is set.
-        """
+    def _refuse(self, call: str, allowed: int) -> bool:
+        """Log that ``call`` is not allowed in the present state; False."""
+        states = ", ".join(name for bit, name in STATE_NAMES.items() if allowed & bit)
+        return self.fail(f"{call} is not allowed in state {STATE_NAMES[self._state]} "
+                         f"(allowed in: {states}); nothing done")
+
+    def _bug(self, call: str, exc: Exception) -> bool:
+        """An exception inside a model hook: a bug. Log it, enter ERROR; False."""
+        self._state = ERROR
+        return self.fail(f"{call} failed: {type(exc).__name__}: {exc}; the instance is in "
+                         f"state Error (only Get*, SetFMUstate, Reset and FreeInstance remain)")
+
+    # ------------------------------------------------------------- Get and Set
+    # Every entry point pythonfmu calls is defined here and never raises.
+    def _read(self, call: str, vrs, kind: str, store: list, bad_value):
+        """The values of ``vrs`` (of ``kind``), or ``bad_value`` for each and an error logged."""
         try:
-            raw = self._raw_setters
-            setters = [raw[vr] for vr in vrs]
-        except Exception as exc:
-            self._access_error("fmi2SetReal", vrs, Real, exc, settable=True)
-            return
-        try:
-            for setter, value in zip(setters, values):
-                setter(value)
-        except Exception as exc:  # pragma: no cover - the setters only store floats
-            self.fail(f"fmi2SetReal failed: {type(exc).__name__}: {exc}")
-
-    def get_integer(self, vrs):
-        return self._get_typed("fmi2GetInteger", vrs, Integer, int, 0)
-
-    def get_boolean(self, vrs):
-        return self._get_typed("fmi2GetBoolean", vrs, Boolean, bool, False)
-
-    def get_string(self, vrs):
-        return self._get_typed("fmi2GetString", vrs, String, str, "")
-
-    def set_integer(self, vrs, values):
-        self._set_typed("fmi2SetInteger", vrs, values, Integer)
-
-    def set_boolean(self, vrs, values):
-        self._set_typed("fmi2SetBoolean", vrs, values, Boolean)
-
-    def set_string(self, vrs, values):
-        self._set_typed("fmi2SetString", vrs, values, String)
-
-    def _typed_vars(self, vrs, kind, settable=False):
-        """The variables behind ``vrs``, or None if one is unknown or not of ``kind``."""
-        out = []
-        for vr in vrs:
-            var = self.vars.get(vr) if isinstance(vr, int) else None
-            if not isinstance(var, kind) or (settable and var.setter is None):
-                return None
-            out.append(var)
-        return out
-
-    def _get_typed(self, what, vrs, kind, cast, bad_value):
-        try:
-            variables = self._typed_vars(vrs, kind)
-            if variables is None:
-                self._access_error(what, vrs, kind)
+            if not (self._state & _READABLE or self._reading_start_values):
+                self._refuse(call, _READABLE)
                 return [bad_value] * len(vrs)
-            return [cast(var.getter()) for var in variables]
-        except Exception as exc:
-            self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
+            if self._dirty and self._configured:
+                self._refresh()
+            try:
+                out = [store[vr] for vr in vrs]
+            except (IndexError, TypeError):
+                out = None
+            if out is None or None in out:
+                self._reference_error(call, vrs, kind)
+                return [bad_value] * len(vrs)
+            if kind != "real" and any(self._kind[vr] != kind for vr in vrs):
+                self._reference_error(call, vrs, kind)
+                return [bad_value] * len(vrs)
+            if self._nonfinite_outputs:
+                self.fail(f"{call}: output {self._nonfinite_outputs} would not be finite; "
+                          f"the values of the last finite evaluation are returned")
+            return out
+        except Exception as exc:  # pragma: no cover - last resort
+            self.fail(f"{call} failed: {type(exc).__name__}: {exc}")
             return [bad_value] * len(vrs)
 
-    def _set_typed(self, what, vrs, values, kind):
-        try:
-            variables = self._typed_vars(vrs, kind, settable=True)
-            if variables is None:
-                self._access_error(what, vrs, kind, settable=True)
-                return
-            for var, value in zip(variables, values):
-                var.setter(value)
-        except Exception as exc:
-            self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
-
-    def _access_error(self, what, vrs, kind, exc=None, settable=False) -> None:
-        """Log an fmi2Error naming the first value reference that is not a (settable) ``kind``."""
-        try:
-            for vr in vrs:
-                var = self.vars.get(vr) if isinstance(vr, int) else None
-                if var is None:
-                    reason = "is not a variable of this FMU"
-                elif not isinstance(var, kind):
-                    reason = f"is {var.name} ({type(var).__name__}), not a {kind.__name__}"
-                elif settable and (vr not in self._raw_setters if kind is Real
-                                   else var.setter is None):
-                    reason = f"is {var.name}, which cannot be set"
+    def _reference_error(self, call: str, vrs, kind: str, settable: bool = False) -> None:
+        """Log an error naming the first value reference that is not a (settable) ``kind``."""
+        n = len(self._kind)
+        for vr in vrs:
+            if not isinstance(vr, int) or not 0 <= vr < n:
+                reason = "is not a variable of this FMU"
+            elif self._kind[vr] != kind:
+                reason = (f"is {self._names[vr]} ({_KIND_LABEL[self._kind[vr]]}), "
+                          f"not a {_KIND_LABEL[kind]}")
+            elif settable and not self._settable_in[vr] & self._state:
+                c = self._causality[vr]
+                if c == "output":
+                    reason = f"is {self._names[vr]}, an output, which cannot be set"
                 else:
-                    continue
-                break
+                    reason = (f"is {self._names[vr]}, a fixed parameter, which cannot be set in "
+                              f"state {STATE_NAMES[self._state]} (only before "
+                              f"ExitInitializationMode)")
             else:
-                self.fail(f"{what} failed: {type(exc).__name__}: {exc}")
+                continue
+            break
+        else:  # pragma: no cover - called only when one reference is bad
+            return
+        result = "no value set" if settable else "no value returned"
+        self.fail(f"{call}: value reference {vr!r} {reason}; {result}")
+
+    def _write(self, call: str, vrs, values, kind: str) -> None:
+        """Set ``vrs`` to ``values`` (of ``kind``): all of them, or none and an error logged."""
+        try:
+            if not self._state & _SETTABLE:
+                self._refuse(call, _SETTABLE)
                 return
-            if what.startswith("fmi2Set"):
-                result = "no value set"
+            state, settable = self._state, self._settable_in
+            n = len(settable)
+            kinds = self._kind
+            for vr in vrs:
+                if not (isinstance(vr, int) and 0 <= vr < n and kinds[vr] == kind
+                        and settable[vr] & state):
+                    self._reference_error(call, vrs, kind, settable=True)
+                    return
+            if len(values) != len(vrs):
+                self.fail(f"{call}: {len(vrs)} value references but {len(values)} values; "
+                          f"no value set")
+                return
+            if kind == "real":
+                store = self._real
+                for vr, x in zip(vrs, values):
+                    if not _finite(x):
+                        self.fail(f"{call}: {self._names[vr]} must be finite, got {float(x)!r}; "
+                                  f"no value set")
+                        return
+            elif kind == "integer":
+                store = self._other
+                for vr, x in zip(vrs, values):
+                    if not INT32_MIN <= int(x) <= INT32_MAX:
+                        self.fail(f"{call}: {self._names[vr]} = {int(x)} is outside the 32-bit "
+                                  f"integer range; no value set")
+                        return
+                values = [int(x) for x in values]
+            elif kind == "boolean":
+                store = self._other
+                values = [bool(x) for x in values]
             else:
-                fill = {Real: "NaN", Integer: "0", Boolean: "false", String: "''"}[kind]
-                result = f"every requested value returned as {fill}"
-            self.fail(f"{what}: value reference {vr!r} {reason}; {result}")
-        except Exception:  # pragma: no cover - last resort: never raise into pythonfmu
-            pass
+                store = self._other
+                values = [str(x) for x in values]
+                for vr, x in zip(vrs, values):
+                    allowed = self._choices.get(self._names[vr])
+                    if allowed is not None and x not in allowed:
+                        self.fail(f"{call}: {self._names[vr]} = {x!r} is not one of "
+                                  f"{', '.join(map(repr, allowed))}; no value set")
+                        return
+            for vr, x in zip(vrs, values):
+                store[vr] = x
+            self._dirty = True
+        except Exception as exc:  # pragma: no cover - last resort
+            self.fail(f"{call} failed: {type(exc).__name__}: {exc}")
+
+    def _set_real_fast(self, call: str, vrs, values) -> None:
+        """fmi2SetReal on the hot path: consecutive settable inputs, all finite, in one slice."""
+        key = tuple(vrs)
+        span = self._slices.get(key)
+        if span is None:
+            span = self._span(key)
+        s = sum(values)
+        if span and self._state & span[2] and s - s == 0.0 and len(values) == span[1] - span[0]:
+            self._real[span[0]:span[1]] = values
+            self._dirty = True
+            return
+        self._write(call, vrs, values, "real")
+
+    def _span(self, key: tuple) -> tuple | None:
+        """(start, stop, states in which all may be set) if ``key`` is consecutive Reals."""
+        span = None
+        n = len(self._kind)
+        if key and all(isinstance(v, int) and 0 <= v < n for v in key) and \
+                list(key) == list(range(key[0], key[0] + len(key))) and \
+                all(self._kind[v] == "real" for v in key):
+            states = _SETTABLE
+            for v in key:
+                states &= self._settable_in[v]
+            if states:
+                span = (key[0], key[0] + len(key), states)
+        if len(self._slices) < 64:
+            self._slices[key] = span
+        return span
+
+    if FMI_VERSION == 3:
+        def get_float64(self, vrs):
+            return self._read(_CALL["real_get"], vrs, "real", self._real, math.nan)
+
+        def set_float64(self, vrs, values):
+            self._set_real_fast(_CALL["real_set"], vrs, values)
+
+        def get_int32(self, vrs):
+            return self._read(_CALL["integer_get"], vrs, "integer", self._other, 0)
+
+        def set_int32(self, vrs, values):
+            self._write(_CALL["integer_set"], vrs, values, "integer")
+
+        # The FMUs have no variables of these types: every reference is an error.
+        def get_int64(self, vrs):
+            return self._read("fmi3GetInt64", vrs, "int64", self._other, 0)
+
+        def set_int64(self, vrs, values):
+            self._write("fmi3SetInt64", vrs, values, "int64")
+
+        def get_uint64(self, vrs):
+            return self._read("fmi3GetUInt64", vrs, "uint64", self._other, 0)
+
+        def set_uint64(self, vrs, values):
+            self._write("fmi3SetUInt64", vrs, values, "uint64")
+    else:
+        def get_real(self, vrs):
+            return self._read(_CALL["real_get"], vrs, "real", self._real, math.nan)
+
+        def set_real(self, vrs, values):
+            self._set_real_fast(_CALL["real_set"], vrs, values)
+
+        def get_integer(self, vrs):
+            return self._read(_CALL["integer_get"], vrs, "integer", self._other, 0)
+
+        def set_integer(self, vrs, values):
+            self._write(_CALL["integer_set"], vrs, values, "integer")
+
+    def get_boolean(self, vrs):
+        return self._read(_CALL["boolean_get"], vrs, "boolean", self._other, False)
+
+    def set_boolean(self, vrs, values):
+        self._write(_CALL["boolean_set"], vrs, values, "boolean")
+
+    def get_string(self, vrs):
+        return self._read(_CALL["string_get"], vrs, "string", self._other, "")
+
+    def set_string(self, vrs, values):
+        self._write(_CALL["string_set"], vrs, values, "string")
+
+    # -------------------------------------------------------------- outputs
+    _nonfinite_outputs: str = ""
+
+    def _refresh(self) -> None:
+        """Evaluate the outputs (after an input, parameter or state change)."""
+        self._dirty = False
+        real = self._real
+        saved = [real[a:b] for a, b in self._output_slices]
+        try:
+            self.compute_outputs()
+            for vr, getter in self._scalar_outputs:
+                if self._kind[vr] == "real":
+                    real[vr] = float(getter())
+                else:
+                    self._other[vr] = bool(getter())
+        except Exception as exc:  # keep the previous outputs, say why
+            for (a, b), old in zip(self._output_slices, saved):
+                real[a:b] = old
+            self.fail(f"outputs not updated: {type(exc).__name__}: {exc}")
+            return
+        total = 0.0
+        for a, b in self._output_slices:
+            total += sum(real[a:b])
+        if total - total == 0.0:
+            self._nonfinite_outputs = ""
+            return
+        bad = [self._names[vr] for vr in self._outputs if not _finite(real[vr])]
+        if not bad:  # a finite sum that overflowed
+            self._nonfinite_outputs = ""
+            return
+        for (a, b), old in zip(self._output_slices, saved):
+            real[a:b] = old
+        self._nonfinite_outputs = ", ".join(bad)
+
+    # ------------------------------------------------------------ life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            if self._state != INSTANTIATED:
+                return self._refuse(_CALL["setup"], INSTANTIATED)
+            if not _finite(float(start_time)):
+                return self.fail(f"{_CALL['setup']}: start time {start_time!r} is not finite")
+            self.start_time = float(start_time)
+            self.stop_time = None if stop_time is None else float(stop_time)
+            self._next_time = self.start_time
+            self.on_setup_experiment(self.start_time, self.stop_time, tolerance)
+        except Exception as exc:
+            self._bug(_CALL["setup"], exc)
+
+    def enter_initialization_mode(self):
+        try:
+            if self._state != INSTANTIATED:
+                return self._refuse(_CALL["enter"], INSTANTIATED)
+            self.on_enter_initialization_mode()
+            self._state = INITIALIZATION
+        except Exception as exc:
+            self._bug(_CALL["enter"], exc)
+
+    def exit_initialization_mode(self):
+        call = _CALL["exit"]
+        try:
+            if self._state != INITIALIZATION:
+                return self._refuse(call, INITIALIZATION)
+            try:
+                self.configure()
+                self.initialize_state()
+            except ValueError as exc:
+                self._configured = False
+                return self.fail(f"initialization failed: {exc}; still in InitializationMode, "
+                                 f"correct the parameter and call {call} again")
+            self._configured = True
+            self._dirty = True
+            self._next_time = self.start_time
+            self._state = STEP_COMPLETE
+            self._refresh()
+            if self._nonfinite_outputs:
+                self.fail(f"initialization: output {self._nonfinite_outputs} would not be finite")
+        except Exception as exc:
+            self._bug(call, exc)
+
+    def do_step(self, current_time, step_size):
+        call = _CALL["do_step"]
+        try:
+            ok = self._do_step(call, float(current_time), float(step_size))
+        except Exception as exc:
+            self._bug(call, exc)
+            ok = False
+            status = _Status.error
+        else:
+            status = _Status.ok if ok else (_Status.discard if self._state == STEP_FAILED
+                                            else _Status.error)
+        if FMI_VERSION == 3:
+            return Fmi3StepResult(status=status)
+        return ok
+
+    def _do_step(self, call: str, t: float, h: float) -> bool:
+        if self._state != STEP_COMPLETE:
+            return self._refuse(call, STEP_COMPLETE)
+        if not (_finite(h) and h > 0.0):
+            return self.fail(f"{call}: communication step size must be finite and > 0, "
+                             f"got {h!r}")
+        expected = self._next_time
+        if not _finite(t) or abs(t - expected) > COMM_POINT_RTOL * max(1.0, abs(t)) \
+                + COMM_POINT_HTOL * h:
+            return self.fail(
+                f"{call}: currentCommunicationPoint = {t!r} s is not the end of the previous "
+                f"step ({expected!r} s); gaps and rewinds are refused (restore an FMU state "
+                f"to go back)")
+        try:
+            reason = self.step(t, h)
+        except InputError as exc:
+            return self.fail(f"{call} at t = {t:g} s refused: {exc}")
+        if reason is not None:
+            self._state = STEP_FAILED
+            self.fail(f"{call}: the step [{t:g}, {t + h:g}] s could not be completed: {reason}; "
+                      f"the state is that of t = {t:g} s (StepFailed: restore an FMU state, or "
+                      f"terminate)", status=_Status.discard)
+            return False
+        self._next_time = t + h
+        self._dirty = True
+        return True
+
+    def terminate(self):
+        try:
+            if not self._state & (STEP_COMPLETE | STEP_FAILED):
+                return self._refuse(_CALL["terminate"], STEP_COMPLETE | STEP_FAILED)
+            self.on_terminate()
+            self._state = TERMINATED
+        except Exception as exc:
+            self._bug(_CALL["terminate"], exc)
+
+    # ------------------------------------------------------------- FMU state
+    def _get_fmu_state(self):
+        try:
+            return {
+                "format": STATE_FORMAT, "version": STATE_FORMAT_VERSION,
+                "model": self.modelName, "variables": len(self._real),
+                "real": list(self._real), "other": list(self._other),
+                "state": self._state, "start_time": self.start_time,
+                "stop_time": self.stop_time, "next_time": self._next_time,
+                "configured": self._configured,
+                "hidden": self.hidden_state() if self._configured else {},
+            }
+        except Exception as exc:
+            self._bug(_CALL["get_state"], exc)
+            return {"invalid": f"{type(exc).__name__}: {exc}"}
+
+    def _set_fmu_state(self, state):
+        call = _CALL["set_state"]
+        try:
+            problem = self._state_problem(state)
+            if problem:
+                return self.fail(f"{call}: {problem}; the state was not changed")
+            self._real[:] = state["real"]
+            self._other[:] = state["other"]
+            self.start_time, self.stop_time = state["start_time"], state["stop_time"]
+            self._next_time = state["next_time"]
+            self._configured = state["configured"]
+            if self._configured:
+                self.configure()
+                self.restore_hidden_state(state["hidden"])
+            self._state = state["state"]
+            self._dirty = True
+            self._nonfinite_outputs = ""
+        except Exception as exc:
+            self._bug(call, exc)
+
+    def _state_problem(self, state) -> str:
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            reason = state.get("invalid") if isinstance(state, dict) else None
+            return f"not an FMU state of odin-cosim ({reason or 'unknown format'})"
+        if state.get("version") != STATE_FORMAT_VERSION:
+            return f"FMU state format version {state.get('version')!r}, expected {STATE_FORMAT_VERSION}"
+        if state.get("model") != self.modelName or state.get("variables") != len(self._real):
+            return (f"the state belongs to {state.get('model')!r} with {state.get('variables')} "
+                    f"variables, not to {self.modelName} with {len(self._real)}")
+        return ""
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        try:
+            return json.dumps(state, separators=(",", ":")).encode("utf-8")
+        except Exception as exc:  # pragma: no cover - the state holds only JSON types
+            return json.dumps({"invalid": f"not serializable: {exc}"}).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data) -> dict:
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+            return state if isinstance(state, dict) else {"invalid": "not a JSON object"}
+        except Exception as exc:
+            return {"invalid": f"not a serialized FMU state: {type(exc).__name__}: {exc}"}
 
     # ------------------------------------------------------------- build support
+    def to_xml(self, *args, **kwargs):
+        """pythonfmu's modelDescription; start values are read from the store."""
+        self._reading_start_values = True
+        try:
+            return super().to_xml(*args, **kwargs)
+        finally:
+            self._reading_start_values = False
+
     def model_structure(self) -> dict[str, list[str]]:
         """Output name -> names of the inputs it depends on directly."""
         return dict(self._dependencies)
@@ -409,101 +820,45 @@ class OdinSlave(Fmi2Slave):
         """Variable name -> unit, for ``<UnitDefinitions>`` (fmus/build.py)."""
         return dict(self._units)
 
-    # ------------------------------------------------------------ FMI life cycle
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        try:
-            self.on_setup_experiment(start_time, stop_time, tolerance)
-        except Exception as exc:  # never let an exception reach pythonfmu
-            self._setup_error = f"setupExperiment failed: {type(exc).__name__}: {exc}"
-            self.fail(self._setup_error)
-
-    def enter_initialization_mode(self):
-        try:
-            self.on_enter_initialization_mode()
-        except Exception as exc:  # never let an exception reach pythonfmu
-            self._setup_error = f"enterInitializationMode failed: {type(exc).__name__}: {exc}"
-            self.fail(self._setup_error)
-
-    def exit_initialization_mode(self):
-        self._init_error = None
-        try:
-            if self._setup_error is not None:
-                raise RuntimeError(self._setup_error)
-            for name in self._real_params:
-                value = self.vars[self._vr(name)].getter()
-                if not math.isfinite(value):
-                    raise ValueError(f"parameter {name} must be finite, got {float(value)!r}")
-            self.configure()
-        except Exception as exc:  # never let an exception reach pythonfmu
-            self._init_error = f"initialization failed: {exc}"
-            self.fail(self._init_error)
-            return
-        self._configured = True
-        self._dirty = True
-
-    def _vr(self, name: str) -> int:
-        for vr, var in self.vars.items():
-            if var.name == name:
-                return vr
-        raise KeyError(name)
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        try:
-            if self._init_error is not None:
-                return self.fail(self._init_error)
-            if self._nonfinite_inputs:
-                bad = [name for name, _ in self._inputs if name in self._nonfinite_inputs]
-                return self.fail(
-                    f"input {', '.join(bad)} is not finite at t = {current_time:g} s; step refused"
-                )
-            if not (math.isfinite(step_size) and step_size > 0.0):
-                return self.fail(
-                    f"communication step size must be finite and > 0, got {float(step_size)!r}"
-                )
-            ok = bool(self.step(current_time, step_size))
-        except Exception as exc:  # never let an exception reach pythonfmu
-            return self.fail(f"step at t = {current_time:g} s failed: {type(exc).__name__}: {exc}")
-        self._dirty = True
-        return ok
-
-    def terminate(self):
-        try:
-            self.on_terminate()
-        except Exception as exc:  # never let an exception reach pythonfmu
-            self.fail(f"terminate failed: {type(exc).__name__}: {exc}")
-
-    def fail(self, message: str) -> bool:
-        """Log an error and return False (pythonfmu reports fmi2Discard)."""
-        try:
-            self.log(f"{self.modelName} '{self.instance_name}': {message}", status=Fmi2Status.error)
-        except Exception:  # pragma: no cover - never raise into pythonfmu
-            pass
-        return False
-
-    def _refresh(self) -> None:
-        if self._dirty:
-            self._dirty = False
-            if not self._nonfinite_inputs:
-                try:
-                    self.compute_outputs()
-                except Exception as exc:  # keep the previous outputs, say why
-                    self.fail(f"outputs not updated: {type(exc).__name__}: {exc}")
+    def start_values(self) -> dict[str, Any]:
+        """Variable name -> start value, for the exact start attributes (fmus/build.py)."""
+        return {n: (self._real[vr] if k == "real" else self._other[vr])
+                for vr, (n, k) in enumerate(zip(self._names, self._kind))}
 
     # ------------------------------------------------------- for the subclasses
-    def on_setup_experiment(self, start_time, stop_time, tolerance) -> None:
-        """fmi2SetupExperiment (guarded: an exception is logged and fails the initialization)."""
+    def on_setup_experiment(self, start_time: float, stop_time: float | None, tolerance) -> None:
+        """fmi2SetupExperiment (FMI 3: the start time of fmi3EnterInitializationMode)."""
 
     def on_enter_initialization_mode(self) -> None:
-        """fmi2EnterInitializationMode (guarded like :meth:`on_setup_experiment`)."""
+        """fmi2EnterInitializationMode."""
 
     def on_terminate(self) -> None:
-        """fmi2Terminate (guarded: an exception is logged as an fmi2Error)."""
+        """fmi2Terminate."""
 
     def configure(self) -> None:
-        """Build the model objects from the parameters; raise ``ValueError`` naming a bad one."""
+        """Build the model objects from the parameters; raise ``ValueError`` naming a bad one.
 
-    def step(self, t: float, h: float) -> bool:  # pragma: no cover - abstract
+        Must not touch the dynamic state: it also runs when an FMU state is restored.
+        """
+
+    def initialize_state(self) -> None:
+        """Set the initial dynamic state (after :meth:`configure`, at ExitInitializationMode)."""
+
+    def step(self, t: float, h: float) -> str | None:  # pragma: no cover - abstract
+        """Advance from t to t + h with the inputs held.
+
+        Returns None, or the reason why the step cannot be completed (then the state must be
+        unchanged: DoStep returns Discard and the instance is in StepFailed). Raises
+        :class:`InputError` for inputs it cannot work with (DoStep returns Error).
+        """
         raise NotImplementedError
 
     def compute_outputs(self) -> None:
-        """Fill the output arrays from inputs, parameters and state."""
+        """Write the output vectors from inputs, parameters and state (:meth:`put`)."""
+
+    def hidden_state(self) -> dict[str, Any]:
+        """State that is not in a variable (integrals, random generators), as JSON types."""
+        return {}
+
+    def restore_hidden_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`hidden_state` returned (after :meth:`configure`)."""

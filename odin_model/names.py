@@ -65,6 +65,21 @@ DISTURBANCE = Vector("disturbance", FORCE_UNITS, FORCE_LABELS, "random generaliz
 # e_B = max(0, f) df/deta with f dimensionless (s_i in 1/m2, 1/rad2): units 1/m, 1/rad.
 E_B = Vector("e_B", ("1/m",) * 3 + ("1/rad",) * 3, POSE_LABELS, "region error (eq. 8)")
 R_FILTERED = Vector("r", VEL_UNITS, VEL_LABELS, "filtered tracking error (eq. 10)")
+#: The H-infinity law's state, int e_B dt (eq. 9): units of e_B times s.
+E_B_INTEGRAL = Vector("e_B_integral", ("s/m",) * 3 + ("s/rad",) * 3, POSE_LABELS,
+                      "integral of the region error e_B over time (eq. 9), the H-infinity state")
+#: The terms of the commanded tau (odin_model.control.TAU_TERMS order); tau is their sum.
+TAU_FEEDBACK = Vector("tau_feedback", FORCE_UNITS, FORCE_LABELS,
+                      "feedback term of tau: -K_v r (eq. 11) or -K_s s - J^T k_p e (baseline)")
+TAU_INERTIA = Vector("tau_inertia", FORCE_UNITS, FORCE_LABELS,
+                     "inertia term of tau: M^ v_r_dot (eq. 11)")
+TAU_CORIOLIS = Vector("tau_coriolis", FORCE_UNITS, FORCE_LABELS,
+                      "Coriolis term of tau: C^(nu) v_r (eq. 11)")
+TAU_DAMPING = Vector("tau_damping", FORCE_UNITS, FORCE_LABELS,
+                     "damping term of tau: D^(nu) v_r (0 without damping compensation)")
+TAU_RESTORING = Vector("tau_restoring", FORCE_UNITS, FORCE_LABELS,
+                       "restoring term of tau: g^(eta) as compensated (restoring_compensation)")
+TAU_TERMS = (TAU_FEEDBACK, TAU_INERTIA, TAU_CORIOLIS, TAU_DAMPING, TAU_RESTORING)
 ETA0 = Vector("eta0", POSE_UNITS, POSE_LABELS, "initial pose")
 NU0 = Vector("nu0", VEL_UNITS, VEL_LABELS, "initial body velocity")
 
@@ -73,7 +88,7 @@ VECTORS: dict[str, Vector] = {
     v.name: v
     for v in (
         ETA, NU, ETA_D, ETA_D_DOT, ETA_D_DDOT, REGION_SCALE, THRUST, THRUST_APPLIED,
-        TAU, CURRENT_NED, DISTURBANCE, E_B, R_FILTERED, ETA0, NU0,
+        TAU, CURRENT_NED, DISTURBANCE, E_B, R_FILTERED, E_B_INTEGRAL, *TAU_TERMS, ETA0, NU0,
     )
 }
 
@@ -95,6 +110,8 @@ UNIT_EXPONENTS: dict[str, dict[str, int]] = {
     "1/m2": {"m": -2},
     "1/m": {"m": -1},
     "1/rad": {"rad": -1},
+    "s/m": {"s": 1, "m": -1},
+    "s/rad": {"s": 1, "rad": -1},
     "1/s2": {"s": -2},
     "1/rad2": {"rad": -2},
     "1": {},

@@ -43,6 +43,10 @@ class DirectFmu:
             self.slave.setInteger([self.vr[name]], [int(value)])
         elif t == "Boolean":
             self.slave.setBoolean([self.vr[name]], [bool(value)])
+        elif t == "String":
+            self.slave.setString([self.vr[name]], [str(value)])
+        else:  # pragma: no cover - the FMUs have no other types
+            raise TypeError(f"{name}: cannot set a {t}")
 
     def set_vector(self, name, values):
         for i, v in enumerate(values):
@@ -50,6 +54,8 @@ class DirectFmu:
 
     def get(self, name):
         t = self.type[name]
+        if t == "String":
+            return self.slave.getString([self.vr[name]])[0]
         if t == "Boolean":
             return self.slave.getBoolean([self.vr[name]])[0]
         if t == "Integer":

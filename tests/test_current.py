@@ -269,9 +269,6 @@ def test_switched_off_outputs_are_zero(fmu_paths):
         ("disturbance_std[4]", {"disturbance_std": [2, 2, 2, -0.5, 0.5, 0.5]}),
         ("disturbance_time_constant", {"disturbance_time_constant": -1.0}),
         ("mu", {"mu": 0.0}),
-        ("dt", {"dt": float("nan")}),
-        ("beta_c", {"beta_c": float("inf")}),
-        ("disturbance_std[2]", {"disturbance_std": [2, float("nan"), 2, 0.5, 0.5, 0.5]}),
         ("seed", {"seed": -3}),
     ],
 )
@@ -286,6 +283,25 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, params):
         with pytest.raises(FMICallException):
             f.slave.doStep(0.0, 0.1)
         assert np.all(np.isfinite(outputs(f)))
+    finally:
+        f.close()
+
+
+@pytest.mark.parametrize(
+    "name, params",
+    [("dt", {"dt": float("nan")}), ("beta_c", {"beta_c": float("inf")}),
+     ("disturbance_std[2]", {"disturbance_std": [2, float("nan"), 2, 0.5, 0.5, 0.5]})],
+)
+def test_non_finite_parameter_is_refused_when_set(fmu_paths, name, params):
+    # fmi2SetReal itself refuses a non-finite value, naming it; the default stays and the
+    # initialization succeeds (odin_model/fmu_support.py).
+    f = open_fmu(fmu_paths, **params)
+    try:
+        errors = [m for status, m in f.messages if status == 3]
+        assert errors and name in errors[0] and "must be finite" in errors[0], f.messages
+        assert math.isfinite(f.get(name))
+        f.init()
+        f.slave.doStep(0.0, 0.1)
     finally:
         f.close()
 

@@ -108,6 +108,28 @@ class Probe:
         return seen
 
 
+def _switch_pattern(self, x, rel_step=1e-6):
+    """Real output -> inputs whose perturbation (either sign) changes it by more than 1e-6
+    relative at ``x``: the jumps of a switch (the inputs of a continuous output show
+    changes of about rel_step only)."""
+    self.set_point(x)
+    y0, _ = self.read()
+    seen = {n: set() for n in self.reals}
+    for name in self.inputs:
+        h = rel_step * max(1.0, abs(x[name]))
+        for sign in (1.0, -1.0):
+            self.f.set(**{name: x[name] + sign * h})
+            y, _ = self.read()
+            for out, a, b in zip(self.reals, y0, y):
+                if abs(b - a) > 1e-3 * max(1.0, abs(a)):
+                    seen[out].add(name)
+        self.f.set(**{name: x[name]})
+    return seen
+
+
+Probe.switch_pattern = _switch_pattern
+
+
 def _near_boundary(point, kappa_r=0.25, eps=1e-9):
     """The generic point with the pose error scaled so that f = -eps: just inside."""
     d = point["eta"] - point["eta_d"]
@@ -128,9 +150,15 @@ def _open_controller(fmu_paths, model, **params):
 
 @pytest.mark.parametrize("model", ["RegionHinfController", "RegionTrackingController"])
 def test_controller_dependencies_are_exactly_the_declared_ones(fmu_paths, model):
+    # The declaration is the union over the parameters. With the defaults every output is
+    # probed at the generic point; the inside_region_control = "off" switch (tau and its
+    # terms are zero inside the region) adds the region inputs, probed by flipping the
+    # switch from just inside the boundary: the union of both must be the declaration.
     md = read_model_description(str(fmu_paths[model]))
     declared = _declared(md)
-    assert declared == {k: set(v) for k, v in output_dependencies().items()}
+    expected = {k: set(v) for k, v in output_dependencies().items()}
+    assert set(declared) <= set(expected)
+    assert declared == {k: expected[k] for k in declared}
     f = _open_controller(fmu_paths, model)
     try:
         probe = Probe(f)
@@ -142,13 +170,17 @@ def test_controller_dependencies_are_exactly_the_declared_ones(fmu_paths, model)
         assert np.abs(thrust).min() > 1e-3
         seen.update(probe.boolean_pattern(_flatten(_near_boundary(CONTROLLER_POINT))))
         assert f.get("inside_region")
-        for out in declared:
-            assert seen[out] == declared[out], (
-                out, sorted(seen[out] - declared[out]), sorted(declared[out] - seen[out])
-            )
         assert gap[0] < 1e-13 and gap[1] > 1e-10, gap  # zeros vs the smallest true change
     finally:
         f.close()
+    f = _open_controller(fmu_paths, model, inside_region_control="off")
+    try:
+        switched = Probe(f).switch_pattern(_flatten(_near_boundary(CONTROLLER_POINT)))
+    finally:
+        f.close()
+    for out in declared:
+        got = seen[out] | switched.get(out, set())
+        assert got == declared[out], (out, sorted(got - declared[out]), sorted(declared[out] - got))
 
 
 def test_setpoint_mode_reads_a_subset_of_the_declared_inputs(fmu_paths):

@@ -125,39 +125,52 @@ def test_rk4_converges_with_fourth_order(fmu_paths):
     assert all(3.7 < p < 4.4 for p in orders), (d, orders)
 
 
-def test_non_finite_input_is_a_clean_fmi_error(plant):
+def test_non_finite_input_is_refused_and_not_applied(plant):
+    # odin_model/fmu_support.py: a non-finite Real for an input is an fmi2Error naming it,
+    # and the value is not applied: the input keeps its value, the next step is normal.
     plant.init()
     plant.run(1.0, 0.1)
+    plant.set(**{"thrust[3]": 2.0})
     before = state(plant)
     plant.set(**{"thrust[3]": float("nan")})
-    with pytest.raises(FMICallException) as exc:
-        plant.slave.doStep(1.0, 0.1)
-    assert exc.value.status in (2, 3)  # discard / error, not fatal
-    assert any("thrust[3]" in m for _, m in plant.messages), plant.messages
-    after = state(plant)
-    np.testing.assert_array_equal(before, after)  # state kept, outputs finite
-    assert np.all(np.isfinite(plant.vector("tau", 6)))
+    errors = [m for status, m in plant.messages if status == 3]
+    assert errors and "thrust[3]" in errors[-1] and "no value set" in errors[-1], plant.messages
+    assert plant.get("thrust[3]") == 2.0
+    np.testing.assert_array_equal(before, state(plant))
+    plant.slave.doStep(1.0, 0.1)
+    assert np.all(np.isfinite(plant.vector("eta", 6)))
 
 
 @pytest.mark.parametrize(
-    "name, value",
-    [("m", float("nan")), ("m", -1.0), ("d_t1", 248.0), ("max_thrust", 0.0), ("substeps", 0),
-     ("eta0[2]", float("inf"))],
+    "name, value", [("m", -1.0), ("d_t1", 248.0), ("max_thrust", 0.0), ("substeps", 0)],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, value):
-    # pythonfmu 0.7 cannot return an error status from exitInitializationMode without
-    # corrupting the host (odin_model/fmu_support.py): the FMU logs an fmi2Error (3)
-    # naming the parameter there, and refuses every step.
+    # odin_model/fmu_support.py: exitInitializationMode logs an fmi2Error (3) naming the
+    # parameter, the instance stays in InitializationMode and every step is refused.
     f = DirectFmu(fmu_paths["OdinPlant"])
     try:
         f.set(**{name: value})
         f.init()
         errors = [m for status, m in f.messages if status == 3]
         assert errors and name in errors[0], f.messages
-        assert "np." not in errors[0], errors[0]  # plain numbers ("got inf"), no NumPy reprs
+        assert "np." not in errors[0], errors[0]  # plain numbers ("got -1.0"), no NumPy reprs
         assert f"got {value!r}" in errors[0], errors[0]
         with pytest.raises(FMICallException):
             f.slave.doStep(0.0, 0.1)
         assert np.all(np.isfinite(f.vector("eta", 6)))
+    finally:
+        f.close()
+
+
+@pytest.mark.parametrize("name, value", [("m", float("nan")), ("eta0[2]", float("inf"))])
+def test_non_finite_parameter_is_refused_when_set(fmu_paths, name, value):
+    # A non-finite Real is refused by fmi2SetReal itself, naming it; the default stays.
+    f = DirectFmu(fmu_paths["OdinPlant"])
+    try:
+        default = f.get(name)
+        f.set(**{name: value})
+        errors = [m for status, m in f.messages if status == 3]
+        assert errors and name in errors[0] and f"got {value!r}" in errors[0], f.messages
+        assert f.get(name) == default
     finally:
         f.close()

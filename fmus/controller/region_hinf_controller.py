@@ -5,14 +5,15 @@ interface, nominal model and allocation are in
 :class:`odin_model.control_fmu.RegionControllerSlave`). Inputs ``eta``, ``nu``,
 ``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``; outputs ``thrust[1..8]``,
 the commanded ``tau[1..6]``, ``region_f``, ``inside_region``, ``e_B[1..6]``, the
-filtered error ``r[1..6]`` (10) and ``potential``.
+filtered error ``r[1..6]`` (10), ``potential``, the terms of tau (``tau_feedback`` ...,
+odin_model/control_fmu.py) and the state ``e_B_integral[1..6]``.
 
 State: the integral of the region error in (9), reset at the end of
 initialization and advanced once per communication step,
 ``integral += h e_B`` with e_B evaluated from the inputs held during the step:
 those of t_k under Jacobi (explicit Euler), those of t_k+1 under our Gauss-Seidel
 order, where the plant has already stepped (implicit Euler; docs/control.md).
-FMU-state saving is not offered (pythonfmu would not save the integral).
+The integral is part of the FMU state (get/set/serialize FMU state restore it).
 
 If alpha^2 > 2 beta (Remark 1) does not hold, a warning is logged at
 initialization; it is not an error.
@@ -20,17 +21,10 @@ initialization; it is not an error.
 
 from __future__ import annotations
 
-import numpy as np
-from pythonfmu.default_experiment import DefaultExperiment
-
-from odin_model.control import (
-    RegionHinfGains,
-    integrate_region_error,
-    region_hinf_control,
-    remark1_warning,
-)
+from odin_model.control import RegionHinfGains, remark1_warning
 from odin_model.control_fmu import RegionControllerSlave
-from odin_model.region import region_error
+from odin_model.fmu_support import DefaultExperiment
+from odin_model.kernels.control import region_error
 
 
 class RegionHinfController(RegionControllerSlave):
@@ -42,6 +36,7 @@ class RegionHinfController(RegionControllerSlave):
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
     gains_class = RegionHinfGains
+    hinf = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -54,29 +49,24 @@ class RegionHinfController(RegionControllerSlave):
             "kappa", gains.kappa, "1",
             "L2 attenuation gain kappa: K_v = K + I/kappa^2 (eq. 11), > 0",
         )
-        self.integral = np.zeros(6)
 
-    def configure_gains(self) -> None:
+    def configure_gains(self, p: dict) -> None:
         self.gains = RegionHinfGains(
-            alpha=self.alpha, beta=self.beta, K=tuple(self.K), kappa=self.kappa,
-            k_p=self.k_p, kappa_r=self.kappa_r,
+            alpha=p["alpha"], beta=p["beta"], K=self.parameter_vector(self.K), kappa=p["kappa"],
+            k_p=p["k_p"], kappa_r=p["kappa_r"],
         )
         self.gains.validate()
-        message = remark1_warning(self.alpha, self.beta)
+        message = remark1_warning(p["alpha"], p["beta"])
         if message is not None:
             self.warn(message)
 
-    def reset_state(self) -> None:
-        self.integral = np.zeros(6)
-
-    def law(self):
-        return region_hinf_control(
-            self.eta, self.nu, self.eta_d, self.eta_d_dot, self.eta_d_ddot,
-            self.region_scale, self.integral, self.gains, self.model,
-            self.damping_compensation,
-        )
+    def law_arguments(self) -> dict:
+        g = self.gains
+        return dict(alpha=g.alpha, beta=g.beta, K_fb=[float(k) for k in g.K_v.diagonal()],
+                    k_p=g.k_p, kappa_r=g.kappa_r, hinf=True, setpoint=False)
 
     def advance(self, h: float) -> None:
         # Only e_B (8) is needed for the integral of (9): not the whole law.
-        e_B = region_error(self.eta, self.eta_d, self.region_scale, self.kappa_r)
-        self.integral = integrate_region_error(self.integral, e_B, h)
+        e_B = region_error(self.get(self.eta), self.get(self.eta_d), self.get(self.region_scale),
+                           self.gains.kappa_r)
+        self.integral = [x + h * e for x, e in zip(self.integral, e_B)]

@@ -15,10 +15,9 @@ Stateless.
 
 from __future__ import annotations
 
-from pythonfmu.default_experiment import DefaultExperiment
-
-from odin_model.control import RegionTrackingGains, region_tracking_control
+from odin_model.control import RegionTrackingGains
 from odin_model.control_fmu import RegionControllerSlave
+from odin_model.fmu_support import DefaultExperiment
 
 
 class RegionTrackingController(RegionControllerSlave):
@@ -39,15 +38,14 @@ class RegionTrackingController(RegionControllerSlave):
             "(point tracking, the paper's set-point tracking control)",
         )
 
-    def configure_gains(self) -> None:
+    def configure_gains(self, p: dict) -> None:
         self.gains = RegionTrackingGains(
-            alpha=self.alpha, K=tuple(self.K), k_p=self.k_p, kappa_r=self.kappa_r,
-            setpoint_mode=self.setpoint_mode,
+            alpha=p["alpha"], K=self.parameter_vector(self.K), k_p=p["k_p"],
+            kappa_r=p["kappa_r"], setpoint_mode=p["setpoint_mode"],
         )
         self.gains.validate()
 
-    def law(self):
-        return region_tracking_control(
-            self.eta, self.nu, self.eta_d, self.eta_d_dot, self.eta_d_ddot,
-            self.region_scale, self.gains, self.model, self.damping_compensation,
-        )
+    def law_arguments(self) -> dict:
+        g = self.gains
+        return dict(alpha=g.alpha, beta=0.0, K_fb=[float(k) for k in g.K], k_p=g.k_p,
+                    kappa_r=g.kappa_r, hinf=False, setpoint=g.setpoint_mode)

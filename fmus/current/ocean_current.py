@@ -19,11 +19,9 @@ deviation low-pass filtered with T_f = 1 s.
 
 from __future__ import annotations
 
-from pythonfmu.default_experiment import DefaultExperiment
-
 from odin_model import names
 from odin_model.current import CurrentParameters, OceanGenerator
-from odin_model.fmu_support import OdinSlave
+from odin_model.fmu_support import DefaultExperiment, OdinSlave
 
 #: Standard deviations of the disturbance, one per generalized force component.
 DISTURBANCE_STD = names.Vector(
@@ -61,7 +59,6 @@ class OceanCurrent(OdinSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = CurrentParameters()
-        self._t0 = 0.0
         self.add_boolean_parameter("current_enabled", d.current_enabled, "output the ocean current")
         for field, unit, text in REAL_PARAMETERS:
             self.add_parameter(field, getattr(d, field), unit, text)
@@ -80,27 +77,36 @@ class OceanCurrent(OdinSlave):
         self.add_output(
             "current_speed", lambda: self.generator.current_speed, "m/s", "ocean current speed V_c"
         )
-        self.configure()
+        self.generator = None
 
-    def on_setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._t0 = float(start_time)
-
-    def parameters(self) -> CurrentParameters:
+    def current_parameters(self) -> CurrentParameters:
+        p = self.parameter_values()
         return CurrentParameters(
-            current_enabled=bool(self.current_enabled),
-            **{f: getattr(self, f) for f, _, _ in REAL_PARAMETERS},
-            seed=int(self.seed),
-            disturbance_enabled=bool(self.disturbance_enabled),
-            disturbance_std=tuple(float(s) for s in self.disturbance_std),
+            current_enabled=bool(p["current_enabled"]),
+            **{f: p[f] for f, _, _ in REAL_PARAMETERS},
+            seed=int(p["seed"]),
+            disturbance_enabled=bool(p["disturbance_enabled"]),
+            disturbance_std=self.parameter_vector(self.disturbance_std),
         )
 
     def configure(self) -> None:
-        self.generator = OceanGenerator(self.parameters(), self._t0)  # validates
+        params = self.current_parameters()
+        try:
+            params.validate()
+        except ValueError as exc:
+            raise ValueError(f"OceanCurrent: {exc}") from None
+        self.generator = OceanGenerator(params, self.start_time)
 
-    def step(self, t: float, h: float) -> bool:
+    def step(self, t: float, h: float) -> str | None:
         self.generator.advance_to(t + h)
-        return True
+        return None
 
     def compute_outputs(self) -> None:
-        self.current_ned[:] = self.generator.current_ned
-        self.disturbance[:] = self.generator.disturbance
+        self.put(self.current_ned, self.generator.current_ned)
+        self.put(self.disturbance, self.generator.disturbance)
+
+    def hidden_state(self) -> dict:
+        return self.generator.state()
+
+    def restore_hidden_state(self, state: dict) -> None:
+        self.generator.restore(state)

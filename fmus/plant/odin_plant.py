@@ -1,26 +1,30 @@
 """``OdinPlant`` FMU: ODIN 6-DOF dynamics, appendix (A.1)-(A.3), eight thrusters.
 
-A thin adapter over :mod:`odin_model.dynamics`: inputs ``thrust[1..8]`` (N),
-``current_ned[1..3]`` (m/s, NED) and ``disturbance[1..6]`` (N, N m, body);
-outputs ``eta[1..6]``, ``nu[1..6]``, the applied ``tau[1..6]`` and the saturated
-``thrust_applied[1..8]``. Each communication step [t_k, t_k + h] is integrated
-with ``substeps`` classical RK4 steps of size h / substeps on the grid
-t_k + j h / substeps (inputs held constant), so no time is accumulated by
-repeated addition.
+A thin adapter over :mod:`odin_model.dynamics` (its float form
+:mod:`odin_model.kernels.plant`): inputs ``thrust[1..8]`` (N), ``current_ned[1..3]``
+(m/s, NED) and ``disturbance[1..6]`` (N, N m, body); outputs ``eta[1..6]``, ``nu[1..6]``,
+the applied ``tau[1..6]`` and the saturated ``thrust_applied[1..8]``.
 
-Run standalone (``fmpy simulate``) with its defaults, the vehicle starts at the
-paper's eta(0) = [1.5, 0, -1.2, 0, 0, 0] and, with no thrust, sinks slowly
-because W > B.
+Each communication step [t_k, t_k + h] is integrated with n classical RK4 steps of size
+h / n on the grid t_k + j h / n (inputs held constant), n = max(``substeps``,
+ceil(h / ``max_internal_step``)): no internal step is longer than ``max_internal_step``
+(default 10 ms, the step the model was verified at, half the fastest time constant
+I / -d_r2 = 20 ms), so the plant is accurate and stable at any communication step.
+
+Run standalone (``fmpy simulate``) with its defaults, the vehicle starts at the paper's
+eta(0) = [1.5, 0, -1.2, 0, 0, 0] and, with no thrust, sinks slowly because W > B.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from pythonfmu.default_experiment import DefaultExperiment
 
 from odin_model import names
-from odin_model.dynamics import PlantModel, rk4_step
-from odin_model.fmu_support import OdinSlave
+from odin_model.dynamics import PlantModel
+from odin_model.fmu_support import DefaultExperiment, OdinSlave
+from odin_model.kernels.plant import PlantConstants, applied_tau, rk4_step
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
     PAPER_ETA0,
@@ -28,14 +32,19 @@ from odin_model.params import (
     OdinParameters,
     ThrusterParameters,
 )
-from odin_model.thrusters import saturate, thruster_matrix
+from odin_model.thrusters import thruster_matrix
+
+#: Default bound on the internal RK4 step [s] (docs/model.md: the step the model was verified at).
+MAX_INTERNAL_STEP = 0.01
+
 
 class OdinPlant(OdinSlave):
     """ODIN AUV plant (see the module docstring)."""
 
     description = (
         "ODIN AUV 6-DOF dynamics (Ismail & Dunnigan 2013, appendix A.1-A.3) with ocean "
-        "current through the relative velocity and 8 saturated thrusters; fixed-step RK4."
+        "current through the relative velocity and 8 saturated thrusters; fixed-step RK4 "
+        "with internal steps of at most max_internal_step."
     )
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
 
@@ -53,8 +62,13 @@ class OdinPlant(OdinSlave):
             self.add_parameter(field, getattr(tdefaults, field), unit, f"{text} (assumption)")
         self.add_integer_parameter(
             "substeps", 1,
-            "RK4 steps per communication step (>= 1); keep h / substeps <= 10 ms, half the "
-            "fastest time constant I / -d_r2 = 20 ms",
+            "minimum number of RK4 steps per communication step (>= 1); more are taken when "
+            "h / substeps > max_internal_step",
+        )
+        self.add_parameter(
+            "max_internal_step", MAX_INTERNAL_STEP, "s",
+            "longest internal RK4 step, > 0: each communication step h is cut into "
+            "max(substeps, ceil(h / max_internal_step)) steps",
         )
         self.add_boolean_parameter(
             "restoring", True, "include the restoring forces g(eta) (switch off for tests)"
@@ -79,40 +93,56 @@ class OdinPlant(OdinSlave):
         self.thrust_applied = self.add_vector(
             names.THRUST_APPLIED, "output", depends_on=lambda i: [names.THRUST.element(i)]
         )
-        self.configure()
 
     def configure(self) -> None:
+        p = self.parameter_values()
         params = OdinParameters(
-            **{f: getattr(self, f) for f, _, _ in ODIN_PARAMETER_TABLE},
-            added_mass_coriolis="fossen" if self.fossen_added_mass_coriolis else "paper",
+            **{f: p[f] for f, _, _ in ODIN_PARAMETER_TABLE},
+            added_mass_coriolis="fossen" if p["fossen_added_mass_coriolis"] else "paper",
         )
-        thrusters = ThrusterParameters(**{f: getattr(self, f) for f, _, _ in THRUSTER_PARAMETER_TABLE})
-        params.validate()
-        thrusters.validate()
-        if self.substeps < 1:
-            raise ValueError(f"OdinPlant: parameter substeps must be >= 1, got {self.substeps}")
-        self.model = PlantModel.from_params(params, restoring=self.restoring)
-        self.T = thruster_matrix(thrusters.d_h, thrusters.d_v)
+        thrusters = ThrusterParameters(**{f: p[f] for f, _, _ in THRUSTER_PARAMETER_TABLE})
+        try:
+            params.validate()
+            thrusters.validate()
+        except ValueError as exc:
+            raise ValueError(f"OdinPlant: parameter {exc}") from None
+        if p["substeps"] < 1:
+            raise ValueError(f"OdinPlant: parameter substeps must be >= 1, got {p['substeps']}")
+        if not p["max_internal_step"] > 0.0:
+            raise ValueError(f"OdinPlant: parameter max_internal_step must be > 0 s, "
+                             f"got {p['max_internal_step']!r}")
+        self.substeps, self.max_internal_step = int(p["substeps"]), float(p["max_internal_step"])
+        self.constants = PlantConstants.from_model(PlantModel.from_params(params, p["restoring"]))
+        self.T = thruster_matrix(thrusters.d_h, thrusters.d_v).tolist()
         self.max_thrust = thrusters.max_thrust
-        self.eta[:] = self.eta0
-        self.nu[:] = self.nu0
 
-    def step(self, t: float, h: float) -> bool:
-        tau = self.T @ saturate(self.thrust, self.max_thrust)
-        v_c, dist = self.current_ned.copy(), self.disturbance.copy()
-        eta, nu = self.eta.copy(), self.nu.copy()
-        dt = h / self.substeps
-        for _ in range(self.substeps):
-            eta, nu = rk4_step(eta, nu, dt, tau, self.model, v_c, dist)
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
-            return self.fail(
-                f"state became non-finite in [{t:g}, {t + h:g}] s; state kept at t = {t:g} s"
-            )
-        self.eta[:] = eta
-        self.nu[:] = nu
-        return True
+    def initialize_state(self) -> None:
+        self.put(self.eta, self.get(self.eta0))
+        self.put(self.nu, self.get(self.nu0))
+
+    def internal_steps(self, h: float) -> int:
+        """n = max(substeps, ceil(h / max_internal_step)), rounding-safe for h = k * max."""
+        return max(self.substeps, math.ceil(h / self.max_internal_step * (1.0 - 1e-12)))
+
+    def step(self, t: float, h: float) -> str | None:
+        _, tau = applied_tau(self.get(self.thrust), self.T, self.max_thrust)
+        vc, dist = self.get(self.current_ned), self.get(self.disturbance)
+        s = self.get(self.eta) + self.get(self.nu)
+        n = self.internal_steps(h)
+        dt, c = h / n, self.constants
+        try:
+            for _ in range(n):
+                s = rk4_step(s, dt, tau, vc, dist, c)
+        except ValueError as exc:  # the Euler-angle singularity
+            return str(exc)
+        total = sum(s)
+        if total - total != 0.0:
+            return f"the state became non-finite ({n} internal steps of {dt:g} s)"
+        self.put(self.eta, s[:6])
+        self.put(self.nu, s[6:])
+        return None
 
     def compute_outputs(self) -> None:
-        applied = saturate(self.thrust, self.max_thrust)
-        self.thrust_applied[:] = applied
-        self.tau[:] = self.T @ applied
+        applied, tau = applied_tau(self.get(self.thrust), self.T, self.max_thrust)
+        self.put(self.thrust_applied, applied)
+        self.put(self.tau, tau)

@@ -15,11 +15,11 @@ computed from doStep's arguments (time is never accumulated by repeated addition
 from __future__ import annotations
 
 import numpy as np
-from pythonfmu.default_experiment import DefaultExperiment
 
 from odin_model import names
-from odin_model.fmu_support import OdinSlave
-from odin_model.reference import Lawnmower, LawnmowerParameters, region_scale
+from odin_model.fmu_support import DefaultExperiment, OdinSlave
+from odin_model.kernels.reference import region_scale, sample
+from odin_model.reference import Lawnmower, LawnmowerParameters
 
 #: Real parameters: (field, unit, description).
 PATH_PARAMETERS = (
@@ -65,42 +65,46 @@ class LawnmowerReference(OdinSlave):
         self.eta_d_dot = self.add_vector(names.ETA_D_DOT, "output")
         self.eta_d_ddot = self.add_vector(names.ETA_D_DDOT, "output")
         self.region_scale = self.add_vector(names.REGION_SCALE, "output", start=defaults.s)
-        self.start_time = 0.0
         self.time = 0.0
         self.path = None
 
-    def on_setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.start_time = float(start_time)
-
     def configure(self) -> None:
+        p = self.parameter_values()
         params = LawnmowerParameters(
-            **{f: getattr(self, f) for f, _, _ in PATH_PARAMETERS},
-            n_legs=self.n_legs, s=tuple(float(v) for v in self.s),
+            **{f: p[f] for f, _, _ in PATH_PARAMETERS},
+            n_legs=int(p["n_legs"]), s=self.parameter_vector(self.s),
         )
         try:
             self.path = Lawnmower.from_params(params)
         except ValueError as exc:
             raise ValueError(f"LawnmowerReference: parameter {exc}") from None
         self.params = params
+        self.hold = bool(p["hold"])
+
+    def initialize_state(self) -> None:
         self.time = self.start_time
 
-    def step(self, t: float, h: float) -> bool:
+    def step(self, t: float, h: float) -> str | None:
         self.time = t + h
-        return True
+        return None
 
     def compute_outputs(self) -> None:
-        if self.path is None:
-            return
         if self.hold:
-            self.eta_d[:] = defaults_start(self.params)
-            self.eta_d_dot[:] = 0.0
-            self.eta_d_ddot[:] = 0.0
+            self.put(self.eta_d, defaults_start(self.params).tolist())
+            self.put(self.eta_d_dot, [0.0] * 6)
+            self.put(self.eta_d_ddot, [0.0] * 6)
         else:
-            ref = self.path.sample(self.time)
-            self.eta_d[:] = ref.eta_d
-            self.eta_d_dot[:] = ref.eta_d_dot
-            self.eta_d_ddot[:] = ref.eta_d_ddot
-        self.region_scale[:] = region_scale(self.time, self.params)
+            eta_d, eta_d_dot, eta_d_ddot = sample(self.path, self.time)
+            self.put(self.eta_d, eta_d)
+            self.put(self.eta_d_dot, eta_d_dot)
+            self.put(self.eta_d_ddot, eta_d_ddot)
+        self.put(self.region_scale, region_scale(self.time, self.params))
+
+    def hidden_state(self) -> dict:
+        return {"time": self.time}
+
+    def restore_hidden_state(self, state: dict) -> None:
+        self.time = float(state["time"])
 
 
 def defaults_start(p: LawnmowerParameters) -> np.ndarray:
