@@ -1,27 +1,57 @@
-"""FMI 2.0 callback functions for fmpy's FMU2Slave that deliver log messages to Python.
+"""The FMI layer of the master: one FMU instance, FMI 2.0 or 3.0, over fmpy.
 
-fmpy's logger proxy formats the FMU's printf-style message in C; ``on_message`` then
-receives ``(instance_name, status, category, message)`` as Python strings and ints.
-The returned structure must stay referenced for as long as any instance uses it.
+:class:`FmuInstance` gives the master the same small surface for both FMI versions:
+
+* the life cycle (instantiate, initialization with the start time, terminate, free);
+* typed Get/Set by value reference for the cold path (parameters, initial values), through
+  fmpy's wrappers, which raise on a status worse than warning;
+* for the step loop, closures over the raw C functions with every argument prepared once
+  (ctypes arrays of value references, pointers into the master's value store), so a call
+  costs one ctypes call: :meth:`~FmuInstance.stepper`, :meth:`~FmuInstance.real_reader`,
+  :meth:`~FmuInstance.real_writer`, :meth:`~FmuInstance.discrete_reader` return the
+  function's status (0 ok, 1 warning, ...);
+* FMU states: :meth:`~FmuInstance.save_state` / :meth:`~FmuInstance.restore_state` as bytes.
+
+Log messages of every instance reach ``on_message(instance, status, category, message)``.
+fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages
+arrive formatted. The callback objects stay referenced as long as the instance lives.
+
+Types are named as in FMI 2.0 (``Real``, ``Integer``, ``Boolean``, ``String``); FMI 3.0's
+``Float64`` and ``Int32`` map to ``Real`` and ``Integer`` (:data:`TYPE_OF`).
 """
 
 from __future__ import annotations
 
+import ctypes
 from ctypes import byref
-from typing import Callable
+from typing import Any, Callable
 
+import numpy as np
 from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (
+    FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
 
+#: fmpy's type name of a model variable -> the master's kind.
+TYPE_OF = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
+           "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
-def logging_callbacks(on_message: Callable[[str, int, str, str], None]) -> fmi2CallbackFunctions:
-    """Callbacks whose logger calls ``on_message(instance, status, category, message)``."""
+MessageSink = Callable[[str, int, str, str], None]
+
+
+def status_label(status: int) -> str:
+    return STATUS[status] if 0 <= status < len(STATUS) else f"illegal status {status}"
+
+
+def logging_callbacks(on_message: MessageSink) -> fmi2CallbackFunctions:
+    """FMI 2.0 callbacks whose logger calls ``on_message(instance, status, category, message)``."""
 
     def logger(env, instance_name, status, category, message):
         on_message(
@@ -35,3 +65,197 @@ def logging_callbacks(on_message: Callable[[str, int, str, str], None]) -> fmi2C
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(byref(cb))
     return cb
+
+
+class FmuInstance:
+    """One instance of an FMU (see the module docstring); use :func:`open_instance`."""
+
+    fmi_version = "2.0"
+
+    def __init__(self, name: str, md: Any, unzip_dir: str, on_message: MessageSink,
+                 logging_on: bool = False):
+        self.name, self.md, self.unzip_dir = name, md, unzip_dir
+        self.on_message, self.logging_on = on_message, logging_on
+        self.slave = None
+        self.fatal = False
+        self.variables = {v.name: v for v in md.modelVariables}
+
+    def kind(self, variable: str) -> str:
+        return TYPE_OF[self.variables[variable].type]
+
+    # cold path: typed set/get through fmpy (raises FMICallException on a bad status)
+    def set(self, kind: str, vrs: list[int], values: list) -> None:
+        getattr(self.slave, self._setters[kind])(vrs, values)
+
+    def get(self, kind: str, vrs: list[int]) -> list:
+        return list(getattr(self.slave, self._getters[kind])(vrs))
+
+    @property
+    def can_save_state(self) -> bool:
+        """canGetAndSetFMUstate and canSerializeFMUstate (fmpy's names for both versions)."""
+        cs = self.md.coSimulation
+        return bool(cs.canGetAndSetFMUstate and cs.canSerializeFMUstate)
+
+
+class Fmi2Instance(FmuInstance):
+    """An FMI 2.0 Co-Simulation instance (fmpy's FMU2Slave)."""
+
+    fmi_version = "2.0"
+    _setters = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean",
+                "String": "setString"}
+    _getters = {"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean",
+                "String": "getString"}
+
+    def instantiate(self) -> None:
+        md = self.md
+        self._callbacks = logging_callbacks(self.on_message)
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName=self.name)
+        self.slave.instantiate(False, self._callbacks, self.logging_on)
+
+    def enter_initialization(self, start_time: float) -> None:
+        self.slave.setupExperiment(None, start_time)
+        self.slave.enterInitializationMode()
+
+    def exit_initialization(self) -> None:
+        self.slave.exitInitializationMode()
+
+    def stepper(self) -> Callable[[float, float], int]:
+        fn, comp = self.slave.dll.fmi2DoStep, self.slave.component
+        return lambda t, h: fn(comp, t, h, 1)  # noSetFMUStatePriorToCurrentPoint
+
+    def real_reader(self, vrs: list[int], store, offset: int) -> Callable[[], int]:
+        """fmi2GetReal of ``vrs`` straight into ``store[offset:offset + n]`` (a ctypes array)."""
+        fn, comp, n = self.slave.dll.fmi2GetReal, self.slave.component, len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        target = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
+        return lambda: fn(comp, refs, n, target)
+
+    def real_writer(self, vrs: list[int], store, offset: int) -> Callable[[], int]:
+        """fmi2SetReal of ``vrs`` straight from ``store[offset:offset + n]``."""
+        fn, comp, n = self.slave.dll.fmi2SetReal, self.slave.component, len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        source = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
+        return lambda: fn(comp, refs, n, source)
+
+    def discrete_reader(self, kind: str, vrs: list[int]):
+        """(fmi2GetInteger/fmi2GetBoolean of ``vrs`` into a buffer, a numpy view of the buffer)."""
+        name, ctype = {"Integer": ("fmi2GetInteger", ctypes.c_int),
+                       "Boolean": ("fmi2GetBoolean", ctypes.c_int)}[kind]
+        fn, comp, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        buf = (ctype * n)()
+        return (lambda: fn(comp, refs, n, buf)), np.ctypeslib.as_array(buf)
+
+    def save_state(self) -> bytes:
+        state = self.slave.getFMUstate()
+        try:
+            return bytes(self.slave.serializeFMUstate(state))
+        finally:
+            self.slave.freeFMUstate(state)
+
+    def restore_state(self, data: bytes) -> None:
+        state = self.slave.deSerializeFMUstate(data)
+        try:
+            self.slave.setFMUstate(state)
+        finally:
+            self.slave.freeFMUstate(state)
+
+    def terminate(self) -> None:
+        self.slave.terminate()
+
+    def free(self) -> None:
+        self.slave.fmi2FreeInstance(self.slave.component)
+
+
+class Fmi3Instance(FmuInstance):
+    """An FMI 3.0 Co-Simulation instance (fmpy's FMU3Slave), without event mode."""
+
+    fmi_version = "3.0"
+    _setters = {"Real": "setFloat64", "Integer": "setInt32", "Boolean": "setBoolean",
+                "String": "setString"}
+    _getters = {"Real": "getFloat64", "Integer": "getInt32", "Boolean": "getBoolean",
+                "String": "getString"}
+
+    def instantiate(self) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        md, name, sink = self.md, self.name, self.on_message
+
+        def log_message(env, status, category, message):
+            sink(name, int(status), (category or b"").decode(errors="replace"),
+                 (message or b"").decode(errors="replace"))
+
+        self.slave = FMU3Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName=self.name)
+        self.slave.instantiate(visible=False, loggingOn=self.logging_on, logMessage=log_message)
+
+    def enter_initialization(self, start_time: float) -> None:
+        self.slave.enterInitializationMode(startTime=start_time)
+
+    def exit_initialization(self) -> None:
+        self.slave.exitInitializationMode()
+
+    def stepper(self) -> Callable[[float, float], int]:
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        fn, inst = self.slave.dll.fmi3DoStep, self.slave.component
+        flags = [fmi3Boolean() for _ in range(3)]
+        last = fmi3Float64()
+        refs = [byref(f) for f in flags] + [byref(last)]
+        true = fmi3Boolean(True)
+        self._step_outputs = (flags, last)  # keep them alive
+        return lambda t, h: fn(inst, t, h, true, *refs)
+
+    def _raw_float64(self, name: str, vrs, store, offset):
+        from fmpy.fmi3 import fmi3ValueReference
+
+        fn, inst, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
+        refs = (fmi3ValueReference * n)(*vrs)
+        buf = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
+        return lambda: fn(inst, refs, n, buf, n)
+
+    def real_reader(self, vrs, store, offset):
+        return self._raw_float64("fmi3GetFloat64", vrs, store, offset)
+
+    def discrete_reader(self, kind: str, vrs: list[int]):
+        from fmpy.fmi3 import fmi3ValueReference
+
+        name, ctype = {"Integer": ("fmi3GetInt32", ctypes.c_int32),
+                       "Boolean": ("fmi3GetBoolean", ctypes.c_bool)}[kind]
+        fn, inst, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
+        refs = (fmi3ValueReference * n)(*vrs)
+        buf = (ctype * n)()
+        return (lambda: fn(inst, refs, n, buf, n)), np.ctypeslib.as_array(buf)
+
+    def real_writer(self, vrs, store, offset):
+        return self._raw_float64("fmi3SetFloat64", vrs, store, offset)
+
+    def save_state(self) -> bytes:
+        state = self.slave.getFMUState()
+        try:
+            return bytes(self.slave.serializeFMUState(state))
+        finally:
+            self.slave.freeFMUState(state)
+
+    def restore_state(self, data: bytes) -> None:
+        state = self.slave.deserializeFMUState(data)
+        try:
+            self.slave.setFMUState(state)
+        finally:
+            self.slave.freeFMUState(state)
+
+    def terminate(self) -> None:
+        self.slave.terminate()
+
+    def free(self) -> None:
+        self.slave.fmi3FreeInstance(self.slave.component)
+
+
+def open_instance(name: str, md: Any, unzip_dir: str, on_message: MessageSink,
+                  logging_on: bool = False) -> FmuInstance:
+    """An :class:`FmuInstance` of the FMU's FMI version (not yet instantiated)."""
+    cls = Fmi3Instance if str(md.fmiVersion).startswith("3") else Fmi2Instance
+    return cls(name, md, unzip_dir, on_message, logging_on)

@@ -1,4 +1,4 @@
-"""The co-simulation master: fixed-step Gauss-Seidel or Jacobi over fmpy's FMU2Slave.
+"""The co-simulation master: fixed-step Gauss-Seidel or Jacobi over FMI 2.0 and 3.0 FMUs.
 
 The algorithm, in full::
 
@@ -24,13 +24,30 @@ sees eta(t_k+1). **Jacobi** lets every component step on the values of t_k (as
 libcosim and Ecos do), which delays the controller's answer by one step; the
 two agree as h -> 0.
 
-pythonfmu 0.7 reports a failed ``exitInitializationMode`` only through an error
-log message (odin_model/fmu_support.py), so any message of status fmi2Error or
-worse logged during a call makes that call fail here.
+**The value store.** Every Real the master moves lives in one ctypes array. Each
+instance's outputs that feed a connection are read, in the order of the inputs they
+feed, into a block of their own, followed by the outputs that are only recorded; so a
+step is one fmi2GetReal per instance straight into the store and one fmi2SetReal per
+(source, destination) pair straight out of it, with nothing allocated, sliced or
+converted in between (:mod:`orchestration.core.fmi`). Outputs that are neither
+connected nor recorded are not read at all. Integer and Boolean outputs (none is
+connected in the shipped systems) take the ordinary path.
+
+**Errors.** A status worse than fmi2Warning fails the call with the instance, the
+function, the time and the FMU's messages; so does a message of status fmi2Error or worse
+logged during the call (an FMU that cannot return the status it means, such as a
+pythonfmu FMU without the project's loader, still logs it). An instance that returned
+fmi2Fatal is never called again.
+
+**Checkpoints.** :meth:`Master.checkpoint` returns every instance's serialized FMU state
+with the step count and the value store; :meth:`Master.restore` puts them back, so a run
+continues from there bit for bit (the FMUs must declare canGetAndSetFMUstate and
+canSerializeFMUstate).
 """
 
 from __future__ import annotations
 
+import ctypes
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -39,20 +56,20 @@ from typing import Any, Callable
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 
 from ..errors import MasterError
-from .fmi import logging_callbacks
+from .fmi import FmuInstance, open_instance, status_label
 from .system import System, check_connections
 from .validate import FMI_EXPECTED, SCHEMES, fits_fmi_type
 
 __all__ = ["FmiCallLogger", "LogRecord", "Master", "MasterError", "SCHEMES"]
 
-_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-
 #: ``logger(instance, function, seconds)``: called after each hot-path FMI call
-#: (fmi2DoStep, fmi2GetReal, fmi2SetReal) with the time it took, when given to the master.
+#: (doStep, GetReal, SetReal) with the time it took, when given to the master.
 FmiCallLogger = Callable[[str, str, float], None]
+
+#: Format tag of a master checkpoint (a dict of JSON types and bytes).
+CHECKPOINT_FORMAT = "odin-cosim checkpoint 1"
 
 
 @dataclass
@@ -64,52 +81,40 @@ class LogRecord:
 
 
 @dataclass
-class _Instance:
-    name: str
-    md: Any
-    unzip_dir: str
-    slave: FMU2Slave | None = None
-    variables: dict[str, Any] = field(default_factory=dict)
-    # outputs, split by type: (value references, slice of the master's value array)
-    out_names: list[str] = field(default_factory=list)
-    out_real: list[int] = field(default_factory=list)
-    out_int: list[int] = field(default_factory=list)
-    out_bool: list[int] = field(default_factory=list)
-    offset: int = 0
-    fatal: bool = False
-    # the C functions of the hot path, called without fmpy's wrappers (set in setup)
-    do_step: Callable | None = None
-    get_real: Callable | None = None
-    set_real: Callable | None = None
+class _Link:
+    """The Real inputs of ``dst`` fed by ``src``: one SetReal from one block of the store."""
 
-    @property
-    def n_out(self) -> int:
-        return len(self.out_names)
-
-
-class _RealBuffer:
-    """Value references and values for one fmi2GetReal/fmi2SetReal call, allocated once.
-
-    Calling the C functions with these ctypes arrays (and a numpy view of the
-    values) skips fmpy's per-call list conversions on the hot path.
-    """
-
-    def __init__(self, vrs: list[int]):
-        self.n = len(vrs)
-        self.vr = (fmi2ValueReference * self.n)(*vrs)
-        self.raw = (fmi2Real * self.n)()
-        self.view = np.ctypeslib.as_array(self.raw)
+    src: int
+    dst: int
+    vrs: list[int]             # destination value references
+    offset: int = 0            # start of the block in the store
+    write: Callable[[], int] | None = None
 
 
 @dataclass
-class _Link:
-    """Inputs of one destination fed by one source: set in one FMI call per type."""
+class _Slow:
+    """Integer/Boolean inputs of ``dst`` fed by ``src`` (ordinary fmpy calls)."""
 
+    src: int
     dst: int
-    kind: str  # "Real" | "Integer" | "Boolean"
+    kind: str
     vrs: list[int]
-    src_index: np.ndarray  # indices into the master's value array
-    buf: _RealBuffer | None = None
+    positions: list[int]       # index in the aux array of each source value
+
+
+@dataclass
+class _Node:
+    """One component in the step order, with what the loop calls for it."""
+
+    inst: FmuInstance
+    real_vrs: list[int] = field(default_factory=list)   # read into store[offset:...]
+    offset: int = 0
+    aux: list[tuple[str, list[int], int]] = field(default_factory=list)  # (kind, vrs, aux start)
+    aux_reads: list = field(default_factory=list)      # (kind, read, buffer view, aux start)
+    links: list[_Link] = field(default_factory=list)
+    slow: list[_Slow] = field(default_factory=list)
+    do_step: Callable[[float, float], int] | None = None
+    read: Callable[[], int] | None = None
 
 
 class Master:
@@ -130,10 +135,17 @@ class Master:
     allow_unconnected : bool
         Let unconnected inputs keep their start values instead of failing.
     fmi_call_logger : callable, optional
-        ``logger(instance, function, seconds)``, called after every fmi2DoStep,
-        fmi2GetReal and fmi2SetReal of the step loop with its duration (in the
-        spirit of fmpy's ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without
-        it the loop calls the C functions directly, with nothing in between.
+        ``logger(instance, function, seconds)``, called after every doStep, GetReal and
+        SetReal of the step loop with its duration (in the spirit of fmpy's
+        ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without it the loop calls
+        the C functions directly, with nothing in between.
+    record : list of str, optional
+        The outputs ``instance.variable`` to make available in :attr:`values` (and to
+        read every step); default every output.
+    on_message : callable, optional
+        ``on_message(record)`` for every message an FMU logs (e.g. to print it). The FMUs
+        are instantiated with logging on: pythonfmu 0.7 drops even error messages
+        otherwise, and the master needs them.
     """
 
     def __init__(
@@ -145,6 +157,8 @@ class Master:
         parameters: dict[str, dict[str, Any]] | None = None,
         allow_unconnected: bool = False,
         fmi_call_logger: FmiCallLogger | None = None,
+        record: list[str] | None = None,
+        on_message: Callable[[LogRecord], None] | None = None,
     ):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -160,23 +174,34 @@ class Master:
                 raise MasterError(f"parameters for unknown instance {inst!r}; instances: {list(self.parameters)}")
             self.parameters[inst].update(values)
         self.log: list[LogRecord] = []
+        self._on_message = on_message
         self._pending_errors: list[LogRecord] = []
-        self._instances: list[_Instance] = []
+        self._nodes: list[_Node] = []
         self.k = 0
         self._running = False
-        self._callbacks = self._make_callbacks()
         self._fmi_call_logger = fmi_call_logger
 
-        mds = {}
-        for name in system.components:
-            path = system.fmu_path(name)
-            mds[name] = read_model_description(str(path))
-        self._mds = mds
-        problems = check_connections(system, mds, self.parameters, allow_unconnected)
+        self._mds = {name: read_model_description(str(system.fmu_path(name)))
+                     for name in system.components}
+        problems = check_connections(system, self._mds, self.parameters, allow_unconnected)
         problems += self._check_parameter_types()
         if problems:
             raise MasterError(f"the system is not valid ({len(problems)} problem(s)): " + "; ".join(problems))
         self.order = self._derive_order()
+        # per instance in step order: Reals, then Integers, then Booleans (model description
+        # order within each); Strings are not values of the store
+        groups = (("Real",), ("Integer", "Enumeration", "Int32"), ("Boolean",))
+        all_outputs = [f"{n}.{v.name}" for n in self.order for g in groups
+                       for v in self._mds[n].modelVariables
+                       if v.causality == "output" and (v.type in g or _kind(v.type) == g[0])]
+        if record is None:
+            self.output_names = all_outputs
+        else:
+            unknown = sorted(set(record) - set(all_outputs))
+            if unknown:
+                raise MasterError(f"cannot record {unknown}: not outputs of the system")
+            wanted = set(record)
+            self.output_names = [n for n in all_outputs if n in wanted]
 
     # ------------------------------------------------------------------ order
     def _derive_order(self) -> list[str]:
@@ -207,104 +232,44 @@ class Master:
             remaining.remove(ready[0])
         return order
 
-    # ------------------------------------------------------------- FMI plumbing
-    def _make_callbacks(self):
-        def on_message(instance, status, category, message):
-            rec = LogRecord(instance, status, category, message)
-            self.log.append(rec)
-            if rec.status >= 3:
-                self._pending_errors.append(rec)
+    # ------------------------------------------------------------------ calls
+    def _message(self, instance: str, status: int, category: str, message: str) -> None:
+        rec = LogRecord(instance, status, category, message)
+        self.log.append(rec)
+        if rec.status >= 3:
+            self._pending_errors.append(rec)
+        if self._on_message is not None:
+            self._on_message(rec)
 
-        return logging_callbacks(on_message)
-
-    def _call(self, inst: _Instance, what: str, fn: Callable, *args):
-        """Call an FMI function; fail on a non-OK status or a logged error."""
+    def _call(self, node: _Node, what: str, fn: Callable, *args):
+        """A cold-path call through fmpy; fail on an exception or a logged error."""
         self._pending_errors.clear()
         try:
             result = fn(*args)
         except Exception as exc:
-            status = getattr(exc, "status", None)
-            if status == 4:
-                inst.fatal = True
-            raise MasterError(self._failure_text(inst, what, str(exc))) from None
+            if getattr(exc, "status", None) == 4:
+                node.inst.fatal = True
+            raise MasterError(self._failure_text(node, what, str(exc))) from None
         if self._pending_errors:
-            raise MasterError(self._failure_text(inst, what, "the FMU logged an error"))
+            raise MasterError(self._failure_text(node, what, "the FMU logged an error"))
         return result
 
-    def _failure_text(self, inst: _Instance, what: str, reason: str) -> str:
-        msgs = [r.message for r in self._pending_errors if r.instance in (inst.name, "")]
+    def _check(self, status: int, node: _Node, what: str) -> None:
+        """After a hot-path call: fail on a status worse than warning or a logged error."""
+        if status > 1 or self._pending_errors:
+            if status == 4:
+                node.inst.fatal = True
+            raise MasterError(self._failure_text(
+                node, what, f"it returned {status_label(status)}" if status > 1
+                else "the FMU logged an error"))
+
+    def _failure_text(self, node: _Node, what: str, reason: str) -> str:
+        name = node.inst.name
+        msgs = [r.message for r in self._pending_errors if r.instance in (name, "")]
         msgs = msgs or [r.message for r in self._pending_errors]
         where = f"t = {self.time:g} s" if self._running else "initialization"
         detail = ("; " + " | ".join(msgs)) if msgs else ""
-        return f"{inst.name}: {what} failed at {where}: {reason}{detail}"
-
-    @property
-    def time(self) -> float:
-        """Current communication point t_k = t0 + k h."""
-        return self.t0 + self.k * self.h
-
-    # ------------------------------------------------------------------- setup
-    def setup(self) -> None:
-        """Instantiate, parameterize and initialize every FMU; propagate initial values."""
-        index = {}
-        offset = 0
-        for name in self.order:
-            md = self._mds[name]
-            inst = _Instance(name, md, extract(str(self.system.fmu_path(name))))
-            inst.variables = {v.name: v for v in md.modelVariables}
-            lists = {"Real": inst.out_real, "Integer": inst.out_int,
-                     "Enumeration": inst.out_int, "Boolean": inst.out_bool}
-            by_vr = {}
-            for v in md.modelVariables:
-                if v.causality == "output" and v.type in lists:
-                    lists[v.type].append(v.valueReference)
-                    by_vr[v.valueReference] = v.name
-            # the value array holds each instance's outputs as Real | Integer | Boolean
-            inst.out_names = [by_vr[vr] for vr in inst.out_real + inst.out_int + inst.out_bool]
-            inst.offset = offset
-            offset += inst.n_out
-            index[name] = len(self._instances)
-            self._instances.append(inst)
-        self.values = np.zeros(offset)
-        self._pos = {(inst.name, n): inst.offset + i
-                     for inst in self._instances for i, n in enumerate(inst.out_names)}
-        self._index = index
-        self._links_from: dict[int, list[_Link]] = {i: [] for i in range(len(self._instances))}
-        groups: dict[tuple[int, int, str], tuple[list[int], list[int]]] = {}
-        for con in self.system.connections:
-            src, dst = index[con.start], index[con.end]
-            var = self._instances[dst].variables[con.end_var]
-            vrs, srcs = groups.setdefault((src, dst, var.type), ([], []))
-            vrs.append(var.valueReference)
-            srcs.append(self._pos[(con.start, con.start_var)])
-        for (src, dst, kind), (vrs, srcs) in groups.items():
-            buf = _RealBuffer(vrs) if kind == "Real" else None
-            self._links_from[src].append(_Link(dst, kind, vrs, np.array(srcs, dtype=int), buf))
-        self._real_out = [_RealBuffer(inst.out_real) for inst in self._instances]
-
-        for inst in self._instances:
-            md = inst.md
-            inst.slave = FMU2Slave(guid=md.guid, unzipDirectory=inst.unzip_dir,
-                                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
-            self._call(inst, "instantiate", inst.slave.instantiate, False, self._callbacks, True)
-            self._call(inst, "setupExperiment", inst.slave.setupExperiment, None, self.t0)
-            self._call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
-            self._apply_parameters(inst)
-            dll = inst.slave.dll
-            inst.do_step, inst.get_real, inst.set_real = (
-                self._timed(inst.name, name, getattr(dll, name))
-                for name in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal"))
-        initialized: set[int] = set()
-        for i, inst in enumerate(self._instances):
-            for src in initialized:
-                self._push(src, only_dst=i)
-            self._call(inst, "exitInitializationMode", inst.slave.exitInitializationMode)
-            self._read(i)
-            initialized.add(i)
-        self._push_all()
-        for i in range(len(self._instances)):
-            self._read(i)
-        self._running = True
+        return f"{name}: {what} failed at {where}: {reason}{detail}"
 
     def _timed(self, instance: str, function: str, fn: Callable) -> Callable:
         """``fn`` itself, or ``fn`` timed for the ``fmi_call_logger`` if there is one."""
@@ -321,14 +286,120 @@ class Master:
                 logger(instance, function, clock() - t)
         return timed
 
-    def _apply_parameters(self, inst: _Instance) -> None:
-        setters = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
-                   "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean,
-                   "String": inst.slave.setString}
+    @property
+    def time(self) -> float:
+        """Current communication point t_k = t0 + k h."""
+        return self.t0 + self.k * self.h
+
+    # ------------------------------------------------------------------- setup
+    def _layout(self) -> None:
+        """Place every needed output in the store; plan every transfer (module docstring)."""
+        index = {name: i for i, name in enumerate(self.order)}
+        recorded = {tuple(n.split(".", 1)) for n in self.output_names}
+        real_links: dict[tuple[int, int], list[tuple[int, int, str]]] = {}
+        slow_links: dict[tuple[int, int, str], list[tuple[str, int]]] = {}
+        for con in self.system.connections:
+            src, dst = index[con.start], index[con.end]
+            sinst, dinst = self._nodes[src].inst, self._nodes[dst].inst
+            dvr = dinst.variables[con.end_var].valueReference
+            kind = dinst.kind(con.end_var)
+            if kind == "Real":
+                real_links.setdefault((src, dst), []).append(
+                    (dvr, sinst.variables[con.start_var].valueReference, con.start_var))
+            else:
+                slow_links.setdefault((src, dst, kind), []).append((con.start_var, dvr))
+        self._real_pos: dict[tuple[str, str], int] = {}
+        self._aux_pos: dict[tuple[str, str], int] = {}
+        offset = n_aux = 0
+        for i, node in enumerate(self._nodes):
+            inst, node.offset = node.inst, offset
+            # one block per outgoing Real connection group, in ascending destination order
+            for (src, dst), pairs in real_links.items():
+                if src != i:
+                    continue
+                pairs = sorted(pairs)
+                link = _Link(src, dst, [d for d, _, _ in pairs], offset + len(node.real_vrs))
+                for j, (_, svr, svar) in enumerate(pairs):
+                    self._real_pos.setdefault((inst.name, svar), link.offset + j)
+                node.real_vrs.extend(svr for _, svr, _ in pairs)
+                node.links.append(link)
+            # then the recorded outputs not read yet, and the sources of discrete connections
+            feeds = {svar for (src, _, _), pairs in slow_links.items() if src == i
+                     for svar, _ in pairs}
+            discrete: dict[str, list] = {"Integer": [], "Boolean": []}
+            for v in inst.md.modelVariables:
+                if v.causality != "output" or ((inst.name, v.name) not in recorded
+                                               and v.name not in feeds):
+                    continue
+                kind = inst.kind(v.name)
+                if kind == "Real" and (inst.name, v.name) not in self._real_pos:
+                    self._real_pos[(inst.name, v.name)] = offset + len(node.real_vrs)
+                    node.real_vrs.append(v.valueReference)
+                elif kind in discrete:
+                    discrete[kind].append(v)
+            for kind, variables in discrete.items():  # one contiguous aux block per kind
+                if variables:
+                    node.aux.append((kind, [v.valueReference for v in variables], n_aux))
+                    for v in variables:
+                        self._aux_pos[(inst.name, v.name)] = n_aux
+                        n_aux += 1
+            offset += len(node.real_vrs)
+        for (src, dst, kind), pairs in slow_links.items():
+            positions = [self._aux_pos[(self._nodes[src].inst.name, svar)] for svar, _ in pairs]
+            self._nodes[dst].slow.append(_Slow(src, dst, kind, [vr for _, vr in pairs], positions))
+        self._has_slow = any(node.slow for node in self._nodes)
+        self._store = (ctypes.c_double * max(offset, 1))()
+        self._real = np.ctypeslib.as_array(self._store)[:offset]
+        self._aux = np.zeros(n_aux)
+        for node in self._nodes:
+            for link in node.links:
+                dst = self._nodes[link.dst].inst
+                link.write = self._timed(dst.name, "SetReal",
+                                         dst.real_writer(link.vrs, self._store, link.offset))
+        # the recorded outputs, in output_names order: positions in [store | aux]
+        self._record_select = np.array(
+            [self._real_pos[key] if key in self._real_pos else offset + self._aux_pos[key]
+             for key in (tuple(n.split(".", 1)) for n in self.output_names)], dtype=int)
+
+    def setup(self) -> None:
+        """Instantiate, parameterize and initialize every FMU; propagate initial values."""
+        for name in self.order:
+            md = self._mds[name]
+            inst = open_instance(name, md, extract(str(self.system.fmu_path(name))),
+                                 self._message, logging_on=True)
+            self._nodes.append(_Node(inst))
+        for node in self._nodes:
+            self._call(node, "instantiate", node.inst.instantiate)
+            self._call(node, "enterInitializationMode", node.inst.enter_initialization, self.t0)
+            self._apply_parameters(node)
+        self._layout()
+        for node in self._nodes:
+            inst = node.inst
+            node.do_step = self._timed(inst.name, "DoStep", inst.stepper())
+            if node.real_vrs:
+                node.read = self._timed(inst.name, "GetReal",
+                                        inst.real_reader(node.real_vrs, self._store, node.offset))
+            node.aux_reads = [(kind, *inst.discrete_reader(kind, vrs), start)
+                              for kind, vrs, start in node.aux]
+        initialized: set[int] = set()
+        for i, node in enumerate(self._nodes):
+            for src in sorted(initialized):
+                self._push(src, only_dst=i)
+            self._call(node, "exitInitializationMode", node.inst.exit_initialization)
+            self._read(i)
+            initialized.add(i)
+        self._push_all()
+        for i in range(len(self._nodes)):
+            self._read(i)
+        self._running = True
+
+    def _apply_parameters(self, node: _Node) -> None:
+        inst = node.inst
         for pname, value in self.parameters[inst.name].items():
             v = inst.variables[pname]
-            value = float(value) if v.type == "Real" else value
-            self._call(inst, f"setting {pname}", setters[v.type], [v.valueReference], [value])
+            kind = inst.kind(pname)
+            value = float(value) if kind == "Real" else value
+            self._call(node, f"setting {pname}", inst.set, kind, [v.valueReference], [value])
 
     # ------------------------------------------------------------ validation
     def _check_parameter_types(self) -> list[str]:
@@ -338,87 +409,124 @@ class Master:
             variables = {v.name: v for v in self._mds[inst].modelVariables}
             for pname, value in values.items():
                 v = variables.get(pname)
-                if v is not None and not fits_fmi_type(v.type, value):
+                if v is not None and not fits_fmi_type(_kind(v.type), value):
                     problems.append(f"parameter {inst}.{pname} is {v.type}: expected "
-                                    f"{FMI_EXPECTED.get(v.type, v.type)}, got {value!r}")
+                                    f"{FMI_EXPECTED.get(_kind(v.type), v.type)}, got {value!r}")
         return problems
 
     # ------------------------------------------------------------- data moves
     def _read(self, i: int) -> None:
-        inst = self._instances[i]
-        o = inst.offset
-        buf = self._real_out[i]
-        if buf.n:
-            if inst.get_real(inst.slave.component, buf.vr, buf.n, buf.raw) > 1 or self._pending_errors:
-                raise MasterError(self._failure_text(inst, "fmi2GetReal", "the FMU reported an error"))
-            self.values[o:o + buf.n] = buf.view
-            o += buf.n
-        if inst.out_int:
-            self.values[o:o + len(inst.out_int)] = self._call(
-                inst, "fmi2GetInteger", inst.slave.getInteger, inst.out_int)
-            o += len(inst.out_int)
-        if inst.out_bool:
-            self.values[o:o + len(inst.out_bool)] = self._call(
-                inst, "fmi2GetBoolean", inst.slave.getBoolean, inst.out_bool)
+        node = self._nodes[i]
+        if node.read is not None:
+            self._check(node.read(), node, "GetReal")
+        if node.aux_reads:
+            self._read_aux(node)
+
+    def _read_aux(self, node: _Node) -> None:
+        aux = self._aux
+        for kind, read, buf, start in node.aux_reads:
+            self._check(read(), node, f"Get{kind}")
+            aux[start:start + len(buf)] = buf
 
     def _push(self, src: int, only_dst: int | None = None) -> None:
-        for link in self._links_from[src]:
-            if only_dst is not None and link.dst != only_dst:
+        for link in self._nodes[src].links:
+            if only_dst is None or link.dst == only_dst:
+                self._check(link.write(), self._nodes[link.dst], "SetReal")
+        if self._has_slow:
+            self._push_slow(src, only_dst)
+
+    def _push_slow(self, src: int, only_dst: int | None = None) -> None:
+        for j, node in enumerate(self._nodes):
+            if only_dst is not None and j != only_dst:
                 continue
-            slave = self._instances[link.dst].slave
-            vals = self.values[link.src_index]
-            dst = self._instances[link.dst]
-            if link.kind == "Real":
-                link.buf.view[:] = vals
-                if dst.set_real(slave.component, link.buf.vr, link.buf.n, link.buf.raw) > 1 \
-                        or self._pending_errors:
-                    raise MasterError(self._failure_text(dst, "fmi2SetReal", "the FMU reported an error"))
-            elif link.kind == "Boolean":
-                self._call(dst, "fmi2SetBoolean", slave.setBoolean, link.vrs, [bool(x) for x in vals])
-            else:
-                self._call(dst, "fmi2SetInteger", slave.setInteger, link.vrs, [int(x) for x in vals])
+            for s in node.slow:
+                if s.src == src:
+                    values = [self._aux[k] for k in s.positions]
+                    values = ([bool(x) for x in values] if s.kind == "Boolean"
+                              else [int(x) for x in values])
+                    self._call(node, f"Set{s.kind}", node.inst.set, s.kind, s.vrs, values)
 
     def _push_all(self) -> None:
-        for src in range(len(self._instances)):
+        for src in range(len(self._nodes)):
             self._push(src)
 
     # ------------------------------------------------------------------- steps
     def step(self) -> float:
         """Advance every FMU from t_k to t_k+1 = t0 + (k+1) h; returns t_k+1."""
-        t, h = self.time, self.h
+        t, h = self.t0 + self.k * self.h, self.h
+        nodes, check = self._nodes, self._check
         if self.scheme == "gauss-seidel":
-            for i, inst in enumerate(self._instances):
-                self._do_step(inst, t, h)
-                self._read(i)
-                self._push(i)
+            for i, node in enumerate(nodes):
+                check(node.do_step(t, h), node, "DoStep")
+                if node.read is not None:
+                    check(node.read(), node, "GetReal")
+                if node.aux_reads:
+                    self._read_aux(node)
+                for link in node.links:
+                    check(link.write(), nodes[link.dst], "SetReal")
+                if self._has_slow:
+                    self._push_slow(i)
         else:
-            for inst in self._instances:
-                self._do_step(inst, t, h)
-            for i in range(len(self._instances)):
+            for node in nodes:
+                check(node.do_step(t, h), node, "DoStep")
+            for i in range(len(nodes)):
                 self._read(i)
             self._push_all()
         self.k += 1
-        return self.time
+        return self.t0 + self.k * self.h
 
-    def _do_step(self, inst: _Instance, t: float, h: float) -> None:
-        status = inst.do_step(inst.slave.component, t, h, 1)  # noSetFMUStatePriorToCurrentPoint
-        if status > 1 or self._pending_errors:  # warnings pass, as in _call
-            if status == 4:
-                inst.fatal = True
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            raise MasterError(self._failure_text(inst, "doStep", f"fmi2DoStep returned {label}"))
+    # ----------------------------------------------------------- checkpoints
+    def checkpoint(self) -> dict[str, Any]:
+        """Every instance's serialized FMU state, the step count and the value store."""
+        states = {}
+        for node in self._nodes:
+            if not node.inst.can_save_state:
+                raise MasterError(f"{node.inst.name}: its FMU cannot save its state "
+                                  f"(canGetAndSetFMUstate/canSerializeFMUstate false)")
+            states[node.inst.name] = self._call(node, "GetFMUstate", node.inst.save_state)
+        return {"format": CHECKPOINT_FORMAT, "k": self.k, "t0": self.t0, "h": self.h,
+                "states": states, "real": self._real.tolist(), "aux": self._aux.tolist(),
+                "guids": self.guids()}
+
+    def restore(self, cp: dict[str, Any]) -> None:
+        """Return to a :meth:`checkpoint` of a master of the same system, step and FMUs."""
+        if cp.get("format") != CHECKPOINT_FORMAT:
+            raise MasterError(f"not a checkpoint of this master (format {cp.get('format')!r})")
+        if cp["t0"] != self.t0 or cp["h"] != self.h:
+            raise MasterError(f"the checkpoint is of a run with t0 = {cp['t0']} s, h = {cp['h']} s; "
+                              f"this one has t0 = {self.t0} s, h = {self.h} s")
+        if cp["guids"] != self.guids():
+            changed = sorted(k for k in self.guids() if cp["guids"].get(k) != self.guids()[k])
+            raise MasterError(f"the checkpoint was made with other FMUs ({', '.join(changed)} differ)")
+        for node in self._nodes:
+            self._call(node, "SetFMUstate", node.inst.restore_state, cp["states"][node.inst.name])
+        self._real[:] = cp["real"]
+        self._aux[:] = cp["aux"]
+        self.k = int(cp["k"])
 
     # ----------------------------------------------------------------- access
     @property
-    def output_names(self) -> list[str]:
-        """``instance.variable`` of every output, in the layout of :attr:`values`."""
-        return [f"{inst.name}.{n}" for inst in self._instances for n in inst.out_names]
+    def values(self) -> np.ndarray:
+        """The recorded outputs now, in :attr:`output_names` order (a new array)."""
+        return np.concatenate([self._real, self._aux])[self._record_select]
+
+    def record_layout(self) -> tuple[list[np.ndarray], np.ndarray]:
+        """(sources, select): the live arrays [store, aux] and, for each of
+        :attr:`output_names`, its index in their concatenation. A recorder copies the
+        sources each step (no allocation) and selects the columns when it writes."""
+        return [self._real, self._aux], self._record_select
 
     def output_types(self) -> list[str]:
-        return [inst.variables[n].type for inst in self._instances for n in inst.out_names]
+        types = {n: {v.name: _kind(v.type) for v in md.modelVariables} for n, md in self._mds.items()}
+        return [types[inst][var] for inst, var in (n.split(".", 1) for n in self.output_names)]
 
     def value(self, instance: str, variable: str) -> float:
-        return float(self.values[self._pos[(instance, variable)]])
+        key = (instance, variable)
+        if key in self._real_pos:
+            return float(self._real[self._real_pos[key]])
+        if key in self._aux_pos:
+            return float(self._aux[self._aux_pos[key]])
+        raise KeyError(f"{instance}.{variable} is not read by this master (not recorded or connected)")
 
     @property
     def model_descriptions(self) -> dict[str, Any]:
@@ -439,23 +547,30 @@ class Master:
         objects behind that crash Python's garbage collector. An instance that
         returned fmi2Fatal is not called again (FMI 2.0, section 2.1.3).
         """
-        for inst in self._instances:
+        for node in self._nodes:
+            inst = node.inst
             if inst.slave is None or inst.fatal:
                 continue
             try:
-                inst.slave.terminate()
+                inst.terminate()
             except Exception:
                 pass
             try:
-                inst.slave.fmi2FreeInstance(inst.slave.component)
+                inst.free()
             except Exception:
                 pass
             inst.slave = None
-        for inst in self._instances:
-            shutil.rmtree(inst.unzip_dir, ignore_errors=True)
+        for node in self._nodes:
+            shutil.rmtree(node.inst.unzip_dir, ignore_errors=True)
 
     def __enter__(self) -> "Master":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _kind(fmpy_type: str) -> str:
+    from .fmi import TYPE_OF
+
+    return TYPE_OF.get(fmpy_type, fmpy_type)

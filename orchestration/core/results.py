@@ -28,8 +28,18 @@ import pyarrow.parquet as pq
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
 
 
+def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
+    """A column from a numpy slice, without ``pa.array`` (which imports pandas)."""
+    n = len(col)
+    if pa.types.is_boolean(kind):
+        return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.packbits(col != 0.0, bitorder="little"))])
+    if pa.types.is_integer(kind):
+        return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(col.astype(np.int64))])
+    return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.ascontiguousarray(col))])
+
+
 class TimeSeriesWriter:
-    """Append rows of floats; write parquet row groups of ``block`` rows.
+    """Record rows of live value arrays; write parquet row groups of ``block`` rows.
 
     Parameters
     ----------
@@ -39,13 +49,23 @@ class TimeSeriesWriter:
         ``instance.variable`` names (without ``time``).
     types : list of str
         FMI type of each column (Real, Integer, Boolean) for the parquet schema.
+    sources : list of ndarray
+        The live arrays the values are copied from at each :meth:`append` (the master's
+        value store, :meth:`orchestration.core.master.Master.record_layout`).
+    select : ndarray of int
+        For each column, its index in the concatenation of ``sources``.
     csv : bool
         Also write ``timeseries.csv``.
     block : int
         Rows per row group.
+
+    Each :meth:`append` copies the sources into one preallocated row (slice copies, no
+    allocation); columns are selected and typed once per row group, with pyarrow directly
+    and without dictionary encoding.
     """
 
-    def __init__(self, directory: Path, columns: list[str], types: list[str], csv: bool = False,
+    def __init__(self, directory: Path, columns: list[str], types: list[str],
+                 sources: list[np.ndarray], select: np.ndarray, csv: bool = False,
                  block: int = 2048):
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -56,18 +76,26 @@ class TimeSeriesWriter:
         self.csv_path = self.directory / "timeseries.csv" if csv else None
         for stale in (self.parquet_path, self.directory / "timeseries.csv"):
             stale.unlink(missing_ok=True)
-        self._writer = pq.ParquetWriter(self.parquet_path, self.schema)
+        self._writer = pq.ParquetWriter(self.parquet_path, self.schema, use_dictionary=False)
         if self.csv_path is not None:
             self.csv_path.write_text(",".join(self.columns) + "\n")
-        self._buf = np.empty((block, len(self.columns)))
+        self._sources = list(sources)
+        self._spans = []
+        start = 1
+        for src in self._sources:
+            self._spans.append((start, start + len(src)))
+            start += len(src)
+        self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
+        self._buf = np.empty((block, start))
         self._n = 0
         self.rows = 0
 
-    def append(self, t: float, values: np.ndarray) -> None:
-        """Record one row: the time and the values in column order."""
+    def append(self, t: float) -> None:
+        """Record one row: the time and the sources' present values."""
         row = self._buf[self._n]
         row[0] = t
-        row[1:] = values
+        for (a, b), src in zip(self._spans, self._sources):
+            row[a:b] = src
         self._n += 1
         self.rows += 1
         if self._n == len(self._buf):
@@ -76,16 +104,8 @@ class TimeSeriesWriter:
     def flush(self) -> None:
         if self._n == 0:
             return
-        block = self._buf[: self._n]
-        arrays = []
-        for j, field in enumerate(self.schema):
-            col = block[:, j]
-            if pa.types.is_boolean(field.type):
-                arrays.append(pa.array(col != 0.0))
-            elif pa.types.is_integer(field.type):
-                arrays.append(pa.array(col.astype(np.int64)))
-            else:
-                arrays.append(pa.array(col))
+        block = self._buf[: self._n][:, self._select]
+        arrays = [_arrow_column(block[:, j], field.type) for j, field in enumerate(self.schema)]
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
         if self.csv_path is not None:
             with self.csv_path.open("a") as f:

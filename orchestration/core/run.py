@@ -74,10 +74,12 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def build_master(scenario: Scenario, fmi_call_logger=None) -> Master:
+def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
 
-    ``fmi_call_logger`` is passed to the :class:`Master` (timing of the FMI calls).
+    ``fmi_call_logger`` is passed to the :class:`Master` (timing of the FMI calls); with
+    ``record`` the master reads the outputs the scenario records (``record`` patterns),
+    else every output.
     """
     system = read_ssd(scenario.system)
     for inst, source in scenario.components.items():
@@ -89,14 +91,27 @@ def build_master(scenario: Scenario, fmi_call_logger=None) -> Master:
             f"{scenario.source}: parameters for unknown instance(s) {unknown}; "
             f"instances: {list(system.components)}"
         )
+    recorded = None
+    if record and scenario.record:
+        outputs = _system_outputs(system)
+        recorded = [outputs[i] for i in _selection(outputs, scenario.record, scenario.source)]
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
                     allow_unconnected=scenario.allow_unconnected_inputs,
-                    fmi_call_logger=fmi_call_logger)
+                    fmi_call_logger=fmi_call_logger, record=recorded)
     if scenario.seed is not None:
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
                 master.parameters[name].setdefault("seed", scenario.seed)
     return master
+
+
+def _system_outputs(system) -> list[str]:
+    """``instance.variable`` of every output of every component (model description order)."""
+    from fmpy import read_model_description
+
+    return [f"{name}.{v.name}" for name in system.components
+            for v in read_model_description(str(system.fmu_path(name))).modelVariables
+            if v.causality == "output"]
 
 
 def _selection(names: list[str], patterns: tuple[str, ...], where: str) -> np.ndarray:
@@ -163,11 +178,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     bar = None
     try:
         master.setup()
-        names = master.output_names
-        sel = _selection(names, scenario.record, scenario.source)
-        types = master.output_types()
-        writer = TimeSeriesWriter(out_dir, [names[i] for i in sel], [types[i] for i in sel], csv=csv)
-        writer.append(master.time, master.values[sel])
+        sources, select = master.record_layout()
+        writer = TimeSeriesWriter(out_dir, master.output_names, master.output_types(), sources,
+                                  select, csv=csv)
+        writer.append(master.time)
         n = scenario.n_steps
         if progress:
             from tqdm import tqdm
@@ -181,7 +195,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
             master.step()
             steps = k + 1
             if steps % every == 0 or steps == n:
-                writer.append(master.time, master.values[sel])
+                writer.append(master.time)
             if bar is not None and steps % 100 == 0:
                 bar.update(100)
         if received:
