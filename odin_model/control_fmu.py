@@ -282,9 +282,11 @@ class RegionControllerSlave(OdinSlave):
         self.nominal = NominalConstants.from_model(self.model)
         T = thruster_matrix(thr.d_h, thr.d_v)
         self.allocation = Allocation(T, weighted_pinv(T, weights), thr.max_thrust, weights)
-        self.options = dict(
-            damping=bool(p["damping_compensation"]), restoring=p["restoring_compensation"],
-            off_inside=p["inside_region_control"] == "off",
+        # the keyword arguments of every evaluation of the law, built once
+        self._law_kwargs = dict(
+            nominal=self.nominal, damping=bool(p["damping_compensation"]),
+            restoring=p["restoring_compensation"], off_inside=p["inside_region_control"] == "off",
+            **self.law_arguments(),
         )
 
     def configure_gains(self, p: dict) -> None:  # pragma: no cover - abstract
@@ -324,7 +326,7 @@ class RegionControllerSlave(OdinSlave):
             validate_scale(s)  # raises, naming the element (the inputs are finite)
         res = law(self.get(self.eta), self.get(self.nu), self.get(self.eta_d),
                   self.get(self.eta_d_dot), self.get(self.eta_d_ddot), s, self.integral,
-                  nominal=self.nominal, **self.law_arguments(), **self.options)
+                  **self._law_kwargs)
         self.put(self.tau, res.tau)
         self.put(self.thrust, self.allocation(res.tau))
         for slot, term in zip(self.tau_terms, res.terms):

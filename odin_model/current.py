@@ -366,7 +366,8 @@ class OceanGenerator:
         if p.current_enabled:
             v, mean, phi, sd = self.speed, p.speed_mean, self.phi_c, self.sigma_d
             lo, hi = p.speed_min, p.speed_max
-            for xi in self._normal_current.take(n):
+            draws = [self._normal_current.next()] if n == 1 else self._normal_current.take(n)
+            for xi in draws:
                 proposed = mean + phi * (v - mean) + sd * xi
                 if lo <= proposed <= hi:
                     v = proposed
@@ -374,12 +375,15 @@ class OceanGenerator:
         if p.disturbance_enabled:
             zeta = self._normal_disturbance.take(N_DISTURBANCE * n)
             d, phi, s = self.dist, self.phi_d, self.s_d
-            for j in range(n):
-                z = zeta[N_DISTURBANCE * j:N_DISTURBANCE * (j + 1)]
+            s0, s1, s2, s3, s4, s5 = s
+            for j in range(0, N_DISTURBANCE * n, N_DISTURBANCE):
+                z0, z1, z2, z3, z4, z5 = zeta[j:j + N_DISTURBANCE]
                 if phi == 0.0:
-                    d = [zi * si for zi, si in zip(z, s)]
+                    d = [z0 * s0, z1 * s1, z2 * s2, z3 * s3, z4 * s4, z5 * s5]
                 else:
-                    d = [phi * di + zi * si for di, zi, si in zip(d, z, s)]
+                    d0, d1, d2, d3, d4, d5 = d
+                    d = [phi * d0 + z0 * s0, phi * d1 + z1 * s1, phi * d2 + z2 * s2,
+                         phi * d3 + z3 * s3, phi * d4 + z4 * s4, phi * d5 + z5 * s5]
             self.dist = d
         self.j += n
 

@@ -145,7 +145,7 @@ _READABLE = INITIALIZATION | STEP_COMPLETE | STEP_FAILED | TERMINATED | ERROR
 _SETTABLE = INSTANTIATED | INITIALIZATION | STEP_COMPLETE
 #: In which states a variable may be set, by causality (parameters are fixed).
 _SETTABLE_BY_CAUSALITY = {"parameter": INSTANTIATED | INITIALIZATION, "input": _SETTABLE,
-                          "output": 0}
+                          "output": 0, "independent": 0}
 
 #: Kinds of variables and the Python type of their values.
 _KINDS = {"real": float, "integer": int, "boolean": bool, "string": str}
@@ -154,7 +154,8 @@ _KIND_LABEL = {"real": "Real" if FMI_VERSION == 2 else "Float64",
                "boolean": "Boolean", "string": "String", "int64": "Int64", "uint64": "UInt64"}
 _PY_VARIABLE = {"real": _Real, "integer": _Integer, "boolean": _Boolean, "string": _String}
 _PY_CAUSALITY = {"parameter": _Causality.parameter, "input": _Causality.input,
-                 "output": _Causality.output}
+                 "output": _Causality.output,
+                 **({"independent": _Causality.independent} if FMI_VERSION == 3 else {})}
 #: FMI_INT range: a value that does not fit is refused, never wrapped.
 INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 #: A communication point may differ from the expected one by rounding only:
@@ -261,9 +262,9 @@ class OdinSlave(_PySlave):
         self._vr_by_name: dict[str, int] = {}
         self._units: dict[str, str] = {}
         self._dependencies: dict[str, list[str]] = {}
-        self._outputs: list[int] = []          # Real outputs, checked for finiteness
-        self._output_slices: list[tuple[int, int]] = []
         self._slices: dict[tuple, tuple[int, int]] = {}
+        self._read_plans: dict[tuple, list] = {}
+        self._staged: list | None = None
         self._scalar_outputs: list[tuple[int, Callable[[], Any]]] = []
         self._choices: dict[str, tuple[str, ...]] = {}
         # life cycle
@@ -275,6 +276,11 @@ class OdinSlave(_PySlave):
         self._configured = False
         self._dirty = True
         self._message_prefix = f"{self.modelName} '{self.instance_name}'"
+        if FMI_VERSION == 3:  # FMI 3.0 asks for exactly one independent variable: time
+            self._time_vr = self._register("time", "real", "independent", 0.0, "s",
+                                           "simulation time [s]")
+        else:
+            self._time_vr = None
 
     # ------------------------------------------------------------------ registry
     def _register(self, name: str, kind: str, causality: str, value, unit: str | None,
@@ -282,6 +288,7 @@ class OdinSlave(_PySlave):
         variability = {"parameter": _Variability.fixed,
                        "input": _Variability.continuous if kind == "real" else _Variability.discrete,
                        "output": _Variability.continuous if kind == "real" else _Variability.discrete,
+                       "independent": _Variability.continuous,
                        }[causality]
         initial = _Initial.calculated if causality == "output" else None
         vr = len(self._real)
@@ -328,14 +335,10 @@ class OdinSlave(_PySlave):
         for i in range(vec.size):
             name = vec.element(i)
             desc = description.format(i=i + 1) if description else vec.description(i)
-            vr = self._register(name, "real", causality, values[i], vec.units[i], desc)
+            self._register(name, "real", causality, values[i], vec.units[i], desc)
             if causality == "output":
                 self._dependencies[name] = per_element[i]
-                self._outputs.append(vr)
-        slot = Slot(vec.name, first, first + vec.size)
-        if causality == "output":
-            self._output_slices.append((slot.start, slot.stop))
-        return slot
+        return Slot(vec.name, first, first + vec.size)
 
     def add_parameter(self, name: str, value: float, unit: str, description: str) -> int:
         """Register a fixed Real parameter; returns its value reference."""
@@ -377,8 +380,6 @@ class OdinSlave(_PySlave):
                             f"{description} [{unit}]")
         if not boolean:
             self._units[name] = unit
-            self._outputs.append(vr)
-            self._output_slices.append((vr, vr + 1))
         self._scalar_outputs.append((vr, getter))
         self._dependencies[name] = _dependency_names(depends_on)
         return vr
@@ -389,8 +390,11 @@ class OdinSlave(_PySlave):
         return self._real[slot.start:slot.stop]
 
     def put(self, slot: Slot, values: Sequence[float]) -> None:
-        """Write the values of a vector (outputs: from compute_outputs or step)."""
-        self._real[slot.start:slot.stop] = values
+        """Write the values of a vector (from compute_outputs: staged, see :meth:`_refresh`)."""
+        if self._staged is not None:
+            self._staged.append((slot, values))
+        else:
+            self._real[slot.start:slot.stop] = values
 
     def parameter_values(self) -> dict[str, Any]:
         """Every parameter by name (vectors element by element: ``K[1]`` ...)."""
@@ -431,30 +435,54 @@ class OdinSlave(_PySlave):
     # ------------------------------------------------------------- Get and Set
     # Every entry point pythonfmu calls is defined here and never raises.
     def _read(self, call: str, vrs, kind: str, store: list, bad_value):
-        """The values of ``vrs`` (of ``kind``), or ``bad_value`` for each and an error logged."""
+        """The values of ``vrs`` (of ``kind``), or ``bad_value`` for each and an error logged.
+
+        The runs of consecutive references of a request are looked up once and cached (a
+        master asks for the same references every step), so a repeated request is a few
+        list slices.
+        """
         try:
             if not (self._state & _READABLE or self._reading_start_values):
                 self._refuse(call, _READABLE)
                 return [bad_value] * len(vrs)
             if self._dirty and self._configured:
                 self._refresh()
-            try:
-                out = [store[vr] for vr in vrs]
-            except (IndexError, TypeError):
-                out = None
-            if out is None or None in out:
-                self._reference_error(call, vrs, kind)
-                return [bad_value] * len(vrs)
-            if kind != "real" and any(self._kind[vr] != kind for vr in vrs):
-                self._reference_error(call, vrs, kind)
-                return [bad_value] * len(vrs)
+            key = (kind, *vrs)
+            runs = self._read_plans.get(key)
+            if runs is None:
+                runs = self._read_plan(kind, vrs)
+                if runs is False:
+                    self._reference_error(call, vrs, kind)
+                    return [bad_value] * len(vrs)
             if self._nonfinite_outputs:
                 self.fail(f"{call}: output {self._nonfinite_outputs} would not be finite; "
                           f"the values of the last finite evaluation are returned")
+            if len(runs) == 1:
+                a, b = runs[0]
+                return store[a:b]
+            out = []
+            for a, b in runs:
+                out += store[a:b]
             return out
         except Exception as exc:  # pragma: no cover - last resort
             self.fail(f"{call} failed: {type(exc).__name__}: {exc}")
             return [bad_value] * len(vrs)
+
+    def _read_plan(self, kind: str, vrs) -> list | bool:
+        """Runs (a, b) of consecutive references of ``kind`` covering ``vrs``, or False."""
+        n, kinds = len(self._kind), self._kind
+        if not all(isinstance(vr, int) and 0 <= vr < n and kinds[vr] == kind for vr in vrs):
+            return False
+        runs: list[list[int]] = []
+        for vr in vrs:
+            if runs and runs[-1][1] == vr:
+                runs[-1][1] = vr + 1
+            else:
+                runs.append([vr, vr + 1])
+        plan = [tuple(r) for r in runs] or [(0, 0)]
+        if len(self._read_plans) < 256:
+            self._read_plans[(kind, *vrs)] = plan
+        return plan
 
     def _reference_error(self, call: str, vrs, kind: str, settable: bool = False) -> None:
         """Log an error naming the first value reference that is not a (settable) ``kind``."""
@@ -615,35 +643,45 @@ class OdinSlave(_PySlave):
     _nonfinite_outputs: str = ""
 
     def _refresh(self) -> None:
-        """Evaluate the outputs (after an input, parameter or state change)."""
+        """Evaluate the outputs (after an input, parameter or state change).
+
+        :meth:`compute_outputs` writes through :meth:`put`, which here only stages the
+        values; they are committed to the store if every one is finite, else the previous
+        outputs stay and the next Get* returns Error naming the culprits.
+        """
         self._dirty = False
-        real = self._real
-        saved = [real[a:b] for a, b in self._output_slices]
+        staged = self._staged = []
         try:
             self.compute_outputs()
-            for vr, getter in self._scalar_outputs:
-                if self._kind[vr] == "real":
-                    real[vr] = float(getter())
-                else:
-                    self._other[vr] = bool(getter())
+            scalars = [(vr, getter()) for vr, getter in self._scalar_outputs]
         except Exception as exc:  # keep the previous outputs, say why
-            for (a, b), old in zip(self._output_slices, saved):
-                real[a:b] = old
             self.fail(f"outputs not updated: {type(exc).__name__}: {exc}")
             return
+        finally:
+            self._staged = None
         total = 0.0
-        for a, b in self._output_slices:
-            total += sum(real[a:b])
-        if total - total == 0.0:
-            self._nonfinite_outputs = ""
-            return
-        bad = [self._names[vr] for vr in self._outputs if not _finite(real[vr])]
-        if not bad:  # a finite sum that overflowed
-            self._nonfinite_outputs = ""
-            return
-        for (a, b), old in zip(self._output_slices, saved):
-            real[a:b] = old
-        self._nonfinite_outputs = ", ".join(bad)
+        for _, values in staged:
+            total += sum(values)
+        kinds = self._kind
+        for vr, x in scalars:
+            if kinds[vr] == "real":
+                total += x
+        if total - total != 0.0:
+            bad = [self._names[slot.start + i] for slot, values in staged
+                   for i, x in enumerate(values) if not _finite(x)]
+            bad += [self._names[vr] for vr, x in scalars if kinds[vr] == "real" and not _finite(x)]
+            if bad:
+                self._nonfinite_outputs = ", ".join(bad)
+                return
+        real = self._real
+        for slot, values in staged:
+            real[slot.start:slot.stop] = values
+        for vr, x in scalars:
+            if kinds[vr] == "real":
+                real[vr] = float(x)
+            else:
+                self._other[vr] = bool(x)
+        self._nonfinite_outputs = ""
 
     # ------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -683,6 +721,8 @@ class OdinSlave(_PySlave):
             self._configured = True
             self._dirty = True
             self._next_time = self.start_time
+            if self._time_vr is not None:
+                self._real[self._time_vr] = self.start_time
             self._state = STEP_COMPLETE
             self._refresh()
             if self._nonfinite_outputs:
@@ -729,6 +769,8 @@ class OdinSlave(_PySlave):
                       f"terminate)", status=_Status.discard)
             return False
         self._next_time = t + h
+        if self._time_vr is not None:
+            self._real[self._time_vr] = t + h
         self._dirty = True
         return True
 
@@ -816,7 +858,7 @@ class OdinSlave(_PySlave):
         """Output name -> names of the inputs it depends on directly."""
         return dict(self._dependencies)
 
-    def units(self) -> dict[str, str]:
+    def variable_units(self) -> dict[str, str]:
         """Variable name -> unit, for ``<UnitDefinitions>`` (fmus/build.py)."""
         return dict(self._units)
 

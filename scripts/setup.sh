@@ -44,6 +44,11 @@ if [ ! -x "$VENV/bin/python" ]; then
     fi
 fi
 
+# The FMU build compiles a small C loader in front of pythonfmu's library (fmus/native).
+if ! command -v "${CC:-gcc}" >/dev/null 2>&1; then
+    apt_install gcc libc6-dev
+fi
+
 extra=""
 if [ "${1:-}" = "test" ]; then
     extra="[test]"

@@ -53,3 +53,12 @@ def pytest_unconfigure(config):
         from orchestration.procs import hard_exit
 
         hard_exit(_EXIT_STATUS[-1])
+
+
+@pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory) -> Path:
+    """Every FMU again as FMI 3.0 (``odin-cosim build --fmi 3``)."""
+    pytest.importorskip("pythonfmu3")
+    out = tmp_path_factory.mktemp("fmus3")
+    build_all(out, fmi_version="3")
+    return out

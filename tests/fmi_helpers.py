@@ -1,4 +1,10 @@
-"""Small helpers to drive one FMU directly through fmpy's FMU2Slave (independent of our master)."""
+"""Small helpers to drive one FMU directly through fmpy's FMU2Slave (independent of our master).
+
+``DirectFmu.set``/``get``/``init``/``run`` go through fmpy's wrappers, which raise
+``FMICallException`` on a status worse than warning. The ``raw_*`` methods call the C
+functions themselves and return the status the FMU returned (0 ok, 1 warning, 2 discard,
+3 error, 4 fatal): the tests of the FMI rules assert that status, not the log.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,7 @@ import shutil
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
 
 from orchestration.core.fmi import logging_callbacks
 
@@ -82,6 +88,50 @@ class DirectFmu:
             if record:
                 rows.append(np.concatenate([np.atleast_1d(record(self))]))
         return np.array(rows)
+
+    # ------------------------------------------------------- raw calls: the status
+    _RAW = {"Real": ("fmi2SetReal", "fmi2GetReal", fmi2Real),
+            "Integer": ("fmi2SetInteger", "fmi2GetInteger", fmi2Integer),
+            "Boolean": ("fmi2SetBoolean", "fmi2GetBoolean", fmi2Boolean),
+            "String": ("fmi2SetString", "fmi2GetString", fmi2String)}
+
+    def raw_set(self, kind, vrs, values) -> int:
+        """fmi2Set<kind>(vrs, values): the returned status."""
+        name, _, ctype = self._RAW[kind]
+        n = len(vrs)
+        if kind == "String":
+            values = [v.encode() for v in values]
+        return getattr(self.slave.dll, name)(self.slave.component, (fmi2ValueReference * n)(*vrs),
+                                             n, (ctype * n)(*values))
+
+    def raw_get(self, kind, vrs) -> tuple[int, list]:
+        """fmi2Get<kind>(vrs): (the returned status, the values)."""
+        _, name, ctype = self._RAW[kind]
+        n = len(vrs)
+        out = (ctype * n)()
+        status = getattr(self.slave.dll, name)(self.slave.component, (fmi2ValueReference * n)(*vrs),
+                                               n, out)
+        return status, list(out)
+
+    def raw_set_named(self, **values) -> int:
+        """Set variables by name, each in its own call; the worst status."""
+        worst = 0
+        for name, value in values.items():
+            worst = max(worst, self.raw_set(self.type[name], [self.vr[name]], [value]))
+        return worst
+
+    def raw_init(self) -> int:
+        return self.slave.dll.fmi2ExitInitializationMode(self.slave.component)
+
+    def raw_step(self, t, h) -> int:
+        return self.slave.dll.fmi2DoStep(self.slave.component, t, h, 1)
+
+    def raw_terminate(self) -> int:
+        return self.slave.dll.fmi2Terminate(self.slave.component)
+
+    def errors(self) -> list[str]:
+        """The messages of status fmi2Error or worse logged so far."""
+        return [m for status, m in self.messages if status >= 3]
 
     fatal = False
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi1 import FMICallException
 
 from odin_model import names
 from odin_model.control import (
@@ -187,15 +186,13 @@ def test_remark1_violation_is_a_warning_not_an_error(fmu_paths):
      ("LawnmowerReference", "ramp_time", 1e4)],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, model, name, value):
-    # OdinSlave logs fmi2Error (status 3) naming the parameter at exitInitializationMode
-    # and refuses every step (odin_model/fmu_support.py).
+    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # parameter; the instance stays in InitializationMode, so doStep is refused (Error).
     f = _open(fmu_paths, model, **{name: value})
     try:
-        f.init()
-        errors = [m for s, m in f.messages if s == 3]
-        assert errors and name in errors[0], f.messages
-        with pytest.raises(FMICallException):
-            f.slave.doStep(0.0, 0.1)
+        assert f.raw_init() == 3
+        assert f.errors() and name in f.errors()[0], f.messages
+        assert f.raw_step(0.0, 0.1) == 3
     finally:
         f.close()
 
@@ -206,8 +203,7 @@ def test_non_positive_region_scale_during_the_run_is_refused(fmu_paths):
         f.init()
         f.run(0.2, 0.1)
         f.set(**{"region_scale[4]": 0.0})
-        with pytest.raises(FMICallException):
-            f.slave.doStep(0.2, 0.1)
+        assert f.raw_step(0.2, 0.1) == 3  # an input it cannot work with: Error
         assert any(s == 3 and "region_scale[4]" in m for s, m in f.messages), f.messages
     finally:
         f.close()

@@ -27,7 +27,6 @@ import math
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
 
 from odin_model.current import (
     CurrentParameters,
@@ -273,15 +272,13 @@ def test_switched_off_outputs_are_zero(fmu_paths):
     ],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, params):
-    # odin_model/fmu_support.py: a bad parameter is logged as fmi2Error (3) naming it at
-    # exitInitializationMode, and every doStep is refused.
+    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # parameter, and doStep is refused (Error) in the InitializationMode it stays in.
     f = open_fmu(fmu_paths, **params)
     try:
-        f.init()
-        errors = [m for status, m in f.messages if status == 3]
-        assert errors and name in errors[0], f.messages
-        with pytest.raises(FMICallException):
-            f.slave.doStep(0.0, 0.1)
+        assert f.raw_init() == 3
+        assert f.errors() and name in f.errors()[0], f.messages
+        assert f.raw_step(0.0, 0.1) == 3
         assert np.all(np.isfinite(outputs(f)))
     finally:
         f.close()
@@ -293,11 +290,15 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, params):
      ("disturbance_std[2]", {"disturbance_std": [2, float("nan"), 2, 0.5, 0.5, 0.5]})],
 )
 def test_non_finite_parameter_is_refused_when_set(fmu_paths, name, params):
-    # fmi2SetReal itself refuses a non-finite value, naming it; the default stays and the
-    # initialization succeeds (odin_model/fmu_support.py).
-    f = open_fmu(fmu_paths, **params)
+    # fmi2SetReal itself refuses a non-finite value with fmi2Error, naming it; the default
+    # stays and the initialization succeeds (odin_model/fmu_support.py).
+    f = DirectFmu(fmu_paths["OceanCurrent"])
     try:
-        errors = [m for status, m in f.messages if status == 3]
+        std = params.pop("disturbance_std", None)
+        if std is not None:
+            params.update({f"disturbance_std[{i + 1}]": x for i, x in enumerate(std)})
+        assert f.raw_set_named(**params) == 3
+        errors = f.errors()
         assert errors and name in errors[0] and "must be finite" in errors[0], f.messages
         assert math.isfinite(f.get(name))
         f.init()

@@ -179,8 +179,11 @@ def test_libcosim_failure_is_a_runtime_error_with_the_fmu_message(tmp_path, fmu_
     with pytest.raises(RuntimeError) as exc:
         run_libcosim(tmp_path, 1.0, STEP)
     text = str(exc.value)
-    assert text.startswith("libcosim failed with exit code 1")
-    assert "substeps must be >= 1" in text  # the FMU's fmi2Error log, via libcosim's stderr
+    # The FMU returns fmi2Error from fmi2ExitInitializationMode (odin_model/fmu_support.py,
+    # the loader shim of fmus/native): libcosim acts on the status, throws its "Model
+    # error" (libcosimpy 0.0.6 does not catch it: the child aborts) with the FMU's message.
+    assert text.startswith("libcosim failed with exit code")
+    assert "Model error" in text and "substeps must be >= 1" in text
 
 
 @needs_ecos

@@ -75,7 +75,7 @@ def test_applied_tau_is_T_times_the_saturated_thrust():
     T = thruster_matrix(0.31, 0.4)
     for _ in range(N):
         thrust = RNG.normal(0, 40, 8)
-        sat, tau = kp.applied_tau(list(thrust), T.tolist(), 50.0)
+        sat, tau = kp.ThrusterMap(T, 50.0)(list(thrust))
         _close(sat, saturate(thrust, 50.0))
         _close(tau, T @ saturate(thrust, 50.0))
 

@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
 
 from odin_model.params import OdinParameters, ThrusterParameters
 from tests.fmi_helpers import DirectFmu
@@ -132,8 +131,8 @@ def test_non_finite_input_is_refused_and_not_applied(plant):
     plant.run(1.0, 0.1)
     plant.set(**{"thrust[3]": 2.0})
     before = state(plant)
-    plant.set(**{"thrust[3]": float("nan")})
-    errors = [m for status, m in plant.messages if status == 3]
+    assert plant.raw_set_named(**{"thrust[3]": float("nan")}) == 3
+    errors = plant.errors()
     assert errors and "thrust[3]" in errors[-1] and "no value set" in errors[-1], plant.messages
     assert plant.get("thrust[3]") == 2.0
     np.testing.assert_array_equal(before, state(plant))
@@ -145,18 +144,17 @@ def test_non_finite_input_is_refused_and_not_applied(plant):
     "name, value", [("m", -1.0), ("d_t1", 248.0), ("max_thrust", 0.0), ("substeps", 0)],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, value):
-    # odin_model/fmu_support.py: exitInitializationMode logs an fmi2Error (3) naming the
-    # parameter, the instance stays in InitializationMode and every step is refused.
+    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # parameter, the instance stays in InitializationMode and doStep is refused (Error).
     f = DirectFmu(fmu_paths["OdinPlant"])
     try:
         f.set(**{name: value})
-        f.init()
-        errors = [m for status, m in f.messages if status == 3]
+        assert f.raw_init() == 3
+        errors = f.errors()
         assert errors and name in errors[0], f.messages
         assert "np." not in errors[0], errors[0]  # plain numbers ("got -1.0"), no NumPy reprs
         assert f"got {value!r}" in errors[0], errors[0]
-        with pytest.raises(FMICallException):
-            f.slave.doStep(0.0, 0.1)
+        assert f.raw_step(0.0, 0.1) == 3
         assert np.all(np.isfinite(f.vector("eta", 6)))
     finally:
         f.close()
@@ -164,12 +162,12 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, value):
 
 @pytest.mark.parametrize("name, value", [("m", float("nan")), ("eta0[2]", float("inf"))])
 def test_non_finite_parameter_is_refused_when_set(fmu_paths, name, value):
-    # A non-finite Real is refused by fmi2SetReal itself, naming it; the default stays.
+    # A non-finite Real is refused by fmi2SetReal itself (Error), naming it; the default stays.
     f = DirectFmu(fmu_paths["OdinPlant"])
     try:
         default = f.get(name)
-        f.set(**{name: value})
-        errors = [m for status, m in f.messages if status == 3]
+        assert f.raw_set_named(**{name: value}) == 3
+        errors = f.errors()
         assert errors and name in errors[0] and f"got {value!r}" in errors[0], f.messages
         assert f.get(name) == default
     finally:

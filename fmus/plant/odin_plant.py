@@ -24,7 +24,7 @@ import numpy as np
 from odin_model import names
 from odin_model.dynamics import PlantModel
 from odin_model.fmu_support import DefaultExperiment, OdinSlave
-from odin_model.kernels.plant import PlantConstants, applied_tau, rk4_step
+from odin_model.kernels.plant import PlantConstants, ThrusterMap, rk4_step
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
     PAPER_ETA0,
@@ -113,8 +113,8 @@ class OdinPlant(OdinSlave):
                              f"got {p['max_internal_step']!r}")
         self.substeps, self.max_internal_step = int(p["substeps"]), float(p["max_internal_step"])
         self.constants = PlantConstants.from_model(PlantModel.from_params(params, p["restoring"]))
-        self.T = thruster_matrix(thrusters.d_h, thrusters.d_v).tolist()
-        self.max_thrust = thrusters.max_thrust
+        self.thrusters = ThrusterMap(thruster_matrix(thrusters.d_h, thrusters.d_v),
+                                     thrusters.max_thrust)
 
     def initialize_state(self) -> None:
         self.put(self.eta, self.get(self.eta0))
@@ -125,7 +125,7 @@ class OdinPlant(OdinSlave):
         return max(self.substeps, math.ceil(h / self.max_internal_step * (1.0 - 1e-12)))
 
     def step(self, t: float, h: float) -> str | None:
-        _, tau = applied_tau(self.get(self.thrust), self.T, self.max_thrust)
+        _, tau = self.thrusters(self.get(self.thrust))
         vc, dist = self.get(self.current_ned), self.get(self.disturbance)
         s = self.get(self.eta) + self.get(self.nu)
         n = self.internal_steps(h)
@@ -143,6 +143,6 @@ class OdinPlant(OdinSlave):
         return None
 
     def compute_outputs(self) -> None:
-        applied, tau = applied_tau(self.get(self.thrust), self.T, self.max_thrust)
+        applied, tau = self.thrusters(self.get(self.thrust))
         self.put(self.thrust_applied, applied)
         self.put(self.tau, tau)

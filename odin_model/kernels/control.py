@@ -109,44 +109,59 @@ def _attitude(eta):
     return cphi, sphi, cth, sth, R
 
 
+def _pose_error(eta, eta_d):
+    """delta_eta with the angle differences wrapped to [-pi, pi) (6 floats)."""
+    return (eta[0] - eta_d[0], eta[1] - eta_d[1], eta[2] - eta_d[2],
+            (eta[3] - eta_d[3] + _PI) % _TWO_PI - _PI,
+            (eta[4] - eta_d[4] + _PI) % _TWO_PI - _PI,
+            (eta[5] - eta_d[5] + _PI) % _TWO_PI - _PI)
+
+
 def region(eta, nu, eta_d, eta_d_dot, s, kappa_r: float, k_p: float, setpoint: bool,
            att=None) -> Region:
     """f = sum s_i d_i^2 - kappa_r^2 (22), e_B = max(0, f) 2 s d (8) and e_B_dot; or, in
     set-point mode, e = delta_eta, e_dot = delta_eta_dot, P = k_p/2 |delta_eta|^2."""
     cphi, sphi, cth, sth, R = att or _attitude(eta)
-    d = [eta[0] - eta_d[0], eta[1] - eta_d[1], eta[2] - eta_d[2],
-         wrap(eta[3] - eta_d[3]), wrap(eta[4] - eta_d[4]), wrap(eta[5] - eta_d[5])]
+    d0, d1, d2, d3, d4, d5 = _pose_error(eta, eta_d)
     u, v, w, p, q, r = nu
     tth = sth / cth
-    d_dot = [R[0] * u + R[1] * v + R[2] * w - eta_d_dot[0],
-             R[3] * u + R[4] * v + R[5] * w - eta_d_dot[1],
-             R[6] * u + R[7] * v + R[8] * w - eta_d_dot[2],
-             p + sphi * tth * q + cphi * tth * r - eta_d_dot[3],
-             cphi * q - sphi * r - eta_d_dot[4],
-             sphi / cth * q + cphi / cth * r - eta_d_dot[5]]
-    f = sum([si * di * di for si, di in zip(s, d)]) - kappa_r * kappa_r
+    dd0 = R[0] * u + R[1] * v + R[2] * w - eta_d_dot[0]
+    dd1 = R[3] * u + R[4] * v + R[5] * w - eta_d_dot[1]
+    dd2 = R[6] * u + R[7] * v + R[8] * w - eta_d_dot[2]
+    dd3 = p + sphi * tth * q + cphi * tth * r - eta_d_dot[3]
+    dd4 = cphi * q - sphi * r - eta_d_dot[4]
+    dd5 = sphi / cth * q + cphi / cth * r - eta_d_dot[5]
+    s0, s1, s2, s3, s4, s5 = s
+    f = (s0 * d0 * d0 + s1 * d1 * d1 + s2 * d2 * d2 + s3 * d3 * d3 + s4 * d4 * d4
+         + s5 * d5 * d5) - kappa_r * kappa_r
     inside = f <= 0.0
     if setpoint:
-        return Region(f, inside, d, d_dot, 0.5 * k_p * sum([x * x for x in d]))
+        P = 0.5 * k_p * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5)
+        return Region(f, inside, [d0, d1, d2, d3, d4, d5], [dd0, dd1, dd2, dd3, dd4, dd5], P)
     if inside:
         zero = [0.0] * 6
         return Region(f, True, zero, zero, 0.0)
-    grad = [2.0 * si * di for si, di in zip(s, d)]
-    f_dot = sum([g * x for g, x in zip(grad, d_dot)])
-    two_f = f * 2.0
-    e = [f * g for g in grad]
-    e_dot = [f_dot * g + two_f * si * x for g, si, x in zip(grad, s, d_dot)]
-    return Region(f, False, e, e_dot, 0.5 * k_p * (f * f))
+    g0, g1, g2, g3, g4, g5 = 2.0 * s0 * d0, 2.0 * s1 * d1, 2.0 * s2 * d2, 2.0 * s3 * d3, \
+        2.0 * s4 * d4, 2.0 * s5 * d5
+    f_dot = g0 * dd0 + g1 * dd1 + g2 * dd2 + g3 * dd3 + g4 * dd4 + g5 * dd5
+    tf = f * 2.0
+    return Region(f, False, [f * g0, f * g1, f * g2, f * g3, f * g4, f * g5],
+                  [f_dot * g0 + tf * s0 * dd0, f_dot * g1 + tf * s1 * dd1,
+                   f_dot * g2 + tf * s2 * dd2, f_dot * g3 + tf * s3 * dd3,
+                   f_dot * g4 + tf * s4 * dd4, f_dot * g5 + tf * s5 * dd5],
+                  0.5 * k_p * (f * f))
 
 
 def region_error(eta, eta_d, s, kappa_r: float) -> list[float]:
     """e_B of (8) alone (the integral of the H-infinity law needs only this)."""
-    d = [eta[0] - eta_d[0], eta[1] - eta_d[1], eta[2] - eta_d[2],
-         wrap(eta[3] - eta_d[3]), wrap(eta[4] - eta_d[4]), wrap(eta[5] - eta_d[5])]
-    f = sum([si * di * di for si, di in zip(s, d)]) - kappa_r * kappa_r
+    d0, d1, d2, d3, d4, d5 = _pose_error(eta, eta_d)
+    s0, s1, s2, s3, s4, s5 = s
+    f = (s0 * d0 * d0 + s1 * d1 * d1 + s2 * d2 * d2 + s3 * d3 * d3 + s4 * d4 * d4
+         + s5 * d5 * d5) - kappa_r * kappa_r
     if f <= 0.0:
         return [0.0] * 6
-    return [f * (2.0 * si * di) for si, di in zip(s, d)]
+    return [f * (2.0 * s0 * d0), f * (2.0 * s1 * d1), f * (2.0 * s2 * d2), f * (2.0 * s3 * d3),
+            f * (2.0 * s4 * d4), f * (2.0 * s5 * d5)]
 
 
 class LawResult(NamedTuple):
@@ -158,6 +173,9 @@ class LawResult(NamedTuple):
     r: list
 
 
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
 def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, *, alpha: float, beta: float,
         K_fb: Sequence[float], k_p: float, kappa_r: float, hinf: bool, setpoint: bool,
         nominal: NominalConstants, damping: bool, restoring: str, off_inside: bool) -> LawResult:
@@ -167,67 +185,72 @@ def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, *, alpha: float, bet
     ``hinf``: the region H-infinity law (9)-(11) with ``K_fb`` = diag of K_v = K + I/kappa^2
     and the integral; else the baseline with ``K_fb`` = K, ``beta`` unused, the integral
     zero, and the -J^T k_p e term. ``restoring`` is ``restoring_compensation`` (full,
-    forces, none); ``off_inside``: tau = 0 while f <= 0 (the paper's text).
+    forces, none); ``off_inside``: tau = 0 while f <= 0 (the paper's text). Written out
+    element by element (list comprehensions cost twice as much here).
     """
     att = _attitude(eta)
     cphi, sphi, cth, sth, R = att
     reg = region(eta, nu, eta_d, eta_d_dot, s, kappa_r, k_p, setpoint and not hinf, att)
-    e, e_dot = reg.e, reg.e_dot
+    e0, e1, e2, e3, e4, e5 = reg.e
+    ed0, ed1, ed2, ed3, ed4, ed5 = reg.e_dot
     u, v, w, p, q, r = nu
     R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
     # w = eta_d_dot - alpha e - beta int e_B, w_dot = eta_d_ddot - alpha e_dot - beta e
+    a0, a1, a2, a3, a4, a5 = eta_d_dot
+    b0, b1, b2, b3, b4, b5 = eta_d_ddot
     if hinf:
-        wv = [a - alpha * b - beta * c for a, b, c in zip(eta_d_dot, e, integral)]
-        wd = [a - alpha * b - beta * c for a, b, c in zip(eta_d_ddot, e_dot, e)]
+        i0, i1, i2, i3, i4, i5 = integral
+        w0, w1, w2 = a0 - alpha * e0 - beta * i0, a1 - alpha * e1 - beta * i1, a2 - alpha * e2 - beta * i2
+        w3, w4, w5 = a3 - alpha * e3 - beta * i3, a4 - alpha * e4 - beta * i4, a5 - alpha * e5 - beta * i5
+        z0, z1, z2 = b0 - alpha * ed0 - beta * e0, b1 - alpha * ed1 - beta * e1, b2 - alpha * ed2 - beta * e2
+        z3, z4, z5 = b3 - alpha * ed3 - beta * e3, b4 - alpha * ed4 - beta * e4, b5 - alpha * ed5 - beta * e5
     else:
-        wv = [a - alpha * b for a, b in zip(eta_d_dot, e)]
-        wd = [a - alpha * b for a, b in zip(eta_d_ddot, e_dot)]
+        w0, w1, w2, w3, w4, w5 = a0 - alpha * e0, a1 - alpha * e1, a2 - alpha * e2, \
+            a3 - alpha * e3, a4 - alpha * e4, a5 - alpha * e5
+        z0, z1, z2, z3, z4, z5 = b0 - alpha * ed0, b1 - alpha * ed1, b2 - alpha * ed2, \
+            b3 - alpha * ed3, b4 - alpha * ed4, b5 - alpha * ed5
     # v_r = J^-1 w: J1^T w1, J2^-1 w2 (Fossen 2.29)
-    a0 = R00 * wv[0] + R10 * wv[1] + R20 * wv[2]
-    a1 = R01 * wv[0] + R11 * wv[1] + R21 * wv[2]
-    a2 = R02 * wv[0] + R12 * wv[1] + R22 * wv[2]
-    vr = [a0, a1, a2,
-          wv[3] - sth * wv[5],
-          cphi * wv[4] + cth * sphi * wv[5],
-          -sphi * wv[4] + cth * cphi * wv[5]]
-    # v_r_dot = d/dt(J^-1) w + J^-1 w_dot
+    x0 = R00 * w0 + R10 * w1 + R20 * w2
+    x1 = R01 * w0 + R11 * w1 + R21 * w2
+    x2 = R02 * w0 + R12 * w1 + R22 * w2
+    x3 = w3 - sth * w5
+    x4 = cphi * w4 + cth * sphi * w5
+    x5 = -sphi * w4 + cth * cphi * w5
+    # v_r_dot = d/dt(J^-1) w + J^-1 w_dot; d/dt J1^T = -S(nu2) J1^T
     tth = sth / cth
     phi_dot = p + sphi * tth * q + cphi * tth * r
     th_dot = cphi * q - sphi * r
-    vrd = [
-        -(q * a2 - r * a1) + (R00 * wd[0] + R10 * wd[1] + R20 * wd[2]),   # -S(nu2) J1^T w1
-        -(r * a0 - p * a2) + (R01 * wd[0] + R11 * wd[1] + R21 * wd[2]),
-        -(p * a1 - q * a0) + (R02 * wd[0] + R12 * wd[1] + R22 * wd[2]),
-        -cth * th_dot * wv[5] + (wd[3] - sth * wd[5]),
-        -sphi * phi_dot * wv[4] + (cth * cphi * phi_dot - sth * sphi * th_dot) * wv[5]
-        + (cphi * wd[4] + cth * sphi * wd[5]),
-        -cphi * phi_dot * wv[4] + (-cth * sphi * phi_dot - sth * cphi * th_dot) * wv[5]
-        + (-sphi * wd[4] + cth * cphi * wd[5]),
-    ]
-    rr = [x - y for x, y in zip(nu, vr)]
+    y0 = -(q * x2 - r * x1) + (R00 * z0 + R10 * z1 + R20 * z2)
+    y1 = -(r * x0 - p * x2) + (R01 * z0 + R11 * z1 + R21 * z2)
+    y2 = -(p * x1 - q * x0) + (R02 * z0 + R12 * z1 + R22 * z2)
+    y3 = -cth * th_dot * w5 + (z3 - sth * z5)
+    y4 = (-sphi * phi_dot * w4 + (cth * cphi * phi_dot - sth * sphi * th_dot) * w5
+          + (cphi * z4 + cth * sphi * z5))
+    y5 = (-cphi * phi_dot * w4 + (-cth * sphi * phi_dot - sth * cphi * th_dot) * w5
+          + (-sphi * z4 + cth * cphi * z5))
+    rr = [u - x0, v - x1, w - x2, p - x3, q - x4, r - x5]
     if reg.inside and off_inside:
         zero = [0.0] * 6
         return LawResult(zero, (zero, zero, zero, zero, zero), reg, rr)
     c = nominal
-    # feedback: -K_v r (H-inf), -K s - J^T k_p e (baseline)
-    if hinf:
-        fb = [-k * x for k, x in zip(K_fb, rr)]
-    else:
-        ke = [k_p * x for x in e]
-        jt = [R00 * ke[0] + R10 * ke[1] + R20 * ke[2],
-              R01 * ke[0] + R11 * ke[1] + R21 * ke[2],
-              R02 * ke[0] + R12 * ke[1] + R22 * ke[2],
-              ke[3],
-              sphi * tth * ke[3] + cphi * ke[4] + sphi / cth * ke[5],
-              cphi * tth * ke[3] - sphi * ke[4] + cphi / cth * ke[5]]
-        fb = [-k * x - y for k, x, y in zip(K_fb, rr, jt)]
+    k0, k1, k2, k3, k4, k5 = K_fb
+    r0, r1, r2, r3, r4, r5 = rr
+    if hinf:  # -K_v r
+        fb = [-k0 * r0, -k1 * r1, -k2 * r2, -k3 * r3, -k4 * r4, -k5 * r5]
+    else:  # -K s - J^T k_p e
+        q0, q1, q2, q3, q4, q5 = k_p * e0, k_p * e1, k_p * e2, k_p * e3, k_p * e4, k_p * e5
+        fb = [-k0 * r0 - (R00 * q0 + R10 * q1 + R20 * q2),
+              -k1 * r1 - (R01 * q0 + R11 * q1 + R21 * q2),
+              -k2 * r2 - (R02 * q0 + R12 * q1 + R22 * q2),
+              -k3 * r3 - q3,
+              -k4 * r4 - (sphi * tth * q3 + cphi * q4 + sphi / cth * q5),
+              -k5 * r5 - (cphi * tth * q3 - sphi * q4 + cphi / cth * q5)]
     # M^ v_r_dot
     M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = c.M
-    inertia = [M00 * vrd[0] + M04 * vrd[4], M11 * vrd[1] + M13 * vrd[3], M22 * vrd[2],
-               M31 * vrd[1] + M33 * vrd[3], M40 * vrd[0] + M44 * vrd[4], M55 * vrd[5]]
+    inertia = [M00 * y0 + M04 * y4, M11 * y1 + M13 * y3, M22 * y2,
+               M31 * y1 + M33 * y3, M40 * y0 + M44 * y4, M55 * y5]
     # C^(nu) v_r = C_RB(nu) v_r + C_A(nu) v_r (A.3)
     m, mz, zG, I, k = c.m, c.mz, c.z_G, c.inertia, c.k_a
-    x0, x1, x2, x3, x4, x5 = vr
     coriolis = [
         mz * r * x3 + m * w * x4 - m * v * x5 + (k * w * x4 - k * v * x5),
         -m * w * x3 + mz * r * x4 + m * u * x5 + (-k * w * x3 + k * u * x5),
@@ -253,7 +276,12 @@ def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, *, alpha: float, bet
         if restoring == "full":
             rest[3] = c.zw * cth * sphi
             rest[4] = c.zw * sth
-    tau = [a + b + cc + d + g for a, b, cc, d, g in zip(fb, inertia, coriolis, damp, rest)]
+    tau = [fb[0] + inertia[0] + coriolis[0] + damp[0] + rest[0],
+           fb[1] + inertia[1] + coriolis[1] + damp[1] + rest[1],
+           fb[2] + inertia[2] + coriolis[2] + damp[2] + rest[2],
+           fb[3] + inertia[3] + coriolis[3] + damp[3] + rest[3],
+           fb[4] + inertia[4] + coriolis[4] + damp[4] + rest[4],
+           fb[5] + inertia[5] + coriolis[5] + damp[5] + rest[5]]
     return LawResult(tau, (fb, inertia, coriolis, damp, rest), reg, rr)
 
 

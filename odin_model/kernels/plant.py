@@ -58,14 +58,8 @@ class PlantConstants(NamedTuple):
 _M_PATTERN_ORDER = ((0, 0), (0, 4), (1, 1), (1, 3), (2, 2), (3, 1), (3, 3), (4, 0), (4, 4), (5, 5))
 
 
-def derivative(s: Sequence[float], tau: Sequence[float], vc: Sequence[float],
-               dist: Sequence[float], c: PlantConstants) -> list[float]:
-    """d/dt [eta, nu] (12 floats) at the state ``s = [eta, nu]`` (A.1), (1).
-
-    ``tau`` and ``dist`` are body-frame generalized forces [N, N m], ``vc`` the current
-    in NED [m/s]. Raises ``ValueError`` at the Euler-angle singularity (|cos theta| < 1e-6).
-    """
-    _, _, _, phi, th, psi, u, v, w, p, q, r = s
+def _rates(phi, th, psi, u, v, w, p, q, r, ext, vc, c: PlantConstants) -> tuple:
+    """d/dt [eta, nu] at the attitude and velocity given, with ``ext`` = tau + tau_dist."""
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(th), math.sin(th)
     cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -81,41 +75,26 @@ def derivative(s: Sequence[float], tau: Sequence[float], vc: Sequence[float],
     vr = v - (R01 * vcx + R11 * vcy + R21 * vcz)
     wr = w - (R02 * vcx + R12 * vcy + R22 * vcz)
     m, mz, zG, k = c.m, c.mz, c.z_G, c.k_a
-    # C_RB(nu) nu (A.3)
-    crb0 = mz * r * p + m * (w * q - v * r)
-    crb1 = mz * r * q + m * (u * r - w * p)
-    crb2 = m * (v - zG * p) * p - m * (u + zG * q) * q
-    crb3 = mz * (w * p - u * r)
-    crb4 = mz * (w * q - v * r)
-    # C_A(nu_r) nu_r: k (nu_2 x nu_r,1) on the forces (A.3)
-    ca0 = k * (wr * q - vr * r)
-    ca1 = k * (ur * r - wr * p)
-    ca2 = k * (vr * p - ur * q)
-    # D(nu_r) nu_r (A.3), D >= 0
     dt, dr1, dr2 = c.d_t, c.d_r1, c.d_r2
-    f0 = tau[0] - crb0 - ca0 - dt * abs(ur) * ur
-    f1 = tau[1] - crb1 - ca1 - dt * abs(vr) * vr
-    f2 = tau[2] - crb2 - ca2 - dt * abs(wr) * wr
-    f3 = tau[3] - crb3 - (dr1 * abs(p) + dr2) * p
-    f4 = tau[4] - crb4 - (dr1 * abs(q) + dr2) * q
-    f5 = tau[5] - (dr1 * abs(r) + dr2) * r
-    if c.restoring:  # g(eta) (A.3)
+    x0, x1, x2, x3, x4, x5 = ext
+    # tau + tau_dist - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r (A.3)
+    f0 = x0 - (mz * r * p + m * (w * q - v * r)) - k * (wr * q - vr * r) - dt * abs(ur) * ur
+    f1 = x1 - (mz * r * q + m * (u * r - w * p)) - k * (ur * r - wr * p) - dt * abs(vr) * vr
+    f2 = (x2 - (m * (v - zG * p) * p - m * (u + zG * q) * q) - k * (vr * p - ur * q)
+          - dt * abs(wr) * wr)
+    f3 = x3 - mz * (w * p - u * r) - (dr1 * abs(p) + dr2) * p
+    f4 = x4 - mz * (w * q - v * r) - (dr1 * abs(q) + dr2) * q
+    f5 = x5 - (dr1 * abs(r) + dr2) * r
+    if c.restoring:  # - g(eta) (A.3)
         wb, zw = c.wb, c.zw
         f0 -= wb * sth
         f1 += wb * cth * sphi
         f2 += wb * cth * cphi
         f3 -= zw * cth * sphi
         f4 -= zw * sth
-    d0, d1, d2, d3, d4, d5 = dist
-    f0 += d0
-    f1 += d1
-    f2 += d2
-    f3 += d3
-    f4 += d4
-    f5 += d5
     M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = c.Mi
     tth = sth / cth
-    return [
+    return (
         R00 * u + R01 * v + R02 * w,
         R10 * u + R11 * v + R12 * w,
         R20 * u + R21 * v + R22 * w,
@@ -128,24 +107,64 @@ def derivative(s: Sequence[float], tau: Sequence[float], vc: Sequence[float],
         M31 * f1 + M33 * f3,
         M40 * f0 + M44 * f4,
         M55 * f5,
-    ]
+    )
 
 
-def rk4_step(s: list[float], dt: float, tau, vc, dist, c: PlantConstants) -> list[float]:
-    """One classical RK4 step of :func:`derivative` with the inputs held (12 floats)."""
+def derivative(s: Sequence[float], tau: Sequence[float], vc: Sequence[float],
+               dist: Sequence[float], c: PlantConstants) -> list[float]:
+    """d/dt [eta, nu] (12 floats) at the state ``s = [eta, nu]`` (A.1), (1).
+
+    ``tau`` and ``dist`` are body-frame generalized forces [N, N m], ``vc`` the current
+    in NED [m/s]. Raises ``ValueError`` at the Euler-angle singularity (|cos theta| < 1e-6).
+    """
+    ext = [a + b for a, b in zip(tau, dist)]
+    return list(_rates(*s[3:], ext, vc, c))
+
+
+def rk4_step(s: Sequence[float], dt: float, tau, vc, dist, c: PlantConstants) -> list[float]:
+    """One classical RK4 step of :func:`derivative` with the inputs held (12 floats).
+
+    Written out: the positions x, y, z do not enter the rates, so the stages are
+    evaluated at the attitude and velocity only.
+    """
+    ext = [a + b for a, b in zip(tau, dist)]
+    _, _, _, a3, a4, a5, a6, a7, a8, a9, a10, a11 = s
     h2 = 0.5 * dt
-    k1 = derivative(s, tau, vc, dist, c)
-    k2 = derivative([a + h2 * b for a, b in zip(s, k1)], tau, vc, dist, c)
-    k3 = derivative([a + h2 * b for a, b in zip(s, k2)], tau, vc, dist, c)
-    k4 = derivative([a + dt * b for a, b in zip(s, k3)], tau, vc, dist, c)
+    k1 = _rates(a3, a4, a5, a6, a7, a8, a9, a10, a11, ext, vc, c)
+    k2 = _rates(a3 + h2 * k1[3], a4 + h2 * k1[4], a5 + h2 * k1[5], a6 + h2 * k1[6],
+                a7 + h2 * k1[7], a8 + h2 * k1[8], a9 + h2 * k1[9], a10 + h2 * k1[10],
+                a11 + h2 * k1[11], ext, vc, c)
+    k3 = _rates(a3 + h2 * k2[3], a4 + h2 * k2[4], a5 + h2 * k2[5], a6 + h2 * k2[6],
+                a7 + h2 * k2[7], a8 + h2 * k2[8], a9 + h2 * k2[9], a10 + h2 * k2[10],
+                a11 + h2 * k2[11], ext, vc, c)
+    k4 = _rates(a3 + dt * k3[3], a4 + dt * k3[4], a5 + dt * k3[5], a6 + dt * k3[6],
+                a7 + dt * k3[7], a8 + dt * k3[8], a9 + dt * k3[9], a10 + dt * k3[10],
+                a11 + dt * k3[11], ext, vc, c)
     h6 = dt / 6.0
     return [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
             for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
 
 
-def applied_tau(thrust: Sequence[float], T: Sequence[Sequence[float]], max_thrust: float
-                ) -> tuple[list[float], list[float]]:
-    """(saturated thrust, tau = T sat(thrust)): the plant's direct feedthrough."""
-    sat = [max_thrust if f > max_thrust else (-max_thrust if f < -max_thrust else f)
-           for f in thrust]
-    return sat, [sum(t * f for t, f in zip(row, sat)) for row in T]
+class ThrusterMap:
+    """sat(thrust) and tau = T sat(thrust): the plant's direct feedthrough, on floats.
+
+    T (:func:`odin_model.thrusters.thruster_matrix`) is applied through its nonzero entries,
+    at most four per row (each row reads the horizontal or the vertical thrusters only).
+    """
+
+    def __init__(self, T, max_thrust: float):
+        rows = []
+        for row in T:
+            terms = [(j, float(c)) for j, c in enumerate(row) if c != 0.0]
+            if len(terms) > 4:
+                raise ValueError(f"a row of T has {len(terms)} nonzero entries (at most 4 expected)")
+            terms += [(0, 0.0)] * (4 - len(terms))
+            rows.append(tuple(x for term in terms for x in term))
+        self._rows = rows
+        self.max_thrust = float(max_thrust)
+
+    def __call__(self, thrust: Sequence[float]) -> tuple[list[float], list[float]]:
+        mt = self.max_thrust
+        sat = [mt if f > mt else (-mt if f < -mt else f) for f in thrust]
+        return sat, [c0 * sat[j0] + c1 * sat[j1] + c2 * sat[j2] + c3 * sat[j3]
+                     for j0, c0, j1, c1, j2, c2, j3, c3 in self._rows]

@@ -50,19 +50,35 @@ def status_label(status: int) -> str:
     return STATUS[status] if 0 <= status < len(STATUS) else f"illegal status {status}"
 
 
+#: componentEnvironment -> the sink of the instance(s) instantiated with those callbacks.
+_SINKS: dict[int, MessageSink] = {}
+_NEXT_ENV = [1]
+
+
+def _dispatch(env, instance_name, status, category, message):
+    sink = _SINKS.get(env or 0)
+    if sink is not None:
+        sink((instance_name or b"").decode(errors="replace"), int(status),
+             (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
+
+
+#: One logger for the whole process: fmpy's logger proxy (which formats printf-style
+#: messages in C) keeps a single Python logger globally, the last one registered, so
+#: every FMI 2.0 callbacks structure uses this one and names its sink by
+#: ``componentEnvironment``; messages of two masters, or two instances, never cross.
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+
+
 def logging_callbacks(on_message: MessageSink) -> fmi2CallbackFunctions:
     """FMI 2.0 callbacks whose logger calls ``on_message(instance, status, category, message)``."""
-
-    def logger(env, instance_name, status, category, message):
-        on_message(
-            (instance_name or b"").decode(errors="replace"), int(status),
-            (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"),
-        )
-
+    env = _NEXT_ENV[0]
+    _NEXT_ENV[0] += 1
+    _SINKS[env] = on_message
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = _LOGGER
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = env
     addLoggerProxy(byref(cb))
     return cb
 

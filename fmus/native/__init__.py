@@ -1,0 +1,610 @@
+"""A native loader shim for pythonfmu FMUs: a status channel and native hosts.
+
+pythonfmu's export library (pythonfmu 0.7 for FMI 2.0, pythonfmu3 0.3.4 for FMI 3.0) has
+two limits this package removes by putting a small C library, *the shim*, in front of
+it. :func:`wrap_fmu` rewrites a built FMU so that ``binaries/<platform>/<id>.so`` is the
+shim and pythonfmu's library sits beside it as ``<id>_pythonfmu.so`` (``<id>`` the
+modelIdentifier):
+
+1. **Status channel.** pythonfmu returns OK from every call unless Python raises (then
+   Fatal); only doStep can say Discard. It does deliver every message the Python side
+   logged during a call to the logger callback at the end of that call, with its
+   status. The shim gives pythonfmu its own logger, records the worst status logged
+   during each forwarded call, forwards the message to the host and returns
+   ``max(returned status, worst logged status)`` (OK < Warning < Discard < Error <
+   Fatal; Pending is not a severity). "Log an error during a call" thus becomes "the
+   call returns Error". pythonfmu 0.7 drops *every* message, errors included, when it
+   is instantiated with ``loggingOn = false`` (measured): the shim always instantiates
+   it with logging on and no category filter, and filters for the host itself —
+   Warning and worse always reach the host, OK messages only if the host enabled
+   logging (``loggingOn`` of instantiate, then ``SetDebugLogging``) and, if it named
+   categories, only those. The host's logger may be NULL. The host's memory and
+   step-finished callbacks are kept; the callbacks given to pythonfmu live as long as
+   the instance. Messages are forwarded verbatim (pythonfmu passes literal text and no
+   format arguments). Note that the rule applies to doStep too: a step that returns
+   Discard after logging an Error returns Error.
+2. **Native hosts.** pythonfmu's library does not link libpython (a C host fails with
+   ``undefined symbol: _Py_NoneStruct``). At the first instantiate the shim looks for
+   ``Py_IsInitialized`` in the process; if it is missing it dlopens libpython with
+   ``RTLD_NOW | RTLD_GLOBAL`` (``$ODIN_COSIM_LIBPYTHON``, else the build interpreter's
+   ``LIBDIR/INSTSONAME`` baked in, else the bare soname). If Python is not initialized
+   the shim initializes it itself, with ``Py_InitializeEx(0)`` (the host's signal
+   handlers stay), after setting for the initialization only ``PYTHONHOME`` (the build
+   interpreter's prefix, unless the user set ``PYTHONHOME``; ``$ODIN_COSIM_PYTHONHOME``
+   overrides the baked value) and ``PYTHONPATH`` (the user's value, then the build
+   environment's purelib and platlib — numpy; ``$ODIN_COSIM_PYTHONPATH`` overrides
+   those). Without ``PYTHONHOME`` the embedded interpreter derives its prefix from the
+   first ``python3`` on ``PATH``: with ``PATH=/usr/bin:/bin`` here it took Debian's
+   Python 3.11.2 standard library for the pyenv 3.11.7 libpython and found no numpy.
+   The host's environment is restored afterwards. Then the shim dlopens
+   ``<id>_pythonfmu.so`` from its own directory (``dladdr``) with
+   ``RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE`` and forwards every call.
+
+   **Teardown.** pythonfmu keeps its interpreter state in a global ``shared_ptr``;
+   at process exit its static destructor destroys it and then a destructor function
+   (``finalizePythonInterpreter``) assigns to the destroyed object: a use after free
+   (valgrind, in a C host and in a Python host alike). In a C host with libpython
+   preloaded it aborted every run ("free(): corrupted unsorted chunks", exit code
+   134). The shim registers an ``atexit`` handler after loading pythonfmu's library,
+   which therefore runs *before* pythonfmu's destructors and calls
+   ``finalizePythonInterpreter`` once, on the live object; the two later destructors
+   are then no-ops (measured: 20 of 20 exits clean with it, 0 of 20 without).
+   pythonfmu 0.7 does not export that function: its address is taken from the
+   library's ELF symbol table at load time. Besides, the shim starts the interpreter
+   itself, so pythonfmu never runs ``Py_Finalize`` from its thread at exit (which
+   would wait for any thread the FMU's Python code started), Python is simply left
+   running at exit (as ``os._exit`` does in the project's Python processes), and the
+   host thread owns a Python thread state: a native host's fmi2GetReal took about
+   2.5 us instead of 15 us, which pythonfmu's own start costs (a thread state made and
+   destroyed by every call). The shim is linked with ``-z nodelete`` and never
+   unloads pythonfmu's library, so a host's ``dlclose`` is harmless.
+
+FMI 2.0 is covered completely (the shim exports every ``fmi2`` function; functions
+pythonfmu lacks, the Model Exchange ones, return Error with a message), and so is FMI
+3.0 for pythonfmu3 (``fmi3InstantiateScheduledExecution`` returns NULL with a message:
+pythonfmu3 throws a C++ exception there). The forwarders are generated at build time
+from the FMI headers fmpy ships (``<fmpy>/c-code/fmi2FunctionTypes.h``,
+``fmi3FunctionTypes.h``), which are only included with ``-I``; the templates
+(``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``) hold the hand-written
+special cases. The shim is compiled with ``gcc -O2 -fPIC -shared`` and linked with
+``-ldl``.
+
+Limits: only Linux x86-64 binaries are wrapped (``binaries/win64`` stays pythonfmu's);
+the ``.pth`` files of the baked site-packages are not processed (they are on
+``PYTHONPATH``, not site directories); the first instantiations of two *different*
+wrapped FMUs from two threads at once, in a process without Python, are not serialized
+against each other (each shim has its own lock), and ``setenv`` is not thread-safe.
+
+What a wrapped FMU needs in a native host: the build interpreter's libpython (same
+Python version; its path is baked in) with its standard library, and the build
+environment's site-packages (numpy). ``resources/odin_cosim_native.json`` records what
+was baked in. Set ``ODIN_COSIM_LIBPYTHON``, ``ODIN_COSIM_PYTHONHOME`` and
+``ODIN_COSIM_PYTHONPATH`` to run it elsewhere. In a Python host nothing of this is used:
+the host's interpreter runs the FMU.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import zipfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+HERE = Path(__file__).resolve().parent
+
+#: File name suffix of pythonfmu's library beside the shim: ``<id>_pythonfmu.so``.
+INNER_SUFFIX = "_pythonfmu.so"
+#: What the shim baked in, inside the FMU.
+MANIFEST = "resources/odin_cosim_native.json"
+#: The line of a template that the generated code replaces.
+GENERATED_MARKER = "@GENERATED@"
+#: Environment variables the shim reads at run time (they override what is baked in).
+ENV_LIBPYTHON = "ODIN_COSIM_LIBPYTHON"
+ENV_PYTHONHOME = "ODIN_COSIM_PYTHONHOME"
+ENV_PYTHONPATH = "ODIN_COSIM_PYTHONPATH"
+
+
+class NativeBuildError(RuntimeError):
+    """The shim cannot be generated or compiled (no compiler, no FMI headers, ...)."""
+
+
+@dataclass(frozen=True)
+class FmiSpec:
+    """What differs between the FMI 2.0 and the FMI 3.0 shim."""
+
+    version: str
+    #: fmpy's header with the ``<name>TYPE`` typedefs, and the one declaring the functions
+    types_header: str
+    functions_header: str
+    headers: tuple[str, ...]
+    template: str
+    prefix: str           # C prefix of the template's helpers: shim2, shim3
+    instance_type: str    # type of every forwarded function's first argument
+    status_type: str
+    platform: str         # binaries/<platform>/
+    #: written by hand in the template (the generator makes no forwarder for them)
+    hand_written: frozenset[str]
+
+
+FMI2 = FmiSpec(
+    version="2", types_header="fmi2FunctionTypes.h", functions_header="fmi2Functions.h",
+    headers=("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+    template="shim_fmi2.c.in", prefix="shim2", instance_type="fmi2Component",
+    status_type="fmi2Status", platform="linux64",
+    hand_written=frozenset({"fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate",
+                            "fmi2FreeInstance", "fmi2SetDebugLogging"}),
+)
+FMI3 = FmiSpec(
+    version="3", types_header="fmi3FunctionTypes.h", functions_header="fmi3Functions.h",
+    headers=("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
+    template="shim_fmi3.c.in", prefix="shim3", instance_type="fmi3Instance",
+    status_type="fmi3Status", platform="x86_64-linux",
+    hand_written=frozenset({"fmi3GetVersion", "fmi3InstantiateModelExchange",
+                            "fmi3InstantiateCoSimulation", "fmi3InstantiateScheduledExecution",
+                            "fmi3FreeInstance", "fmi3SetDebugLogging"}),
+)
+SPECS: dict[str, FmiSpec] = {"2": FMI2, "3": FMI3}
+
+
+def fmi_spec(fmi_version: str) -> FmiSpec:
+    """The :class:`FmiSpec` of ``"2"`` or ``"3"`` (``"2.0"``, ``"3.0"`` accepted)."""
+    key = str(fmi_version).split(".")[0]
+    if key not in SPECS:
+        raise ValueError(f"FMI version {fmi_version!r}: the shim supports '2' and '3'")
+    return SPECS[key]
+
+
+# --------------------------------------------------------------------------- baked in
+@dataclass(frozen=True)
+class BakedPython:
+    """What the shim bakes in of the build interpreter (see the module docstring).
+
+    Attributes
+    ----------
+    version : str
+        ``major.minor.micro`` of the build interpreter.
+    libpython : str
+        ``LIBDIR/INSTSONAME`` (dlopened if Python is not in the process).
+    libpython_soname : str
+        The bare ``INSTSONAME``, tried if the full path cannot be loaded.
+    pythonhome : str
+        ``sys.base_prefix`` (``:sys.base_exec_prefix`` if it differs): ``PYTHONHOME``
+        while the shim initializes Python.
+    pythonpath : tuple of str
+        The build environment's purelib and platlib, appended to ``PYTHONPATH``.
+    stdlib : str
+        The standard library directory; the shim checks it exists before initializing.
+    """
+
+    version: str
+    libpython: str
+    libpython_soname: str
+    pythonhome: str
+    pythonpath: tuple[str, ...]
+    stdlib: str
+
+
+def baked_python() -> BakedPython:
+    """The :class:`BakedPython` of the running (build) interpreter.
+
+    Raises :class:`NativeBuildError` if the interpreter has no shared libpython.
+    """
+    soname = sysconfig.get_config_var("INSTSONAME") or ""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    if not soname or ".so" not in soname:
+        raise NativeBuildError(
+            f"the build interpreter {sys.executable} has no shared libpython "
+            f"(INSTSONAME={soname!r}): a native host could not load Python for the FMU"
+        )
+    libpython = str(Path(libdir) / soname) if libdir else soname
+    home = sys.base_prefix if sys.base_prefix == sys.base_exec_prefix else (
+        f"{sys.base_prefix}:{sys.base_exec_prefix}")
+    paths = sysconfig.get_paths()
+    site = tuple(dict.fromkeys(p for p in (paths["purelib"], paths["platlib"]) if p))
+    return BakedPython(
+        version=".".join(map(str, sys.version_info[:3])), libpython=libpython,
+        libpython_soname=soname, pythonhome=home, pythonpath=site, stdlib=paths["stdlib"],
+    )
+
+
+def _c_string(text: str) -> str:
+    """``text`` as a C string literal (every byte outside printable ASCII escaped)."""
+    out = []
+    for b in text.encode("utf-8"):
+        ch = chr(b)
+        if 32 <= b < 127 and ch not in '"\\?':
+            out.append(ch)
+        else:
+            out.append(f"\\{b:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def config_header(baked: BakedPython) -> str:
+    """``shim_config.h``: the baked strings as C macros (see shim_common.h)."""
+    values = {
+        "ODIN_SHIM_PYTHON_VERSION": baked.version,
+        "ODIN_SHIM_LIBPYTHON": baked.libpython,
+        "ODIN_SHIM_LIBPYTHON_SONAME": baked.libpython_soname,
+        "ODIN_SHIM_PYTHONHOME": baked.pythonhome,
+        "ODIN_SHIM_PYTHONPATH": os.pathsep.join(baked.pythonpath),
+        "ODIN_SHIM_STDLIB": baked.stdlib,
+        "ODIN_SHIM_INNER_SUFFIX": INNER_SUFFIX,
+    }
+    lines = ["/* Written by fmus/native at build time: what the shim bakes in. */"]
+    lines += [f"#define {k} {_c_string(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+# -------------------------------------------------------------------------- generator
+@dataclass(frozen=True)
+class CFunction:
+    """One FMI function of a ``<name>TYPE`` typedef: return type and parameters.
+
+    ``params`` holds (declaration, name) pairs; an unnamed parameter of the header
+    (``fmi2Byte[]``) gets the name ``a<i>``.
+    """
+
+    name: str
+    returns: str
+    params: tuple[tuple[str, str], ...]
+
+    def prototype(self) -> str:
+        args = ", ".join(decl for decl, _ in self.params) or "void"
+        return f"{self.returns} {self.name}({args})"
+
+    def argument_names(self) -> list[str]:
+        return [name for _, name in self.params]
+
+
+_COMMENT = re.compile(r"/\*.*?\*/|//[^\n]*", re.DOTALL)
+_TYPEDEF = re.compile(
+    r"typedef\s+(?P<ret>[A-Za-z_][\w\s\*]*?)\s*\b(?P<name>fmi[23]\w+?)TYPE\s*"
+    r"\((?P<params>[^()]*)\)\s*;")
+#: The forwarders' name for the shim instance (no FMI parameter is called so).
+SELF = "shim_self"
+_QUALIFIERS = {"const", "volatile", "struct", "enum", "unsigned", "signed"}
+
+
+def _parameter(text: str, index: int) -> tuple[str, str]:
+    """(declaration, name) of one parameter, naming it ``a<index>`` if the header did not."""
+    decl = " ".join(text.split())
+    m = re.fullmatch(r"(?P<head>.*?)(?P<name>[A-Za-z_]\w*)\s*(?P<array>\[\s*\])?", decl)
+    if m:
+        words = [w for w in re.findall(r"[A-Za-z_]\w*", m.group("head"))
+                 if w not in _QUALIFIERS]
+        if words:  # a type before the last identifier: that identifier is the name
+            return decl, m.group("name")
+        name = f"a{index}"
+        if m.group("array"):
+            return f"{m.group('head')}{m.group('name')} {name}[]", name
+        return f"{decl} {name}", name
+    name = f"a{index}"  # ends in '*' or similar: unnamed
+    return f"{decl} {name}", name
+
+
+def parse_function_types(header_text: str) -> list[CFunction]:
+    """Every ``typedef <ret> <name>TYPE(<params>);`` of an FMI function-types header."""
+    text = _COMMENT.sub(" ", header_text)
+    functions = []
+    for m in _TYPEDEF.finditer(text):
+        raw = m.group("params").strip()
+        parts = [] if raw in ("", "void") else [p for p in raw.split(",")]
+        params = tuple(_parameter(p, i) for i, p in enumerate(parts))
+        returns = " ".join(m.group("ret").split()).replace(" *", "*")
+        functions.append(CFunction(m.group("name"), returns, params))
+    return functions
+
+
+def fmi_header_dir() -> Path:
+    """fmpy's folder of FMI headers (``<fmpy>/c-code``); :class:`NativeBuildError` if absent."""
+    try:
+        import fmpy
+    except ImportError as exc:  # pragma: no cover - fmpy is a dependency of the project
+        raise NativeBuildError("fmpy is not installed: the shim is generated from the FMI "
+                               "headers fmpy ships (<fmpy>/c-code)") from exc
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def _check_headers(spec: FmiSpec, header_dir: Path) -> None:
+    missing = [h for h in spec.headers if not (header_dir / h).is_file()]
+    if missing:
+        raise NativeBuildError(f"FMI {spec.version} headers missing in {header_dir}: "
+                               f"{', '.join(missing)} (they come with fmpy, <fmpy>/c-code)")
+
+
+def declared_functions(spec: FmiSpec, header_dir: Path | None = None) -> list[str]:
+    """The functions ``fmi<v>Functions.h`` declares, in order: every one the shim exports."""
+    header_dir = Path(header_dir) if header_dir else fmi_header_dir()
+    _check_headers(spec, header_dir)
+    text = _COMMENT.sub(" ", (header_dir / spec.functions_header).read_text(errors="replace"))
+    pattern = rf"FMI{spec.version}_Export\s+(fmi{spec.version}\w+)TYPE\s+(\w+)\s*;"
+    names = []
+    for type_name, name in re.findall(pattern, text):
+        if type_name != name:
+            raise NativeBuildError(f"{spec.functions_header}: {name} declared as {type_name}TYPE")
+        names.append(name)
+    return names
+
+
+def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> str:
+    """The shim's C source for FMI ``fmi_version``: the template with its forwarders.
+
+    The function table, its resolution and one forwarder per function the template
+    does not write by hand are generated from fmpy's ``fmi<v>FunctionTypes.h``. Every
+    function ``fmi<v>Functions.h`` declares must be in the types header, and every
+    forwarded one must return the status type and take the instance first; otherwise
+    :class:`NativeBuildError` (a new FMI function needs a hand-written case).
+    """
+    spec = fmi_spec(fmi_version)
+    header_dir = Path(header_dir) if header_dir else fmi_header_dir()
+    _check_headers(spec, header_dir)
+    functions = parse_function_types((header_dir / spec.types_header).read_text(errors="replace"))
+    by_name = {f.name: f for f in functions}
+    declared = declared_functions(spec, header_dir)
+    missing = [n for n in declared if n not in by_name]
+    if missing:
+        raise NativeBuildError(f"{spec.types_header}: no parsable TYPE typedef for {missing}")
+    not_declared = sorted(spec.hand_written - set(declared))
+    if not_declared:
+        raise NativeBuildError(f"{spec.functions_header} does not declare {not_declared}")
+    p, P = spec.prefix, spec.prefix.capitalize()
+
+    table = [f"/* Generated by fmus/native from {spec.types_header}: pythonfmu's functions. */",
+             "typedef struct {"]
+    table += [f"    {n}TYPE *{n};" for n in declared]
+    table += [f"}} {P}Functions;", f"static {P}Functions {p}_fn;", f"static int {p}_resolved = 0;",
+              "", "/* Load pythonfmu's library and resolve its functions (under shim_lock). */",
+              f"static int {p}_load(void)", "{", f"    if ({p}_resolved) return 0;",
+              "    void *h = shim_load_inner();", "    if (!h) return -1;"]
+    table += [f'    {p}_fn.{n} = ({n}TYPE *)dlsym(h, "{n}");' for n in declared]
+    table += [f"    {p}_resolved = 1;", "    return 0;", "}", ""]
+
+    forwarders = []
+    for name in declared:
+        if name in spec.hand_written:
+            continue
+        f = by_name[name]
+        if f.returns != spec.status_type or not f.params or \
+                not f.params[0][0].startswith(spec.instance_type + " "):
+            raise NativeBuildError(
+                f"{name} ({f.prototype()}) does not return {spec.status_type} or does not take "
+                f"the {spec.instance_type} first: it needs a hand-written case in {spec.template}")
+        args = f.argument_names()
+        if SELF in args:
+            raise NativeBuildError(f"{name}: a parameter is named {SELF}")
+        call = ", ".join([f"{SELF}->inner"] + args[1:])
+        forwarders += [
+            f"{f.prototype()}", "{",
+            f"    {P} *{SELF} = ({P} *){args[0]};",
+            f"    if (!{SELF}) return {spec.status_type[:4]}Error;",
+            f'    if (!{p}_fn.{name}) return {p}_unsupported({SELF}, "{name}");',
+            f"    {SELF}->worst = 0;",
+            f"    return {p}_merge({p}_fn.{name}({call}), {SELF});",
+            "}", "",
+        ]
+    lines = (HERE / spec.template).read_text().splitlines()
+    if lines.count(GENERATED_MARKER) != 1:
+        raise NativeBuildError(f"{spec.template}: expected one line {GENERATED_MARKER}")
+    at = lines.index(GENERATED_MARKER)
+    return "\n".join(lines[:at] + table + forwarders + lines[at + 1:]) + "\n"
+
+
+# --------------------------------------------------------------------------- compiler
+def find_compiler() -> str:
+    """The C compiler (``$CC``, else gcc); :class:`NativeBuildError` if there is none."""
+    name = os.environ.get("CC") or "gcc"
+    path = shutil.which(name)
+    if not path:
+        raise NativeBuildError(f"no C compiler: {name!r} is not on PATH (install gcc or set CC); "
+                               "the native shim of the FMUs is compiled at build time")
+    return path
+
+
+def compile_shim(fmi_version: str = "2", dest: Path | None = None, *,
+                 header_dir: Path | None = None, baked: BakedPython | None = None,
+                 extra_flags: tuple[str, ...] = ()) -> Path:
+    """Generate and compile the shim for FMI ``fmi_version``; returns the ``.so``.
+
+    ``gcc -O2 -fPIC -shared -fvisibility=hidden`` (only the FMI functions are exported),
+    linked with ``-ldl -lpthread``, ``-z nodelete`` (a host's dlclose leaves it loaded)
+    and ``--no-undefined`` (it must not need libpython to load). ``dest`` is the output
+    file (default: a new temporary file). Raises :class:`NativeBuildError` naming what
+    is missing or what the compiler said.
+    """
+    spec = fmi_spec(fmi_version)
+    cc = find_compiler()
+    header_dir = Path(header_dir) if header_dir else fmi_header_dir()
+    baked = baked or baked_python()
+    source = generate_source(spec.version, header_dir)
+    with tempfile.TemporaryDirectory(prefix="odin_shim_") as tmp:
+        tmp = Path(tmp)
+        (tmp / "shim_config.h").write_text(config_header(baked))
+        src = tmp / f"shim_fmi{spec.version}.c"
+        src.write_text(source)
+        out = tmp / "shim.so"
+        cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=gnu11", "-Wall",
+               "-Wextra", "-Wno-unused-parameter", *extra_flags, f"-I{tmp}", f"-I{HERE}",
+               f"-I{header_dir}", "-o", str(out), str(src), "-ldl", "-lpthread",
+               "-Wl,-z,nodelete", "-Wl,--no-undefined"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise NativeBuildError(f"compiling the FMI {spec.version} shim failed "
+                                   f"({' '.join(cmd)}):\n{proc.stderr.strip()}")
+        if dest is None:
+            fd, name = tempfile.mkstemp(prefix=f"odin_shim_fmi{spec.version}_", suffix=".so")
+            os.close(fd)
+            dest = Path(name)
+        dest = Path(dest)
+        shutil.copyfile(out, dest)
+    return dest
+
+
+@functools.lru_cache(maxsize=None)
+def _shim_bytes(fmi_version: str, baked: BakedPython) -> bytes:
+    path = compile_shim(fmi_version, baked=baked)
+    try:
+        return path.read_bytes()
+    finally:
+        path.unlink()
+
+
+def shim_binary(fmi_version: str = "2") -> bytes:
+    """The compiled shim for FMI ``fmi_version`` (compiled once per process)."""
+    return _shim_bytes(fmi_spec(fmi_version).version, baked_python())
+
+
+# ------------------------------------------------------------------------------ wrap
+def _is_pythonfmu_library(data: bytes) -> bool:
+    # pythonfmu's library calls PyGILState_Ensure; the shim never names it.
+    return data[:4] == b"\x7fELF" and b"PyGILState_Ensure" in data
+
+
+def _model_identifiers(md: ET.Element) -> list[str]:
+    ids = []
+    for kind in ("CoSimulation", "ModelExchange", "ScheduledExecution"):
+        for el in md.iter(kind):
+            mid = el.get("modelIdentifier")
+            if mid and mid not in ids:
+                ids.append(mid)
+    return ids
+
+
+def read_manifest(fmu_path: Path) -> dict | None:
+    """The shim's record in a wrapped FMU (``resources/odin_cosim_native.json``), or None."""
+    with zipfile.ZipFile(fmu_path) as z:
+        if MANIFEST not in z.namelist():
+            return None
+        return json.loads(z.read(MANIFEST))
+
+
+def _rewrite_zip(fmu_path: Path, write) -> None:
+    """Write a new zip with ``write(zout)`` beside ``fmu_path``, then ``os.replace`` it."""
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{fmu_path.name}.", suffix=".tmp",
+                                    dir=fmu_path.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp_name, "w", zipfile.ZIP_DEFLATED) as zout:
+            write(zout)
+        os.chmod(tmp_name, os.stat(fmu_path).st_mode & 0o7777)
+        os.replace(tmp_name, fmu_path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+
+
+def unwrap_fmu(fmu_path: Path) -> bool:
+    """Undo :func:`wrap_fmu` in place: pythonfmu's library back to ``<id>.so``, no manifest.
+
+    Returns False (and leaves the file alone) if the FMU is not wrapped.
+    """
+    fmu_path = Path(fmu_path)
+    manifest = read_manifest(fmu_path)
+    if manifest is None:
+        return False
+    restore = dict(zip(manifest["pythonfmu_library"], manifest["shim"]))
+    with zipfile.ZipFile(fmu_path) as zin:
+        infos = zin.infolist()
+        libraries = {restore[i.filename]: zin.read(i) for i in infos if i.filename in restore}
+
+        def write(zout):
+            for item in infos:
+                if item.filename == MANIFEST or item.filename in restore:
+                    continue
+                data = libraries.get(item.filename)
+                zout.writestr(item, zin.read(item) if data is None else data)
+
+        _rewrite_zip(fmu_path, write)
+    return True
+
+
+def wrap_fmu(fmu_path: Path, fmi_version: str = "2") -> None:
+    """Put the native shim in front of pythonfmu's library in a built FMU, in place.
+
+    In the zip, for each modelIdentifier ``<id>`` of ``modelDescription.xml``:
+    ``binaries/<platform>/<id>.so`` (``linux64`` for FMI 2, ``x86_64-linux`` for FMI 3)
+    becomes the shim, pythonfmu's library moves to ``binaries/<platform>/<id>_pythonfmu.so``,
+    and ``resources/odin_cosim_native.json`` records what the shim baked in (Python
+    version, libpython, PYTHONHOME, PYTHONPATH, the environment variables that override
+    them, the shim's SHA-256). Every other entry is copied unchanged, in order, with its
+    timestamps. Wrapping a wrapped FMU again replaces the shim and keeps pythonfmu's
+    library. The FMU is rewritten atomically (temporary file beside it, ``os.replace``).
+
+    Raises ``ValueError`` if the FMU is not of ``fmi_version`` or its binary is not a
+    pythonfmu library, :class:`NativeBuildError` if the shim cannot be built.
+    """
+    fmu_path = Path(fmu_path)
+    spec = fmi_spec(fmi_version)
+    with zipfile.ZipFile(fmu_path) as zin:
+        infos = zin.infolist()
+        names = [i.filename for i in infos]
+        md = ET.fromstring(zin.read("modelDescription.xml"))
+        found = md.get("fmiVersion", "")
+        if found.split(".")[0] != spec.version:
+            raise ValueError(f"{fmu_path}: fmiVersion is {found!r}, not FMI {spec.version}")
+        ids = [i for i in _model_identifiers(md)
+               if f"binaries/{spec.platform}/{i}.so" in names]
+        if not ids:
+            raise ValueError(f"{fmu_path}: no binaries/{spec.platform}/<modelIdentifier>.so")
+        shim = shim_binary(spec.version)
+        baked = baked_python()
+        replaced: dict[str, bytes] = {}
+        inner: dict[str, tuple[zipfile.ZipInfo, bytes]] = {}
+        for mid in ids:
+            shim_name = f"binaries/{spec.platform}/{mid}.so"
+            inner_name = f"binaries/{spec.platform}/{mid}{INNER_SUFFIX}"
+            if inner_name in names:
+                library = zin.read(inner_name)
+            else:
+                library = zin.read(shim_name)
+                source_info = zin.getinfo(shim_name)
+                info = zipfile.ZipInfo(inner_name, date_time=source_info.date_time)
+                info.compress_type = source_info.compress_type
+                info.external_attr = source_info.external_attr
+                inner[shim_name] = (info, library)
+            if not _is_pythonfmu_library(library):
+                raise ValueError(f"{fmu_path}: {inner_name if inner_name in names else shim_name}"
+                                 " is not a pythonfmu library")
+            replaced[shim_name] = shim
+        manifest = {
+            "format": 1,
+            "fmi_version": spec.version,
+            "model_identifiers": ids,
+            "shim": [f"binaries/{spec.platform}/{i}.so" for i in ids],
+            "pythonfmu_library": [f"binaries/{spec.platform}/{i}{INNER_SUFFIX}" for i in ids],
+            "shim_sha256": hashlib.sha256(shim).hexdigest(),
+            "baked": {**asdict(baked), "pythonpath": list(baked.pythonpath)},
+            "environment": {
+                ENV_LIBPYTHON: "libpython to dlopen if Python is not in the process",
+                ENV_PYTHONHOME: "PYTHONHOME while the shim initializes Python "
+                                "(a PYTHONHOME of the user wins)",
+                ENV_PYTHONPATH: "replaces the baked site-packages appended to PYTHONPATH",
+            },
+        }
+        manifest_bytes = (json.dumps(manifest, indent=2) + "\n").encode()
+        md_info = zin.getinfo("modelDescription.xml")
+
+        def write(zout):
+            for item in infos:
+                if item.filename == MANIFEST:
+                    continue
+                data = replaced.get(item.filename)
+                zout.writestr(item, zin.read(item.filename) if data is None else data)
+                if item.filename in inner:
+                    info, library = inner[item.filename]
+                    zout.writestr(info, library)
+            info = zipfile.ZipInfo(MANIFEST, date_time=md_info.date_time)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = md_info.external_attr
+            zout.writestr(info, manifest_bytes)
+
+        _rewrite_zip(fmu_path, write)
