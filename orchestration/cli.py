@@ -25,7 +25,8 @@ class CliError(OdinCosimError):
 def cmd_build(args) -> int:
     from fmus.build import build_all
 
-    for built in build_all(Path(args.out), args.models or None):
+    out = Path(args.out) if args.out else config.fmu_dir(args.fmi)
+    for built in build_all(out, args.models or None, fmi_version=args.fmi):
         print(f"built {built.path}  guid {built.guid}")
     return 0
 
@@ -88,16 +89,40 @@ def cmd_run(args) -> int:
 
     scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
     out = Path(args.out) if args.out else _default_out(scenario.name)
-    result = run_scenario(scenario, out, csv=args.csv, progress=not args.quiet)
+    result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
+                          checkpoint_every=args.checkpoint_every)
+    return _report_run(args, result, out)
+
+
+def _report_run(args, result, out: Path) -> int:
     if result.status != "complete":
         kept = (f"partial results in {out}" if result.steps else
                 f"no step was computed; {out / 'run.json'} says why")
         raise CliError(f"run {result.status} after {result.steps} steps (t = {result.end_time:g} s): "
                        f"{result.error}; {kept}")
     if not args.quiet:
-        rtf = result.steps * scenario.step / result.wall_time if result.wall_time else float("inf")
-        print(f"{scenario.name}: {result.steps} steps to t = {result.end_time:g} s in "
+        rtf = result.simulated / result.wall_time if result.wall_time else float("inf")
+        print(f"{out.name}: {result.steps} steps to t = {result.end_time:g} s in "
               f"{result.wall_time:.2f} s ({rtf:.1f}x real time) -> {out}")
+    return 0
+
+
+def cmd_resume(args) -> int:
+    from .core.run import resume_run
+
+    out = Path(args.run_dir)
+    result = resume_run(out, csv=args.csv, progress=False if args.quiet else None,
+                        checkpoint_every=args.checkpoint_every)
+    return _report_run(args, result, out)
+
+
+def cmd_recover(args) -> int:
+    from .core.results import recover
+
+    meta = recover(Path(args.run_dir))
+    print(f"{args.run_dir}: status {meta['status']}, {meta['rows']} rows readable in "
+          f"timeseries.parquet" + (f"; {meta['stopped_at']}" if meta.get("stopped_at") else "")
+          + (f"; continue with: {meta['resume']}" if meta.get("resume") else ""))
     return 0
 
 
@@ -217,8 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build every FMU into build/fmus/<ModelName>.fmu")
     p.add_argument("models", nargs="*", help="model names (default: all)")
-    p.add_argument("--out", default=str(config.fmu_dir()),
-                   help="destination folder (default: %(default)s, or $ODIN_COSIM_FMU_DIR)")
+    p.add_argument("--out", help=f"destination folder (default: {config.fmu_dir()} for FMI 2.0, "
+                                 f"{config.fmu_dir('3')} for FMI 3.0; $ODIN_COSIM_FMU_DIR)")
+    p.add_argument("--fmi", choices=["2", "3"], default="2", help="FMI version (default: %(default)s)")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("validate", help="fmpy's checks and ours on every FMU; non-zero exit on a problem")
@@ -233,8 +259,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
+                   help="save every FMU's state every SECONDS of simulated time (resume with "
+                        "'odin-cosim resume RUN_DIR')")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("resume", help="continue an interrupted or killed run from its last checkpoint")
+    p.add_argument("run_dir")
+    p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
+    p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
+                   help="keep saving checkpoints every SECONDS of simulated time")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.set_defaults(func=cmd_resume)
+
+    p = sub.add_parser("recover", help="make a crashed run directory readable (assemble its rows, "
+                                       "repair run.json)")
+    p.add_argument("run_dir")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("paper", help="reproduce the paper: Table 1, Figs. 2-6, summary (results/paper)")
     p.add_argument("--out", help="output folder (default: results/paper)")

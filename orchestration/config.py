@@ -37,10 +37,13 @@ def project_root() -> Path:
     return root if (root / "pyproject.toml").is_file() else Path.cwd()
 
 
-def fmu_dir() -> Path:
-    """Folder of the built FMUs: ``$ODIN_COSIM_FMU_DIR``, else ``<root>/build/fmus``."""
+def fmu_dir(fmi_version: str = "2") -> Path:
+    """Folder of the built FMUs: ``$ODIN_COSIM_FMU_DIR``, else ``<root>/build/fmus``
+    (FMI 2.0) or ``<root>/build/fmus3`` (FMI 3.0)."""
     env = os.environ.get(FMU_DIR_ENV)
-    return Path(env) if env else project_root() / "build" / "fmus"
+    if env:
+        return Path(env)
+    return project_root() / "build" / ("fmus3" if str(fmi_version).startswith("3") else "fmus")
 
 
 def results_dir() -> Path:

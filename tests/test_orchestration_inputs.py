@@ -217,8 +217,8 @@ def test_killed_run_keeps_a_readable_parquet(tmp_path):
                              "--out", str(out)], env=dict(os.environ), stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:
-        meta_path = out / "run.json"
-        if meta_path.exists() and (out / "timeseries.parquet").exists():
+        meta_path = out / "run.json"  # while running, the rows are in .parts/ (results.py)
+        if meta_path.exists() and list((out / ".parts").glob("part-*.parquet")):
             break
         time.sleep(0.2)
     time.sleep(3.0)  # let it compute a few thousand steps

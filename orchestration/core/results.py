@@ -1,31 +1,56 @@
-"""Results of a run: incremental parquet (and CSV) time series, and run metadata.
+"""Results of a run: a time series that survives faults, and the run's metadata.
 
 A run directory holds::
 
-    timeseries.parquet   every recorded output, column "instance.variable", plus "time"
+    timeseries.parquet   every recorded output, column "instance.variable", plus "time";
+                         each column's unit and description in its field metadata
     timeseries.csv       the same, with --csv
-    run.json             metadata; "status": "complete", or why not ("failed", "interrupted")
+    run.json             metadata; "status": "running", "complete", "failed",
+                         "interrupted" or "killed" (found by ``odin-cosim recover``)
     scenario.toml        the resolved scenario
+    checkpoint.json      the last checkpoint (``--checkpoint-every``): the run resumes there
+    .parts/              while the run goes on: the rows, one complete parquet file per flush
+    .lock                held by the process that writes the directory
 
-Rows are buffered in a fixed-size block and written as one parquet row group
-(and appended to the CSV) whenever the block is full, so memory stays constant
-however long the run. :meth:`TimeSeriesWriter.close` always leaves a readable
-file with every row recorded so far; a run that fails keeps what it computed.
-``run.json`` is replaced atomically (write, then rename).
+**Nothing computed is lost.** Rows are buffered in a block of fixed size and written as
+one small *complete* parquet file ``.parts/part-NNNNN.parquet`` (written to a temporary
+name, synced, renamed) whenever the block is full or ``flush_seconds`` of wall time have
+passed: a run killed with SIGKILL keeps every row up to its last flush, about a second. At
+the end the parts are assembled into ``timeseries.parquet`` (one row group per part, the
+same temporary-name-and-rename) and removed. If that fails (a full disk), the parts stay,
+readable, and :func:`recover` assembles them later; :func:`recover` also repairs a
+``run.json`` left at "running" by a killed process. Memory stays constant however long the
+run; the row groups are built with pyarrow directly (no pandas, no dictionary encoding).
+``run.json`` is replaced atomically (write, sync, rename).
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..errors import ConfigError, OdinCosimError
+
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
+PARTS = ".parts"
+TIMESERIES = "timeseries.parquet"
+LOCK = ".lock"
+#: Files of a run that a new run into the same directory replaces (never mixes).
+RUN_FILES = ("timeseries.parquet", "timeseries.csv", "run.json", "scenario.toml",
+             "checkpoint.json")
+
+
+class ResultsError(OdinCosimError, OSError):
+    """A run directory cannot be written or read; the message names the file."""
 
 
 def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
@@ -38,8 +63,53 @@ def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
     return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.ascontiguousarray(col))])
 
 
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - not every file system allows it
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a synced temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """Write JSON to ``path`` via a temporary file and a rename (never half-written)."""
+    write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=False, default=str) + "\n").encode())
+
+
+def schema_for(columns: Sequence[str], types: Sequence[str], units: Sequence[str | None] | None = None,
+               descriptions: Sequence[str | None] | None = None) -> pa.Schema:
+    """The parquet schema of a time series: ``time`` first, units as field metadata."""
+    fields = []
+    for j, (name, kind) in enumerate(zip(columns, types)):
+        meta = {}
+        if units is not None and units[j]:
+            meta["unit"] = units[j]
+        if descriptions is not None and descriptions[j]:
+            meta["description"] = descriptions[j]
+        fields.append(pa.field(name, _ARROW.get(kind, pa.float64()), metadata=meta or None))
+    return pa.schema(fields)
+
+
 class TimeSeriesWriter:
-    """Record rows of live value arrays; write parquet row groups of ``block`` rows.
+    """Record rows of live value arrays into a run directory (see the module docstring).
 
     Parameters
     ----------
@@ -54,30 +124,33 @@ class TimeSeriesWriter:
         value store, :meth:`orchestration.core.master.Master.record_layout`).
     select : ndarray of int
         For each column, its index in the concatenation of ``sources``.
+    units, descriptions : list of str, optional
+        Per column, written into the field metadata (``time`` is in s).
     csv : bool
         Also write ``timeseries.csv``.
     block : int
-        Rows per row group.
-
-    Each :meth:`append` copies the sources into one preallocated row (slice copies, no
-    allocation); columns are selected and typed once per row group, with pyarrow directly
-    and without dictionary encoding.
+        Rows per part (row group).
+    flush_seconds : float
+        A part is also written when this much wall time has passed since the last one.
+    first_part : int
+        Index of the first part this writer writes (a resumed run continues the count).
     """
 
     def __init__(self, directory: Path, columns: list[str], types: list[str],
-                 sources: list[np.ndarray], select: np.ndarray, csv: bool = False,
-                 block: int = 2048):
+                 sources: list[np.ndarray], select: np.ndarray, *, units=None,
+                 descriptions=None, csv: bool = False, block: int = 2048,
+                 flush_seconds: float = 1.0, first_part: int = 0):
         self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.parts_dir = self.directory / PARTS
+        self.parts_dir.mkdir(parents=True, exist_ok=True)
         self.columns = ["time", *columns]
         self.types = ["Real", *types]
-        self.schema = pa.schema([(c, _ARROW.get(t, pa.float64())) for c, t in zip(self.columns, self.types)])
-        self.parquet_path = self.directory / "timeseries.parquet"
+        self.schema = schema_for(self.columns, self.types,
+                                 ["s", *(units or [None] * len(columns))],
+                                 ["communication point", *(descriptions or [None] * len(columns))])
+        self.parquet_path = self.directory / TIMESERIES
         self.csv_path = self.directory / "timeseries.csv" if csv else None
-        for stale in (self.parquet_path, self.directory / "timeseries.csv"):
-            stale.unlink(missing_ok=True)
-        self._writer = pq.ParquetWriter(self.parquet_path, self.schema, use_dictionary=False)
-        if self.csv_path is not None:
+        if self.csv_path is not None and not self.csv_path.exists():
             self.csv_path.write_text(",".join(self.columns) + "\n")
         self._sources = list(sources)
         self._spans = []
@@ -88,7 +161,11 @@ class TimeSeriesWriter:
         self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
         self._buf = np.empty((block, start))
         self._n = 0
-        self.rows = 0
+        self.rows = 0            # rows appended by this writer
+        self.parts = first_part  # parts written so far (the next part's index)
+        self.flush_seconds = float(flush_seconds)
+        self._last_flush = time.monotonic()
+        self._closed = False
 
     def append(self, t: float) -> None:
         """Record one row: the time and the sources' present values."""
@@ -98,37 +175,189 @@ class TimeSeriesWriter:
             row[a:b] = src
         self._n += 1
         self.rows += 1
-        if self._n == len(self._buf):
+        if self._n == len(self._buf) or (
+                not self._n & 127 and time.monotonic() - self._last_flush > self.flush_seconds):
             self.flush()
 
     def flush(self) -> None:
+        """Write the buffered rows as the next part (a complete parquet file)."""
         if self._n == 0:
             return
         block = self._buf[: self._n][:, self._select]
         arrays = [_arrow_column(block[:, j], field.type) for j, field in enumerate(self.schema)]
-        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+        table = pa.Table.from_arrays(arrays, schema=self.schema)
+        write_part(self.parts_dir / f"part-{self.parts:05d}.parquet", table)
         if self.csv_path is not None:
             with self.csv_path.open("a") as f:
                 np.savetxt(f, block, delimiter=",", fmt="%.17g")
+                f.flush()
+                os.fsync(f.fileno())
+        self.parts += 1
         self._n = 0
+        self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Flush and close; the parquet file is complete and readable afterwards."""
-        if self._writer is None:
+        """Flush and assemble ``timeseries.parquet`` from the parts; the parts go away.
+
+        Raises :class:`ResultsError` if the rows cannot be written (the parts written so far
+        stay, readable; :func:`recover` assembles them). A second call does nothing.
+        """
+        if self._closed:
             return
+        self._closed = True
         try:
             self.flush()
         finally:
-            self._writer.close()
-            self._writer = None
+            assemble(self.directory, self.schema)
 
 
-def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON to ``path`` via a temporary file and a rename (never half-written)."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
-    os.replace(tmp, path)
+def write_part(path: Path, table: pa.Table) -> None:
+    """One part: a complete parquet file, via a synced temporary file and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        pq.write_table(table, tmp, use_dictionary=False)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def part_files(directory: Path) -> list[Path]:
+    return sorted((Path(directory) / PARTS).glob("part-*.parquet"))
+
+
+def assemble(directory: Path, schema: pa.Schema | None = None) -> int:
+    """Join the parts of ``directory`` into ``timeseries.parquet``; returns its rows.
+
+    Without parts an existing ``timeseries.parquet`` is kept. On failure (a full disk) the
+    partial file is removed, the parts stay and :class:`ResultsError` says why.
+    """
+    directory = Path(directory)
+    parts = part_files(directory)
+    target = directory / TIMESERIES
+    if not parts:
+        if target.exists():
+            return pq.ParquetFile(target).metadata.num_rows
+        if schema is None:
+            return 0
+    tmp = directory / f".{TIMESERIES}.tmp"
+    rows = 0
+    try:
+        writer = None
+        try:
+            for part in parts:
+                table = pq.read_table(part)
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, schema or table.schema, use_dictionary=False)
+                writer.write_table(table)
+                rows += table.num_rows
+            if writer is None:  # no rows at all: an empty, readable file
+                writer = pq.ParquetWriter(tmp, schema, use_dictionary=False)
+        finally:
+            if writer is not None:
+                writer.close()
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+        _fsync_dir(directory)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ResultsError(f"{target}: the time series could not be written ({exc}); the "
+                           f"{len(parts)} parts in {directory / PARTS} keep the rows, "
+                           f"'odin-cosim recover {directory}' assembles them") from None
+    for part in parts:
+        part.unlink(missing_ok=True)
+    try:
+        (directory / PARTS).rmdir()
+    except OSError:
+        pass
+    return rows
+
+
+class RunLock:
+    """An exclusive lock on a run directory (``.lock``, held while a process writes it)."""
+
+    def __init__(self, directory: Path):
+        self.directory = Path(directory)
+        self.path = self.directory / LOCK
+        self._fd: int | None = None
+
+    def acquire(self) -> "RunLock":
+        try:
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ConfigError(f"{self.directory}: cannot write the run directory ({exc.strerror})") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(self._fd)
+            self._fd = None
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                holder = ""
+                try:
+                    holder = f" (pid {self.path.read_text().strip()})"
+                except OSError:
+                    pass
+                raise ConfigError(f"{self.directory}: another run is writing this directory"
+                                  f"{holder}; wait for it, or choose another --out") from None
+            raise
+        os.ftruncate(self._fd, 0)
+        os.write(self._fd, f"{os.getpid()}\n".encode())
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
+            finally:
+                os.close(self._fd)
+                self._fd = None
+            self.path.unlink(missing_ok=True)
+
+    def __enter__(self) -> "RunLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def clear_run(directory: Path) -> None:
+    """Remove what an earlier run left in ``directory`` (its files and parts), nothing else."""
+    directory = Path(directory)
+    for name in RUN_FILES:
+        (directory / name).unlink(missing_ok=True)
+    for part in part_files(directory):
+        part.unlink()
+    for tmp in directory.glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
+def recover(directory: str | Path) -> dict[str, Any]:
+    """Make a run directory whole after a crash: assemble the parts, repair ``run.json``.
+
+    A ``run.json`` that still says "running" (the process was killed: SIGKILL, power loss)
+    becomes "killed", with the rows recovered and where the run stopped. Refused while a
+    process holds the directory's lock. Returns the repaired metadata.
+    """
+    directory = Path(directory)
+    if not (directory / "run.json").is_file():
+        raise ResultsError(f"{directory}: no run.json (not a run directory)")
+    with RunLock(directory):
+        meta = json.loads((directory / "run.json").read_text())
+        rows = assemble(directory)
+        if meta.get("status") == "running":
+            meta["status"] = "killed"
+            meta["error"] = "the run process ended without finishing (killed?); recovered"
+        meta["rows"] = rows
+        if rows:
+            t = pq.read_table(directory / TIMESERIES, columns=["time"]).column("time")
+            meta["end_time"] = float(t[rows - 1].as_py())
+            meta["stopped_at"] = f"after {rows} recorded rows, t = {meta['end_time']:g} s"
+        meta["recovered"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        write_json_atomic(directory / "run.json", meta)
+    return meta
 
 
 def read_run(directory: str | Path):
@@ -137,4 +366,4 @@ def read_run(directory: str | Path):
 
     directory = Path(directory)
     meta = json.loads((directory / "run.json").read_text())
-    return meta, pd.read_parquet(directory / "timeseries.parquet")
+    return meta, pd.read_parquet(directory / TIMESERIES)

@@ -1,16 +1,27 @@
-"""Run a scenario: master + recorder + metadata, robust to failures and Ctrl-C.
+"""Run a scenario: master + recorder + metadata, robust to faults.
 
 :func:`run_scenario` writes a run directory (see :mod:`orchestration.core.results`).
-Whatever happens after the master is set up, the time series holds every
-recorded row up to the last completed step and ``run.json`` says whether the run
-is ``complete``, ``failed`` (with the error and the time it stopped at) or
-``interrupted`` (SIGINT or SIGTERM).
+docs/guarantees.md says what survives which fault; in short:
+
+* the directory is locked while the run writes it (a second run into it is refused), and
+  what an earlier run left there is removed first, so its files never mix with this run's;
+* whatever happens after the master is set up, the time series holds every recorded row
+  up to the last completed step (up to the last flush, about a second, after SIGKILL) and
+  ``run.json`` says whether the run is ``complete``, ``failed`` (with the error and the
+  time it stopped at) or ``interrupted`` (SIGINT, SIGTERM, SIGHUP);
+* with ``checkpoint_every`` the FMU states are saved every that many simulated seconds
+  (``checkpoint.json``), and :func:`resume_run` continues a run that was killed or
+  interrupted from its last checkpoint, with results identical to an uninterrupted run.
 """
 
 from __future__ import annotations
 
+import base64
 import fnmatch
+import functools
 import hashlib
+import json
+import os
 import platform
 import signal
 import subprocess
@@ -24,17 +35,29 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from ..errors import MasterError, ScenarioError
+from ..errors import ConfigError, OdinCosimError, ScenarioError
 from .master import Master
-from .results import TimeSeriesWriter, write_json_atomic
+from .results import (
+    RunLock,
+    TimeSeriesWriter,
+    clear_run,
+    part_files,
+    write_bytes_atomic,
+    write_json_atomic,
+)
 from .scenario import Scenario
 from .system import read_ssd
 
 PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "pandas", "pyarrow")
 
 
+#: Signals that stop a run between two steps, cleanly ("interrupted").
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+CHECKPOINT = "checkpoint.json"
+
+
 class RunInterrupted(Exception):
-    """SIGINT/SIGTERM arrived during a run."""
+    """SIGINT, SIGTERM or SIGHUP arrived during a run."""
 
 
 @dataclass
@@ -45,6 +68,8 @@ class RunResult:
     end_time: float
     wall_time: float
     error: str | None = None
+    #: simulated seconds computed by this call (a resumed run: since the checkpoint)
+    simulated: float = 0.0
 
 
 def _versions() -> dict[str, str]:
@@ -57,6 +82,7 @@ def _versions() -> dict[str, str]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
 def _git_revision() -> str | None:
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -74,12 +100,13 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True) -> Master:
+def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
+                 on_message=None) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
 
-    ``fmi_call_logger`` is passed to the :class:`Master` (timing of the FMI calls); with
-    ``record`` the master reads the outputs the scenario records (``record`` patterns),
-    else every output.
+    ``fmi_call_logger`` and ``on_message`` are passed to the :class:`Master` (timing of the
+    FMI calls, the FMUs' messages); with ``record`` the master reads the outputs the
+    scenario records (``record`` patterns), else every output.
     """
     system = read_ssd(scenario.system)
     for inst, source in scenario.components.items():
@@ -97,7 +124,7 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True) 
         recorded = [outputs[i] for i in _selection(outputs, scenario.record, scenario.source)]
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
                     allow_unconnected=scenario.allow_unconnected_inputs,
-                    fmi_call_logger=fmi_call_logger, record=recorded)
+                    fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message)
     if scenario.seed is not None:
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
@@ -126,40 +153,147 @@ def _selection(names: list[str], patterns: tuple[str, ...], where: str) -> np.nd
     return np.array(sorted(set(keep)))
 
 
-def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
-                 progress: bool = True, fmi_call_logger=None) -> RunResult:
-    """Run ``scenario`` and write its run directory ``out_dir``.
+def _column_metadata(master: Master) -> tuple[list[str], list[str]]:
+    """Unit and description of every recorded column, from the FMUs' model descriptions."""
+    variables = {(n, v.name): v for n, md in master.model_descriptions.items()
+                 for v in md.modelVariables}
+    units, descriptions = [], []
+    for name in master.output_names:
+        v = variables[tuple(name.split(".", 1))]
+        units.append(v.unit or ("1" if v.type == "Boolean" else ""))
+        descriptions.append(v.description or "")
+    return units, descriptions
 
-    ``fmi_call_logger``: see :class:`~orchestration.core.master.Master`.
+
+def _prepare(out_dir: Path) -> None:
+    """The run directory exists and is a writable folder; ConfigError naming it if not."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir}: exists and is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out_dir}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out_dir}: the folder is not writable")
+
+
+def _checkpoint(master: Master, writer: TimeSeriesWriter, out_dir: Path, rows_before: int) -> None:
+    """Flush the rows, then save every FMU state and the master's position (atomic)."""
+    writer.flush()
+    cp = master.checkpoint()
+    cp["states"] = {k: base64.b64encode(v).decode() for k, v in cp["states"].items()}
+    cp.update(parts=writer.parts, rows=rows_before + writer.rows,
+              saved=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    write_bytes_atomic(out_dir / CHECKPOINT, json.dumps(cp).encode())
+
+
+def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
+    path = out_dir / CHECKPOINT
+    try:
+        cp = json.loads(path.read_text())
+        cp["states"] = {k: base64.b64decode(v) for k, v in cp["states"].items()}
+        return cp
+    except FileNotFoundError:
+        raise ConfigError(f"{out_dir}: no {CHECKPOINT} to resume from (run with "
+                          f"--checkpoint-every SECONDS)") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path}: not a checkpoint ({exc})") from None
+
+
+def _rows_up_to_checkpoint(out_dir: Path, cp: dict[str, Any]) -> None:
+    """Leave exactly the rows of the checkpoint in the parts (the later ones are recomputed).
+
+    The parts may have been assembled already (``odin-cosim recover``): the checkpoint's
+    rows are then taken back from ``timeseries.parquet`` into the first part.
+    """
+    import pyarrow.parquet as pq
+
+    from .results import PARTS, TIMESERIES, write_part
+
+    parts = part_files(out_dir)
+    if len(parts) >= cp["parts"] and all(p.name == f"part-{i:05d}.parquet"
+                                         for i, p in enumerate(parts[:cp["parts"]])):
+        for extra in parts[cp["parts"]:]:
+            extra.unlink()
+        (out_dir / TIMESERIES).unlink(missing_ok=True)
+        return
+    series = out_dir / TIMESERIES
+    if not series.is_file():
+        raise ConfigError(f"{out_dir}: the rows before the checkpoint are gone (no parts, no "
+                          f"{TIMESERIES}); the run cannot be resumed")
+    table = pq.read_table(series)
+    if table.num_rows < cp["rows"]:
+        raise ConfigError(f"{series}: {table.num_rows} rows, the checkpoint needs {cp['rows']}")
+    for part in parts:
+        part.unlink()
+    (out_dir / PARTS).mkdir(exist_ok=True)
+    write_part(out_dir / PARTS / "part-00000.parquet", table.slice(0, cp["rows"]))
+    series.unlink()
+
+
+def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
+                 progress: bool | None = None, fmi_call_logger=None,
+                 checkpoint_every: float | None = None, on_message=None,
+                 resume: bool = False) -> RunResult:
+    """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
+
+    ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
+    ``fmi_call_logger`` and ``on_message``: see :class:`~orchestration.core.master.Master`;
+    ``checkpoint_every``: save the FMU states every that many simulated seconds;
+    ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`).
     """
     out_dir = Path(out_dir)
-    master = build_master(scenario, fmi_call_logger)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scenario.toml").write_text(tomli_w.dumps(scenario.to_toml_dict()))
-    meta: dict[str, Any] = {
-        "scenario": scenario.name,
-        "scenario_source": scenario.source,
-        "status": "running",
-        "scheme": scenario.scheme,
-        "step": scenario.step,
-        "start_time": scenario.start_time,
-        "duration": scenario.duration,
-        "seed": scenario.seed,
-        "order": master.order,
-        "fmus": {
-            name: {"file": str(master.fmu_path(name)), "guid": md.guid,
-                   "model": md.modelName, "sha256": _sha256(master.fmu_path(name))}
-            for name, md in master.model_descriptions.items()
-        },
-        "parameters": master.parameters,
-        "versions": _versions(),
-        "git_revision": _git_revision(),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
+    if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
+        raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
+    master = build_master(scenario, fmi_call_logger, on_message=on_message)  # validates: nothing written yet
+    _prepare(out_dir)
+    lock = RunLock(out_dir).acquire()
+    try:
+        return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume)
+    finally:
+        lock.release()
+
+
+def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume) -> RunResult:
+    cp = _load_checkpoint(out_dir) if resume else None
+    if cp is None:
+        clear_run(out_dir)
+        write_bytes_atomic(out_dir / "scenario.toml", tomli_w.dumps(scenario.to_toml_dict()).encode())
+        meta: dict[str, Any] = {
+            "scenario": scenario.name,
+            "scenario_source": scenario.source,
+            "status": "running",
+            "scheme": scenario.scheme,
+            "step": scenario.step,
+            "start_time": scenario.start_time,
+            "duration": scenario.duration,
+            "seed": scenario.seed,
+            "order": master.order,
+            "fmus": {
+                name: {"file": str(master.fmu_path(name)), "guid": md.guid,
+                       "model": md.modelName, "fmi_version": md.fmiVersion,
+                       "sha256": _sha256(master.fmu_path(name))}
+                for name, md in master.model_descriptions.items()
+            },
+            "parameters": master.parameters,
+            "versions": _versions(),
+            "git_revision": _git_revision(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+    else:
+        meta = json.loads((out_dir / "run.json").read_text())
+        meta.update(status="running", resumed_from_step=cp["k"],
+                    resumed=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        _rows_up_to_checkpoint(out_dir, cp)
+    units, descriptions = _column_metadata(master)
+    meta["columns"] = {"time": "s", **dict(zip(master.output_names, units))}
     write_json_atomic(out_dir / "run.json", meta)
 
     writer = None
-    status, error, steps = "failed", None, 0
+    status, error = "failed", None
+    rows_before = cp["rows"] if cp else 0
+    k0 = cp["k"] if cp else 0
+    steps = k0
     t_wall = time.perf_counter()
 
     # The handler only sets a flag, checked between steps: raising from it could land
@@ -170,32 +304,43 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         received.append(signal.Signals(signum).name)
 
     old_handlers = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         try:
             old_handlers[sig] = signal.signal(sig, on_signal)
         except ValueError:  # not in the main thread
             pass
     bar = None
+    n = scenario.n_steps
+    every = scenario.record_every
+    cp_steps = max(1, int(round(checkpoint_every / scenario.step))) if checkpoint_every else 0
     try:
         master.setup()
+        if cp is not None:
+            master.restore(cp)
         sources, select = master.record_layout()
         writer = TimeSeriesWriter(out_dir, master.output_names, master.output_types(), sources,
-                                  select, csv=csv)
-        writer.append(master.time)
-        n = scenario.n_steps
+                                  select, units=units, descriptions=descriptions, csv=csv,
+                                  first_part=cp["parts"] if cp else 0)
+        if cp is None:
+            writer.append(master.time)
+        if progress is None:
+            progress = sys.stderr.isatty()
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=n, unit="step", desc=scenario.name, file=sys.stderr,
+            bar = tqdm(total=n, initial=k0, unit="step", desc=scenario.name, file=sys.stderr,
                        mininterval=0.5, leave=False)
-        every = scenario.record_every
-        for k in range(n):
+        step = master.step
+        append = writer.append
+        for k in range(k0, n):
             if received:
                 raise RunInterrupted(received[0])
-            master.step()
+            step()
             steps = k + 1
             if steps % every == 0 or steps == n:
-                writer.append(master.time)
+                append(master.time)
+            if cp_steps and steps % cp_steps == 0 and steps < n:
+                _checkpoint(master, writer, out_dir, rows_before)
             if bar is not None and steps % 100 == 0:
                 bar.update(100)
         if received:
@@ -203,9 +348,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         status = "complete"
     except RunInterrupted as exc:
         status, error = "interrupted", f"received {exc}"
-    except (MasterError, ScenarioError) as exc:
+    except OdinCosimError as exc:
         status, error = "failed", str(exc)
-    except Exception as exc:  # keep the results of any other failure, too
+    except Exception as exc:  # keep the results of any other failure, too (a full disk...)
         status, error = "failed", f"{type(exc).__name__}: {exc}"
     finally:
         for sig, handler in old_handlers.items():
@@ -213,22 +358,59 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         if bar is not None:
             bar.close()
         if writer is not None:
-            writer.close()
+            try:
+                writer.close()
+            except Exception as exc:
+                status = "failed"
+                error = f"{error}; then {exc}" if error else str(exc)
         master.close()
     wall = time.perf_counter() - t_wall
+    rows = rows_before + (writer.rows if writer is not None else 0)
     meta.update(
         status=status,
         error=error,
         steps_completed=steps,
         end_time=scenario.start_time + steps * scenario.step,
-        rows=writer.rows if writer is not None else 0,
+        rows=rows,
         wall_time_s=wall,
-        real_time_factor=(steps * scenario.step / wall) if wall > 0 else None,
+        real_time_factor=((steps - k0) * scenario.step / wall) if wall > 0 else None,
         finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
     if status != "complete":
         meta["stopped_at"] = (
             f"after {steps} of {scenario.n_steps} steps, t = {meta['end_time']:g} s"
         )
-    write_json_atomic(out_dir / "run.json", meta)
-    return RunResult(out_dir, status, steps, meta["end_time"], wall, error)
+        if (out_dir / CHECKPOINT).is_file():
+            meta["resume"] = f"odin-cosim resume {out_dir}"
+    else:
+        (out_dir / CHECKPOINT).unlink(missing_ok=True)
+    try:
+        write_json_atomic(out_dir / "run.json", meta)
+    except OSError as exc:
+        error = f"{error}; run.json could not be written either ({exc})" if error else \
+            f"run.json could not be written ({exc})"
+        status = "failed"
+    return RunResult(out_dir, status, steps, meta["end_time"], wall, error,
+                     simulated=(steps - k0) * scenario.step)
+
+
+def resume_run(out_dir: str | Path, csv: bool = False, progress: bool | None = None,
+               checkpoint_every: float | None = None) -> RunResult:
+    """Continue the run in ``out_dir`` from its ``checkpoint.json`` (same scenario, same FMUs).
+
+    The rows after the checkpoint are recomputed; the result is identical to a run that
+    was never stopped.
+    """
+    from .scenario import scenario_from_dict, tomllib
+
+    out_dir = Path(out_dir)
+    path = out_dir / "scenario.toml"
+    if not path.is_file():
+        raise ConfigError(f"{out_dir}: no scenario.toml (not a run directory)")
+    meta = json.loads((out_dir / "run.json").read_text()) if (out_dir / "run.json").is_file() else {}
+    if meta.get("status") == "complete":
+        raise ConfigError(f"{out_dir}: the run is complete; nothing to resume")
+    data = tomllib.loads(path.read_text())
+    scenario = scenario_from_dict(data, Path(meta.get("scenario_source", path)))
+    return run_scenario(scenario, out_dir, csv=csv, progress=progress, resume=True,
+                        checkpoint_every=checkpoint_every)
