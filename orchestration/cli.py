@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -83,14 +84,46 @@ def _default_out(scenario_name: str) -> Path:
     return config.results_dir() / scenario_name
 
 
-def cmd_run(args) -> int:
-    from .core.run import run_scenario
+def _scenario(args):
+    """The scenario of a command, with its overrides, and its project FMUs up to date."""
     from .core.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
+    scenario = load_scenario(args.scenario).with_overrides(
+        getattr(args, "scheme", None), getattr(args, "set", None), getattr(args, "duration", None),
+        components=getattr(args, "component", None))
+    _fresh_fmus(scenario)
+    return scenario
+
+
+def _fresh_fmus(scenario) -> None:
+    """Rebuild the missing or stale FMUs of the FMU folder the scenario uses (saying so)."""
+    from .core.freshness import ensure_fresh
+    from .core.system import read_ssd
+
+    system = read_ssd(scenario.system)
+    for inst, source in scenario.components.items():
+        if inst in system.components:
+            system = system.with_source(inst, source)
+    ensure_fresh(system)
+
+
+_FMU_LOG_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING}
+
+
+def _fmu_messages(rec) -> None:
+    """FMU log messages to the ``odin_cosim.fmu`` logger (errors are in the error line)."""
+    if rec.status < 3:
+        logging.getLogger("odin_cosim.fmu").log(
+            _FMU_LOG_LEVELS.get(rec.status, logging.INFO), "%s: %s", rec.instance, rec.message)
+
+
+def cmd_run(args) -> int:
+    from .core.run import run_scenario
+
+    scenario = _scenario(args)
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
-                          checkpoint_every=args.checkpoint_every)
+                          checkpoint_every=args.checkpoint_every, on_message=_fmu_messages)
     return _report_run(args, result, out)
 
 
@@ -130,11 +163,11 @@ def cmd_paper(args) -> int:
     from .studies.paper import run_paper
     from .studies.sensitivity import sensitivity
 
-    report = run_paper(Path(args.out) if args.out else None, progress=not args.quiet,
+    report = run_paper(Path(args.out) if args.out else None, progress=False if args.quiet else None,
                        duration=args.duration)
     out = report["runs"][0].directory.parent
     if args.sensitivity:
-        sensitivity(out / "sensitivity", duration=args.duration, progress=not args.quiet)
+        sensitivity(out / "sensitivity", duration=args.duration, progress=False if args.quiet else None)
     if not args.quiet:
         for exp, t in report["tables"].items():
             print(f"{exp}: Total input {t['proposed']['total']:.2f} N (H-inf) vs "
@@ -144,19 +177,18 @@ def cmd_paper(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
-    from .core.scenario import load_scenario
     from .interop.ssp import export_ssp
 
-    scenario = load_scenario(args.scenario).with_overrides(args.scheme, args.set, args.duration)
+    scenario = _scenario(args)
     print(f"wrote {export_ssp(scenario, Path(args.out))}")
     return 0
 
 
 def cmd_crosscheck(args) -> int:
-    from .core.scenario import load_scenario
     from .interop.crosscheck import crosscheck, format_crosscheck
 
-    scenario = load_scenario(args.scenario).with_overrides(sets=args.set)
+    scenario = _scenario(argparse.Namespace(scenario=args.scenario, set=args.set,
+                                            component=args.component))
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
     result = crosscheck(scenario, args.duration, tools, keep=args.keep)
     print(format_crosscheck(result))
@@ -187,10 +219,23 @@ def cmd_list(args) -> int:
     print("systems:")
     for p in sorted(config.SYSTEM_DIR.glob("*.ssd")):
         print(f"  {p.stem}")
-    print(f"FMUs (in {config.fmu_dir()}):")
-    for name in config.FMUS:
-        path = config.fmu_dir() / f"{name}.fmu"
-        print(f"  {name:28s} {'built' if path.is_file() else 'not built (odin-cosim build)'}")
+    print("sweeps:")
+    from .campaign.spec import load_sweep
+
+    for p in sorted(config.SWEEP_DIR.glob("*.toml")):
+        sw = load_sweep(p)
+        first = sw.description.strip().splitlines()[0] if sw.description.strip() else ""
+        print(f"  {p.stem:20s} {first}")
+    from .core.freshness import stale_reason
+
+    for version in ("2", "3"):
+        folder = config.fmu_dir(version)
+        if version == "3" and (not folder.is_dir() or folder == config.fmu_dir("2")):
+            continue
+        print(f"FMUs, FMI {version}.0 (in {folder}):")
+        for name in config.FMUS:
+            reason = stale_reason(folder / f"{name}.fmu")
+            print(f"  {name:28s} {'built, up to date' if reason is None else reason}")
     return 0
 
 
@@ -213,7 +258,8 @@ def cmd_sweep(args) -> int:
         print(f"{len(points)} runs: {len(todo)} to run, {len(kept)} kept -> {out}")
         return 0
     result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                       retry_failed=args.retry_failed, progress=not args.quiet, report=not args.no_report)
+                       retry_failed=args.retry_failed, progress=False if args.quiet else None,
+                       report=not args.no_report)
     if not args.quiet:
         print(f"{sweep.name}: {len(result.executed)} runs executed, {len(result.skipped)} kept from "
               f"before, {len(result.failed)} not complete, in {result.wall_time:.1f} s -> {result.out}")
@@ -238,6 +284,12 @@ def cmd_sweep_report(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odin-cosim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"odin-cosim {config.version()}")
+    parser.add_argument("--log-level", default="warning",
+                        choices=["debug", "info", "warning", "error"],
+                        help="messages of odin-cosim on stderr (default: %(default)s)")
+    parser.add_argument("--fmi-logging", action="store_true",
+                        help="show every message the FMUs log (default: their warnings)")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("build", help="build every FMU into build/fmus/<ModelName>.fmu")
@@ -259,6 +311,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--component", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="run this FMU as component INSTANCE (e.g. controller="
+                        "RegionTrackingController.fmu); parameters it lacks are dropped with a "
+                        "warning; repeatable")
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
                    help="save every FMU's state every SECONDS of simulated time (resume with "
                         "'odin-cosim resume RUN_DIR')")
@@ -292,6 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override the scenario's duration [s] (stopTime)")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--component", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="swap a component's FMU (as for run); repeatable")
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("crosscheck", help="run a scenario's .ssp in our master (Jacobi), libcosim and Ecos; "
@@ -301,6 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tools", default="libcosim,ecos", help="comma-separated (default: %(default)s)")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="override a parameter (TOML literal value); repeatable")
+    p.add_argument("--component", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="swap a component's FMU (as for run); repeatable")
     p.add_argument("--keep", metavar="FILE.ssp", help="keep the exported .ssp here")
     p.set_defaults(func=cmd_crosscheck)
 
@@ -313,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write every figure to this JSON file")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("list", help="shipped scenarios, systems and FMUs")
+    p = sub.add_parser("list", help="shipped scenarios, systems, sweeps and FMUs")
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("info", help="describe one FMU (file or model name)")
@@ -351,12 +411,31 @@ def _save_traceback(command: str) -> str:
     return path
 
 
+def _configure_logging(args) -> None:
+    """odin-cosim's own messages (and the FMUs') as one line each on stderr.
+
+    The FMUs' messages go to the ``odin_cosim.fmu`` logger: their warnings by default,
+    everything with ``--fmi-logging`` (a logger's own level decides; the handler takes all).
+    """
+    level = getattr(logging, args.log_level.upper())
+    root = logging.getLogger("odin_cosim")
+    root.handlers[:] = []
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"odin-cosim {args.command}: %(message)s"))
+    root.addHandler(handler)
+    root.setLevel(level)
+    root.propagate = False
+    logging.getLogger("odin_cosim.fmu").setLevel(
+        logging.INFO if args.fmi_logging else max(level, logging.WARNING))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; the error boundary (see the module docstring)."""
     from fmus.build import BuildError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    _configure_logging(args)
     try:
         return args.func(args)
     except (OdinCosimError, BuildError) as exc:

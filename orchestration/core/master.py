@@ -60,7 +60,7 @@ from fmpy import extract, read_model_description
 from ..errors import MasterError
 from .fmi import FmuInstance, open_instance, status_label
 from .system import System, check_connections
-from .validate import FMI_EXPECTED, SCHEMES, fits_fmi_type
+from .validate import SCHEMES, fmi_type_problem
 
 __all__ = ["FmiCallLogger", "LogRecord", "Master", "MasterError", "SCHEMES"]
 
@@ -409,9 +409,9 @@ class Master:
             variables = {v.name: v for v in self._mds[inst].modelVariables}
             for pname, value in values.items():
                 v = variables.get(pname)
-                if v is not None and not fits_fmi_type(_kind(v.type), value):
-                    problems.append(f"parameter {inst}.{pname} is {v.type}: expected "
-                                    f"{FMI_EXPECTED.get(_kind(v.type), v.type)}, got {value!r}")
+                problem = None if v is None else fmi_type_problem(_kind(v.type), value)
+                if problem:
+                    problems.append(f"parameter {inst}.{pname} is {v.type}: {problem}")
         return problems
 
     # ------------------------------------------------------------- data moves

@@ -21,6 +21,7 @@ import fnmatch
 import functools
 import hashlib
 import json
+import logging
 import os
 import platform
 import signal
@@ -48,7 +49,8 @@ from .results import (
 from .scenario import Scenario
 from .system import read_ssd
 
-PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "pandas", "pyarrow")
+PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "scipy", "pandas", "pyarrow")
+log = logging.getLogger("odin_cosim")
 
 
 #: Signals that stop a run between two steps, cleanly ("interrupted").
@@ -109,6 +111,10 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
     scenario records (``record`` patterns), else every output.
     """
     system = read_ssd(scenario.system)
+    unknown = [i for i in scenario.components if i not in system.components]
+    if unknown:
+        raise ScenarioError(f"{scenario.source}: [components] names unknown instance(s) {unknown}; "
+                            f"instances of {Path(scenario.system).name}: {list(system.components)}")
     for inst, source in scenario.components.items():
         system = system.with_source(inst, source)
     params = {k: dict(v) for k, v in scenario.parameters.items()}
@@ -118,6 +124,8 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
             f"{scenario.source}: parameters for unknown instance(s) {unknown}; "
             f"instances: {list(system.components)}"
         )
+    dropped = _drop_for_swapped(scenario, system, params)
+    _check_vectors(scenario, system)
     recorded = None
     if record and scenario.record:
         outputs = _system_outputs(system)
@@ -129,7 +137,61 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
                 master.parameters[name].setdefault("seed", scenario.seed)
+    master.dropped_parameters = dropped
     return master
+
+
+def _variables(system, instance: str) -> set[str]:
+    from fmpy import read_model_description
+
+    return {v.name for v in read_model_description(str(system.fmu_path(instance))).modelVariables}
+
+
+def _drop_for_swapped(scenario: Scenario, system, params: dict) -> dict[str, list[str]]:
+    """Parameters of a swapped-in component that its FMU does not have: removed, warned once."""
+    dropped = {}
+    for inst in scenario.components:
+        if inst not in params:
+            continue
+        have = _variables(system, inst)
+        gone = [p for p in params[inst] if p not in have]
+        if gone:
+            for p in gone:
+                del params[inst][p]
+            dropped[inst] = gone
+            log.warning("%s: %s (%s) has no parameter(s) %s: dropped", scenario.name, inst,
+                        Path(system.components[inst].source).name, ", ".join(_compact(gone)))
+    return dropped
+
+
+def _compact(names: list[str]) -> list[str]:
+    """``K[1] .. K[6]`` -> ``K[1..6]`` for messages."""
+    out, vectors = [], {}
+    for n in names:
+        base, _, idx = n.partition("[")
+        if idx.endswith("]") and idx[:-1].isdigit():
+            vectors.setdefault(base, []).append(int(idx[:-1]))
+            if len(vectors[base]) == 1:
+                out.append(base)
+        else:
+            out.append(n)
+    return [f"{n}[{min(vectors[n])}..{max(vectors[n])}]" if n in vectors else n for n in out]
+
+
+def _check_vectors(scenario: Scenario, system) -> None:
+    """A vector given as a list must have all the FMU's elements (else an explicit index)."""
+    for inst, lengths in scenario.vectors.items():
+        if inst not in system.components:
+            continue
+        have = _variables(system, inst)
+        for name, n in lengths.items():
+            size = sum(1 for v in have if v.startswith(f"{name}[") and v.endswith("]")
+                       and v[len(name) + 1:-1].isdigit())
+            if size and n != size:
+                raise ScenarioError(
+                    f"{scenario.source}: {inst}.{name}: {n} value(s) given, but "
+                    f"{Path(system.components[inst].source).name} has {name}[1..{size}]; give "
+                    f"all {size}, or set one element as {inst}.{name}[i]")
 
 
 def _system_outputs(system) -> list[str]:
@@ -276,6 +338,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                 for name, md in master.model_descriptions.items()
             },
             "parameters": master.parameters,
+            "dropped_parameters": master.dropped_parameters,
             "versions": _versions(),
             "git_revision": _git_revision(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

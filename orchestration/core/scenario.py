@@ -2,7 +2,8 @@
 
 A scenario file::
 
-    name = "lawnmower-hinf"             # default: the file name
+    extends = "paper-base"              # optional: a shipped scenario or a path (below)
+    name = "lawnmower-hinf"             # letters, digits, _ and -; default: the file name
     description = "..."
     system = "closed_loop"              # a shipped system (orchestration/data/systems/*.ssd) or a path
     duration = 200.0                    # s, > 0
@@ -21,14 +22,25 @@ A scenario file::
     K = [50.0, 50.0, 50.0, 10.0, 10.0, 10.0]
     kappa_r = 0.25
 
+**Inheritance.** With ``extends`` the file starts from another scenario (a shipped name,
+or a path relative to the file), itself resolved first (a cycle is an error). The child
+replaces every top-level key it sets; ``components`` and each ``parameters.<instance>``
+table are merged key by key (the child's value wins; a list replaces a list, an element
+``K[3]`` overrides one element). ``name`` and ``description`` are never inherited. The
+resolved scenario is what runs and what ``scenario.toml`` of a run directory holds.
+
 Unknown keys, wrong types and impossible values raise :class:`ScenarioError`
 naming the file and the key. Parameter names are checked against the FMUs when
-the master sets up (orchestration/core/system.py: check_connections).
+the master sets up (orchestration/core/system.py: check_connections); so are the
+lengths of vectors given as lists (all elements, or an explicit index) and the range of
+Integers. A component swapped in (``[components]``, ``--component``) drops the
+parameters its FMU does not have, with one warning naming them.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -44,10 +56,15 @@ from ..errors import ScenarioError
 from .validate import NUMBER, SCHEMES, check_table, expand_vectors
 
 _KEYS = {
-    "name": str, "description": str, "system": str, "duration": NUMBER, "step": NUMBER,
-    "start_time": NUMBER, "scheme": str, "seed": int, "record": list, "record_every": int,
-    "components": dict, "parameters": dict, "allow_unconnected_inputs": bool,
+    "extends": str, "name": str, "description": str, "system": str, "duration": NUMBER,
+    "step": NUMBER, "start_time": NUMBER, "scheme": str, "seed": int, "record": list,
+    "record_every": int, "components": dict, "parameters": dict,
+    "allow_unconnected_inputs": bool,
 }
+#: What a scenario (or run) name may be made of: it names a folder under results/.
+NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+#: Keys a child never inherits.
+_NOT_INHERITED = ("name", "description", "extends")
 
 
 @dataclass(frozen=True)
@@ -66,6 +83,8 @@ class Scenario:
     allow_unconnected_inputs: bool = False
     components: dict[str, str] = field(default_factory=dict)
     parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: instance -> vector parameter given as a list -> its length (checked against the FMU)
+    vectors: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -90,13 +109,24 @@ class Scenario:
         return d
 
     def with_overrides(self, scheme: str | None = None, sets: list[str] | None = None,
-                       duration: float | None = None) -> "Scenario":
-        """Apply ``--scheme``, ``--duration`` and ``--set instance.param=value``."""
+                       duration: float | None = None,
+                       components: list[str] | dict[str, str] | None = None) -> "Scenario":
+        """Apply ``--scheme``, ``--duration``, ``--set instance.param=value`` and
+        ``--component instance=FMU``."""
         params = {k: dict(v) for k, v in self.parameters.items()}
+        vectors = {k: dict(v) for k, v in self.vectors.items()}
         for item in sets or []:
             inst, pname, value = parse_set(item)
             params.setdefault(inst, {}).update(expand_vectors({pname: value}, f"--set {item}"))
-        new = replace(self, parameters=params, scheme=scheme or self.scheme,
+            if isinstance(value, list):
+                vectors.setdefault(inst, {})[pname] = len(value)
+        comps = dict(self.components)
+        items = components.items() if isinstance(components, dict) else \
+            (parse_component(c) for c in components or [])
+        for inst, fmu in items:
+            comps[inst] = fmu
+        new = replace(self, parameters=params, vectors=vectors, components=comps,
+                      scheme=scheme or self.scheme,
                       duration=self.duration if duration is None else float(duration))
         _check_values(new, "command line" if (scheme or duration is not None) else new.source)
         return new
@@ -113,6 +143,17 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     except tomllib.TOMLDecodeError:
         value = rhs.strip()  # a bare word is a string
     return inst, pname, value
+
+
+def parse_component(item: str) -> tuple[str, str]:
+    """``instance=FMU`` -> (instance, FMU file name or path)."""
+    inst, sep, fmu = item.partition("=")
+    if not sep or not inst.strip() or not fmu.strip():
+        raise ScenarioError(f"--component {item!r}: expected INSTANCE=FMU, e.g. "
+                            f"controller=RegionTrackingController.fmu")
+    if not fmu.strip().endswith(".fmu"):
+        raise ScenarioError(f"--component {item!r}: {fmu.strip()!r} is not an .fmu file")
+    return inst.strip(), fmu.strip()
 
 
 def resolve_system(name: str, base: Path) -> Path:
@@ -142,14 +183,71 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a text file (a scenario is TOML)") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _merge(base: dict[str, Any], child: dict[str, Any]) -> dict[str, Any]:
+    """The child's keys over the base's (see the module docstring)."""
+    out = {k: v for k, v in base.items() if k not in _NOT_INHERITED}
+    for key, value in child.items():
+        if key == "components" and isinstance(value, dict):
+            out[key] = {**out.get(key, {}), **value}
+        elif key == "parameters" and isinstance(value, dict):
+            merged = {inst: dict(table) for inst, table in out.get(key, {}).items()}
+            for inst, table in value.items():
+                if not isinstance(table, dict):
+                    merged[inst] = table  # the type check of scenario_from_dict names it
+                    continue
+                mine = merged.setdefault(inst, {})
+                for pname, pvalue in table.items():
+                    if isinstance(pvalue, list):  # a list replaces the vector: drop its elements
+                        for k in [k for k in mine if k.startswith(f"{pname}[")]:
+                            del mine[k]
+                    mine[pname] = pvalue
+            out[key] = merged
+        else:
+            out[key] = value
+    return out
+
+
+def resolve_extends(data: dict[str, Any], path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """``data`` with its ``extends`` chain merged in (a cycle is a ScenarioError)."""
+    ref = data.get("extends")
+    if ref is None:
+        return data
+    if not isinstance(ref, str):
+        raise ScenarioError(f"{path}: key 'extends' must be a scenario name or path, got {ref!r}")
+    candidate = path.parent / ref
+    base_path = candidate if candidate.is_file() else find_scenario(ref)
+    base_path = base_path.resolve()
+    chain = (*seen, path.resolve())
+    if base_path in chain:
+        loop = " -> ".join(str(p.name) for p in (*chain, base_path))
+        raise ScenarioError(f"{path}: 'extends' makes a cycle: {loop}")
+    base = resolve_extends(_read_toml(base_path), base_path, chain)
+    check_table(str(base_path), "", base, _KEYS)
+    system = base.get("system")
+    if isinstance(system, str) and (base_path.parent / system).is_file():
+        base["system"] = str((base_path.parent / system).resolve())  # relative to the base
+    return _merge(base, data)
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read and validate a scenario file (or a shipped scenario by name)."""
     path = find_scenario(str(name_or_path))
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, path)
+    data = _read_toml(path)
+    check_table(str(path), "", data, _KEYS)
+    return scenario_from_dict(resolve_extends(data, path), path)
 
 
 def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
@@ -163,15 +261,24 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
         if not isinstance(src, str):
             raise ScenarioError(f"{where}: components.{inst} must be an FMU file name, got {src!r}")
     params: dict[str, dict[str, Any]] = {}
+    vectors: dict[str, dict[str, int]] = {}
     for inst, values in data.get("parameters", {}).items():
         if not isinstance(values, dict):
             raise ScenarioError(f"{where}: parameters.{inst} must be a table of parameter values")
         params[inst] = expand_vectors(values, f"{where}: parameters.{inst}")
+        lengths = {k: len(v) for k, v in values.items() if isinstance(v, list)}
+        if lengths:
+            vectors[inst] = lengths
     record = data.get("record", [])
     if not all(isinstance(r, str) for r in record):
         raise ScenarioError(f"{where}: record must be a list of 'instance.variable' patterns")
+    name = data.get("name", path.stem)
+    if not NAME_RE.match(name):
+        raise ScenarioError(f"{where}: name {name!r} may use letters, digits, '_' and '-' only "
+                            f"(it names the run's folder)" + ("" if "name" in data else
+                                                               "; set 'name' in the file"))
     scenario = Scenario(
-        name=data.get("name", path.stem),
+        name=name,
         description=data.get("description", ""),
         system=resolve_system(data["system"], path.parent),
         duration=float(data["duration"]),
@@ -184,6 +291,7 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
         allow_unconnected_inputs=data.get("allow_unconnected_inputs", False),
         components=dict(components),
         parameters=params,
+        vectors=vectors,
         source=where,
     )
     _check_values(scenario, where)

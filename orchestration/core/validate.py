@@ -64,15 +64,28 @@ FMI_EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an 
                 "Boolean": "true or false", "String": "a string"}
 
 
+#: The range of an FMI Integer (32 bits): a value outside is refused, never wrapped.
+INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
+
+
 def fits_fmi_type(kind: str, value: Any) -> bool:
     """Whether a TOML value may be given to an FMU variable of type ``kind``."""
     if kind == "Real":
         return type_ok(value, NUMBER)
     if kind in ("Integer", "Enumeration"):
-        return type_ok(value, int)
+        return type_ok(value, int) and INT32_MIN <= value <= INT32_MAX
     if kind == "Boolean":
         return isinstance(value, bool)
     return isinstance(value, str)
+
+
+def fmi_type_problem(kind: str, value: Any) -> str | None:
+    """What is wrong with ``value`` for an FMU variable of type ``kind`` (None: nothing)."""
+    if fits_fmi_type(kind, value):
+        return None
+    if kind in ("Integer", "Enumeration") and type_ok(value, int):
+        return f"expected an integer in [{INT32_MIN}, {INT32_MAX}] (32 bits), got {value!r}"
+    return f"expected {FMI_EXPECTED.get(kind, kind)}, got {value!r}"
 
 
 def to_fmi_type(value: Any, kind: str) -> Any:
