@@ -1,0 +1,193 @@
+"""Faults around a run: a full disk, SIGKILL, two runs into one folder, a failed re-run.
+
+Expected values: the guarantees of docs/guarantees.md (orchestration/core/run.py and
+results.py): every row computed before the fault is readable afterwards (directly, or
+after ``odin-cosim recover``), ``run.json`` says what happened, and the files of a
+directory always belong to one run. Each test asserts what survives, not only the exit
+code.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from orchestration import cli
+from orchestration.core import results
+from orchestration.core.master import Master
+from orchestration.core.results import part_files, read_run, recover
+from orchestration.core.run import run_scenario
+from orchestration.core.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = 2048  # rows per part (TimeSeriesWriter's default block)
+
+
+def _open_loop(duration):
+    return load_scenario("open-loop").with_overrides(duration=duration)
+
+
+def _enospc_at(n, monkeypatch, target="write_part"):
+    """Make the n-th call of results.<target> fail as a full disk does."""
+    real = getattr(results, target)
+    calls = [0]
+
+    def full(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] >= n:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(results, target, full)
+
+
+def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, monkeypatch):
+    _enospc_at(3, monkeypatch)  # parts 1 and 2 written, the third finds the disk full
+    res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
+    assert res.status == "failed" and "No space left on device" in res.error
+    meta, df = read_run(tmp_path / "run")
+    assert meta["status"] == "failed" and "No space left" in meta["error"]
+    assert len(df) == 2 * BLOCK  # the rows of the two parts written
+    assert df["time"].iloc[-1] == pytest.approx((2 * BLOCK - 1) * 0.01)
+    assert not part_files(tmp_path / "run")
+
+
+def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path, fmu_dir, monkeypatch):
+    _enospc_at(3, monkeypatch)
+    _enospc_at(1, monkeypatch, target="assemble")
+    res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
+    assert res.status == "failed" and "No space left" in res.error
+    parts = part_files(tmp_path / "run")
+    assert len(parts) == 2 and all(pq.read_table(p).num_rows == BLOCK for p in parts)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "failed"
+    monkeypatch.undo()  # space freed
+    meta = recover(tmp_path / "run")
+    assert meta["status"] == "failed" and meta["rows"] == 2 * BLOCK
+    assert len(pd.read_parquet(tmp_path / "run" / "timeseries.parquet")) == 2 * BLOCK
+
+
+def _start_cli_run(args, tmp_path):
+    return subprocess.Popen([sys.executable, "-m", "orchestration.cli", *args], cwd=str(ROOT),
+                            env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _wait_for_parts(out, n=1, timeout=120):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if len(part_files(out)) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no {n} parts in {out}")
+
+
+@pytest.mark.slow
+def test_sigkill_then_recover_keeps_the_rows_up_to_the_last_flush(tmp_path, fmu_dir):
+    out = tmp_path / "run"
+    proc = _start_cli_run(["run", "open-loop", "--duration", "3000", "--quiet", "--out", str(out)], tmp_path)
+    try:
+        _wait_for_parts(out, 2)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    kept = sum(pq.read_table(p).num_rows for p in part_files(out))
+    assert json.loads((out / "run.json").read_text())["status"] == "running"  # what SIGKILL leaves
+    assert cli.main(["recover", str(out)]) == 0
+    meta, df = read_run(out)
+    assert meta["status"] == "killed" and meta["rows"] == len(df) == kept >= 2 * BLOCK
+    assert df["time"].is_monotonic_increasing and df["time"].iloc[0] == 0.0
+    assert (df["time"].diff().dropna().round(12) == 0.01).all()
+
+
+@pytest.mark.slow
+def test_a_second_run_into_a_busy_folder_is_refused_and_mixes_nothing(tmp_path, fmu_dir):
+    out = tmp_path / "run"
+    first = _start_cli_run(["run", "open-loop", "--duration", "200", "--quiet", "--out", str(out)], tmp_path)
+    try:
+        _wait_for_parts(out, 1)
+        second = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", "station-hinf",
+                                 "--quiet", "--out", str(out)], cwd=str(ROOT), capture_output=True,
+                                text=True, timeout=120)
+        assert second.returncode == 2
+        assert "another run is writing this directory" in second.stderr
+    finally:
+        assert first.wait(300) == 0
+    meta, df = read_run(out)
+    assert meta["scenario"] == "open-loop" and meta["status"] == "complete"
+    assert "open-loop" in (out / "scenario.toml").read_text()
+    assert len(df) == 20001 and "controller.thrust[1]" not in df.columns
+
+
+def test_a_failed_rerun_replaces_the_old_results_instead_of_mixing(tmp_path, fmu_dir, monkeypatch):
+    out = tmp_path / "run"
+    assert run_scenario(_open_loop(2.0), out, progress=False).status == "complete"
+    assert len(pd.read_parquet(out / "timeseries.parquet")) == 201
+    real_step = Master.step
+
+    def failing(self):
+        if self.k == 50:
+            raise RuntimeError("a fault at step 50")
+        return real_step(self)
+
+    monkeypatch.setattr(Master, "step", failing)
+    res = run_scenario(_open_loop(2.0), out, progress=False)
+    assert res.status == "failed" and "a fault at step 50" in res.error
+    meta, df = read_run(out)
+    assert meta["status"] == "failed" and meta["rows"] == len(df) == 51  # this run's rows only
+    assert meta["steps_completed"] == 50
+
+
+def test_an_out_folder_that_is_a_file_or_unwritable_is_a_one_line_error(tmp_path, fmu_dir, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert cli.main(["run", "open-loop", "--duration", "0.1", "--quiet", "--out", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists and is not a folder" in err[0]
+    assert f.read_text() == "x"
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_from_the_checkpoint_is_identical(tmp_path, fmu_dir):
+    full = tmp_path / "full"
+    assert cli.main(["run", "lawnmower-hinf", "--duration", "60", "--quiet", "--out", str(full)]) == 0
+    out = tmp_path / "killed"
+    proc = _start_cli_run(["run", "lawnmower-hinf", "--duration", "60", "--quiet", "--out", str(out),
+                           "--checkpoint-every", "4"], tmp_path)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (out / "checkpoint.json").exists():
+            time.sleep(0.05)
+        time.sleep(0.3)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    assert (out / "checkpoint.json").exists()
+    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    assert cli.main(["resume", str(out), "--quiet"]) == 0
+    a, b = pd.read_parquet(full / "timeseries.parquet"), pd.read_parquet(out / "timeseries.parquet")
+    assert a.equals(b)  # bit for bit
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["status"] == "complete" and meta["resumed_from_step"] > 0
+    assert not (out / "checkpoint.json").exists()
+
+
+def test_resume_of_a_complete_run_or_without_checkpoint_is_refused(tmp_path, fmu_dir, capsys):
+    out = tmp_path / "r"
+    assert cli.main(["run", "open-loop", "--duration", "0.2", "--quiet", "--out", str(out)]) == 0
+    assert cli.main(["resume", str(out)]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
+    meta = json.loads((out / "run.json").read_text())
+    meta["status"] = "interrupted"
+    (out / "run.json").write_text(json.dumps(meta))
+    assert cli.main(["resume", str(out)]) == 2
+    assert "no checkpoint.json" in capsys.readouterr().err
