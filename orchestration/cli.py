@@ -120,10 +120,14 @@ def _fmu_messages(rec) -> None:
 def cmd_run(args) -> int:
     from .core.run import run_scenario
 
+    from .core.inputs import InputTable
+
     scenario = _scenario(args)
+    inputs = InputTable.from_csv(args.input, args.input_interpolation) if args.input else None
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
-                          checkpoint_every=args.checkpoint_every, on_message=_fmu_messages)
+                          checkpoint_every=args.checkpoint_every, on_message=_fmu_messages,
+                          inputs=inputs)
     return _report_run(args, result, out)
 
 
@@ -205,6 +209,14 @@ def cmd_bench(args) -> int:
     print(format_bench(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .studies.plot import plot_runs
+
+    res = plot_runs(args.run_dirs, args.var, kind=args.kind, out=args.out, labels=args.label or None)
+    print(f"wrote {res.path}  ({res.kind}: {len(res.lines)} lines in {len(res.panels)} panels)")
     return 0
 
 
@@ -315,6 +327,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run this FMU as component INSTANCE (e.g. controller="
                         "RegionTrackingController.fmu); parameters it lacks are dropped with a "
                         "warning; repeatable")
+    p.add_argument("--input", metavar="FILE.csv",
+                   help="drive unconnected inputs from a CSV: column 'time', then "
+                        "'instance.variable' columns (as FMPy's --input-file)")
+    p.add_argument("--input-interpolation", choices=["linear", "zoh"], default="linear",
+                   help="between the rows of --input (default: %(default)s)")
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
                    help="save every FMU's state every SECONDS of simulated time (resume with "
                         "'odin-cosim resume RUN_DIR')")
@@ -372,6 +389,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-memory", action="store_true", help="skip the peak-memory runs")
     p.add_argument("--json", help="also write every figure to this JSON file")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("plot", help="plot run directories into a PNG: time series, path, 3-D path, "
+                                    "tracking error or thruster forces (several runs overlaid)")
+    p.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR",
+                   help="run directories (run.json and timeseries.parquet)")
+    p.add_argument("--var", action="append", default=[], metavar="PATTERN",
+                   help="column pattern, '[' literal, '*' wildcard, e.g. 'plant.eta[*]' (repeatable; "
+                        "required for --kind time, replaces the thrust columns for --kind thrust)")
+    p.add_argument("--kind", default="time", metavar="KIND",
+                   help="time, path, path3d, error or thrust (default: %(default)s)")
+    p.add_argument("--out", type=Path, metavar="FILE.png",
+                   help="the PNG to write (default: RUN_DIR/plot-KIND.png of the first RUN_DIR)")
+    p.add_argument("--label", action="append", default=[], metavar="NAME",
+                   help="legend name of each RUN_DIR, in order (repeatable; default: directory names)")
+    p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("list", help="shipped scenarios, systems, sweeps and FMUs")
     p.set_defaults(func=cmd_list)

@@ -251,3 +251,46 @@ def test_a_config_error_names_the_folder(tmp_path):
     f.write_text("x")
     with pytest.raises(ConfigError, match="exists and is not a folder"):
         run_scenario(load_scenario("open-loop").with_overrides(duration=0.1), f, progress=False)
+
+
+def test_an_input_file_drives_the_plant_as_the_same_thrust_set_does(tmp_path, fmu_dir):
+    # Expected: the open-loop scenario's own constant thrust (set as parameters there) and the
+    # same values from an input file give the identical run (linear interpolation of equal rows).
+    from orchestration.core.inputs import InputTable
+
+    thrust = load_scenario("open-loop").parameters["plant"]
+    cols = [f"thrust[{i}]" for i in range(1, 9)]
+    csv = tmp_path / "in.csv"
+    csv.write_text("time," + ",".join(f"plant.{c}" for c in cols) + "\n"
+                   + "".join(f"{t}," + ",".join(repr(thrust[c]) for c in cols) + "\n" for t in (0.0, 50.0)))
+    base = load_scenario("open-loop").with_overrides(duration=3.0)
+    bare = __import__("dataclasses").replace(
+        base, parameters={"plant": {k: v for k, v in base.parameters["plant"].items() if k not in cols}})
+    a = run_scenario(base, tmp_path / "set", progress=False)
+    b = run_scenario(bare, tmp_path / "file", progress=False, inputs=InputTable.from_csv(csv))
+    assert a.status == b.status == "complete"
+    assert pd.read_parquet(tmp_path / "set" / "timeseries.parquet").equals(
+        pd.read_parquet(tmp_path / "file" / "timeseries.parquet"))
+    meta = json.loads((tmp_path / "file" / "run.json").read_text())
+    assert meta["input_file"]["columns"] == [f"plant.{c}" for c in cols]
+
+
+def test_input_file_interpolation_and_errors(tmp_path, fmu_dir):
+    from orchestration.core.inputs import InputTable
+
+    csv = tmp_path / "in.csv"
+    csv.write_text("time,plant.thrust[1]\n0,0\n10,10\n10,-4\n20,-4\n")
+    lin, zoh = InputTable.from_csv(csv), InputTable.from_csv(csv, "zoh")
+    assert lin.at(5.0)[0] == 5.0 and lin.at(10.0)[0] == -4.0 and lin.at(-1)[0] == 0 and lin.at(99)[0] == -4
+    assert zoh.at(9.99)[0] == 0.0 and zoh.at(10.0)[0] == -4.0
+    bad = tmp_path / "bad.csv"
+    for text, match in [("t,x.y\n0,1\n", "header starting with 'time'"),
+                        ("time,plant.thrust[1]\n1,0\n0,1\n", "line 3: time 0.0 is before"),
+                        ("time,plant.thrust[1]\n0,nan\n", "is not finite"),
+                        ("time,plant.thrust[1]\n0,abc\n", "must be a number")]:
+        bad.write_text(text)
+        with pytest.raises(ScenarioError, match=match):
+            InputTable.from_csv(bad)
+    bad.write_text("time,controller.eta[1]\n0,1\n")
+    with pytest.raises(Exception, match=r"column controller.eta\[1\]: the input is connected"):
+        build_master(load_scenario("lawnmower-hinf"), inputs=InputTable.from_csv(bad))

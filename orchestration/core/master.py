@@ -146,6 +146,9 @@ class Master:
         ``on_message(record)`` for every message an FMU logs (e.g. to print it). The FMUs
         are instantiated with logging on: pythonfmu 0.7 drops even error messages
         otherwise, and the master needs them.
+    inputs : InputTable, optional
+        An input file (:mod:`orchestration.core.inputs`): its columns drive unconnected Real
+        inputs, set at every communication point before the FMUs step.
     """
 
     def __init__(
@@ -159,6 +162,7 @@ class Master:
         fmi_call_logger: FmiCallLogger | None = None,
         record: list[str] | None = None,
         on_message: Callable[[LogRecord], None] | None = None,
+        inputs: Any = None,
     ):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -183,7 +187,9 @@ class Master:
 
         self._mds = {name: read_model_description(str(system.fmu_path(name)))
                      for name in system.components}
-        problems = check_connections(system, self._mds, self.parameters, allow_unconnected)
+        self.inputs = inputs
+        problems = check_connections(system, self._mds, self.parameters, allow_unconnected=True)
+        problems += self._check_inputs(allow_unconnected)
         problems += self._check_parameter_types()
         if problems:
             raise MasterError(f"the system is not valid ({len(problems)} problem(s)): " + "; ".join(problems))
@@ -373,6 +379,8 @@ class Master:
             self._call(node, "enterInitializationMode", node.inst.enter_initialization, self.t0)
             self._apply_parameters(node)
         self._layout()
+        self._plan_inputs()
+        self._set_inputs(self.t0)
         for node in self._nodes:
             inst = node.inst
             node.do_step = self._timed(inst.name, "DoStep", inst.stepper())
@@ -393,6 +401,28 @@ class Master:
             self._read(i)
         self._running = True
 
+    def _plan_inputs(self) -> None:
+        """Per instance: the driven inputs, a buffer in the store's type, the raw writer."""
+        self._input_plan = []
+        if self.inputs is None:
+            return
+        col = {c: j for j, c in enumerate(self.inputs.columns)}
+        for node in self._nodes:
+            mine = [(v.valueReference, col[f"{node.inst.name}.{v.name}"])
+                    for v in node.inst.md.modelVariables
+                    if (node.inst.name, v.name) in self._driven]
+            if not mine:
+                continue
+            buf = (ctypes.c_double * len(mine))()
+            write = node.inst.real_writer([vr for vr, _ in mine], buf, 0)
+            self._input_plan.append((node, np.ctypeslib.as_array(buf),
+                                     np.array([j for _, j in mine]), write))
+
+    def _set_inputs(self, t: float) -> None:
+        for node, view, cols, write in self._input_plan:
+            view[:] = self.inputs.at(t)[cols]
+            self._check(write(), node, "SetReal (input file)")
+
     def _apply_parameters(self, node: _Node) -> None:
         inst = node.inst
         for pname, value in self.parameters[inst.name].items():
@@ -402,6 +432,33 @@ class Master:
             self._call(node, f"setting {pname}", inst.set, kind, [v.valueReference], [value])
 
     # ------------------------------------------------------------ validation
+    def _check_inputs(self, allow_unconnected: bool) -> list[str]:
+        """Input-file columns that are not unconnected Real inputs; inputs left undriven."""
+        problems = []
+        connected = {(c.end, c.end_var) for c in self.system.connections}
+        driven = set()
+        for col in (self.inputs.columns if self.inputs is not None else []):
+            inst, _, var = col.partition(".")
+            v = next((x for x in self._mds[inst].modelVariables if x.name == var), None) \
+                if inst in self._mds else None
+            where = f"input file {self.inputs.path}: column {col}"
+            if v is None:
+                problems.append(f"{where}: no such variable")
+            elif v.causality != "input" or _kind(v.type) != "Real":
+                problems.append(f"{where}: not a Real input (causality {v.causality}, {v.type})")
+            elif (inst, var) in connected:
+                problems.append(f"{where}: the input is connected; an input file drives "
+                                f"unconnected inputs only")
+            else:
+                driven.add((inst, var))
+        self._driven = driven
+        if not allow_unconnected:
+            for inst, md in self._mds.items():
+                for v in md.modelVariables:
+                    if v.causality == "input" and (inst, v.name) not in connected | driven:
+                        problems.append(f"input {inst}.{v.name} is not connected")
+        return problems
+
     def _check_parameter_types(self) -> list[str]:
         """Every parameter value whose type does not fit its FMU variable (before any run)."""
         problems = []
@@ -455,6 +512,8 @@ class Master:
         """Advance every FMU from t_k to t_k+1 = t0 + (k+1) h; returns t_k+1."""
         t, h = self.t0 + self.k * self.h, self.h
         nodes, check = self._nodes, self._check
+        if self._input_plan:
+            self._set_inputs(t)
         if self.scheme == "gauss-seidel":
             for i, node in enumerate(nodes):
                 check(node.do_step(t, h), node, "DoStep")

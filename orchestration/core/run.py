@@ -103,12 +103,13 @@ def _sha256(path: Path) -> str:
 
 
 def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
-                 on_message=None) -> Master:
+                 on_message=None, inputs=None) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
 
     ``fmi_call_logger`` and ``on_message`` are passed to the :class:`Master` (timing of the
     FMI calls, the FMUs' messages); with ``record`` the master reads the outputs the
-    scenario records (``record`` patterns), else every output.
+    scenario records (``record`` patterns), else every output; ``inputs`` is an input
+    file (:class:`~orchestration.core.inputs.InputTable`).
     """
     system = read_ssd(scenario.system)
     unknown = [i for i in scenario.components if i not in system.components]
@@ -132,7 +133,8 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
         recorded = [outputs[i] for i in _selection(outputs, scenario.record, scenario.source)]
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
                     allow_unconnected=scenario.allow_unconnected_inputs,
-                    fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message)
+                    fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message,
+                    inputs=inputs)
     if scenario.seed is not None:
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
@@ -296,18 +298,19 @@ def _rows_up_to_checkpoint(out_dir: Path, cp: dict[str, Any]) -> None:
 def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                  progress: bool | None = None, fmi_call_logger=None,
                  checkpoint_every: float | None = None, on_message=None,
-                 resume: bool = False) -> RunResult:
+                 resume: bool = False, inputs=None) -> RunResult:
     """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
 
     ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
     ``fmi_call_logger`` and ``on_message``: see :class:`~orchestration.core.master.Master`;
     ``checkpoint_every``: save the FMU states every that many simulated seconds;
-    ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`).
+    ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`);
+    ``inputs``: an input file driving unconnected inputs (:mod:`orchestration.core.inputs`).
     """
     out_dir = Path(out_dir)
     if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
         raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
-    master = build_master(scenario, fmi_call_logger, on_message=on_message)  # validates: nothing written yet
+    master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs)  # validates
     _prepare(out_dir)
     lock = RunLock(out_dir).acquire()
     try:
@@ -339,6 +342,9 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             },
             "parameters": master.parameters,
             "dropped_parameters": master.dropped_parameters,
+            "input_file": None if master.inputs is None else {
+                "file": str(master.inputs.path), "sha256": _sha256(master.inputs.path),
+                "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
             "versions": _versions(),
             "git_revision": _git_revision(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
