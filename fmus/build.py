@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import math
 import json
 import re
 import shutil
@@ -209,6 +210,10 @@ CAPABILITIES = {
 }
 
 
+#: Display units (FMI: display value = factor * value + offset): angles in degrees.
+DISPLAY_UNITS = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi)}
+
+
 def _unit_definitions(slave) -> ET.Element:
     units = slave.variable_units()
     used_units = sorted(set(units.values()))
@@ -221,6 +226,9 @@ def _unit_definitions(slave) -> ET.Element:
         exps = UNIT_EXPONENTS[u]
         if exps:
             ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in exps.items()})
+        if u in DISPLAY_UNITS:
+            name, factor = DISPLAY_UNITS[u]
+            ET.SubElement(unit, "DisplayUnit", name=name, factor=repr(factor))
     return unit_defs
 
 
@@ -266,6 +274,8 @@ def complete_model_description(xml_text: bytes, slave, guid: str, fmi_version: s
             name = el.get("name")
             if el.tag == "Float64" and name in units:
                 el.set("unit", units[name])
+                if units[name] in DISPLAY_UNITS:
+                    el.set("displayUnit", DISPLAY_UNITS[units[name]][0])
             if el.get("start") is not None:
                 el.set("start", _start_repr(starts[name]))
         ref = {el.get("name"): el.get("valueReference") for el in elements}
@@ -277,6 +287,8 @@ def complete_model_description(xml_text: bytes, slave, guid: str, fmi_version: s
             typed = sv[0]
             if typed.tag == "Real" and sv.get("name") in units:
                 typed.set("unit", units[sv.get("name")])
+                if units[sv.get("name")] in DISPLAY_UNITS:
+                    typed.set("displayUnit", DISPLAY_UNITS[units[sv.get("name")]][0])
             if typed.get("start") is not None:
                 typed.set("start", _start_repr(starts[sv.get("name")]))
         ref = {sv.get("name"): str(i + 1) for i, sv in enumerate(elements)}  # 1-based index

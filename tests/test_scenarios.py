@@ -118,6 +118,36 @@ def test_a_swap_of_an_unknown_instance_is_an_error(tmp_path):
         load_scenario("lawnmower-hinf").with_overrides(components=["controller"])
 
 
+# ------------------------------------------------------------------ pins
+def test_a_scenario_pin_refuses_another_fmu_and_accepts_its_own(tmp_path, fmu_dir):
+    # Expected: the SHA-256 of the plant FMU file (hashlib, here), the GUID of its model
+    # description; a wrong digest is refused before the master instantiates anything.
+    import hashlib
+
+    from fmpy import read_model_description
+
+    from orchestration.errors import SystemFileError
+
+    plant = Path(fmu_dir) / "OdinPlant.fmu"
+    digest = hashlib.sha256(plant.read_bytes()).hexdigest()
+    guid = read_model_description(str(plant)).guid
+    bad = write(tmp_path, "bad.toml", f'extends = "station-hinf"\nname = "bad"\nduration = 0.1\n'
+                                      f'[pins]\nplant = "{"0" * 64}"\n')
+    with pytest.raises(SystemFileError, match=r"plant.*" + "0" * 64):
+        build_master(load_scenario(bad))
+    good = write(tmp_path, "good.toml", f'extends = "station-hinf"\nname = "good"\nduration = 0.1\n'
+                                        f'[pins]\nplant = {{ sha256 = "{digest.upper()}", guid = "{guid}" }}\n')
+    res = run_scenario(load_scenario(good), tmp_path / "run", progress=False)
+    assert res.status == "complete"
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert meta["fmus"]["plant"]["sha256"] == digest and meta["fmus"]["plant"]["guid"] == guid
+    assert "pins" in (tmp_path / "run" / "scenario.toml").read_text()
+    for raw in ('"abc"', '{ md5 = "x" }', "3"):
+        p = write(tmp_path, "x.toml", f'extends = "station-hinf"\nname = "x"\n[pins]\nplant = {raw}\n')
+        with pytest.raises(ScenarioError, match="pins.plant"):
+            load_scenario(p)
+
+
 # --------------------------------------------------------------- values
 def test_a_vector_needs_all_its_values_or_an_index(fmu_dir):
     s = load_scenario("lawnmower-hinf").with_overrides(sets=["controller.K=[1, 2]"])

@@ -183,6 +183,7 @@ class Fmi2Instance(FmuInstance):
 
     def free(self) -> None:
         self.slave.fmi2FreeInstance(self.slave.component)
+        _SINKS.pop(self._callbacks.componentEnvironment, None)  # nothing logs after the free
 
 
 class Fmi3Instance(FmuInstance):

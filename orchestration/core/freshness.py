@@ -66,7 +66,10 @@ def ensure_fresh(system, rebuild: bool = True) -> list[str]:
         try:
             path = system.fmu_path(name)
         except SystemFileError:
-            if model not in config.FMUS or Path(comp.source).name != f"{model}.fmu":
+            # Only a missing FMU of the FMU folder can be built; an archive's component, a
+            # pin that does not match or a refused source is the system file's error.
+            if (getattr(system, "archive", None) is not None or model not in config.FMUS
+                    or Path(comp.source).name != f"{model}.fmu"):
                 raise
             path = config.fmu_dir() / f"{model}.fmu"
         if not _in_fmu_folder(path):

@@ -102,6 +102,14 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _fmu_record(master: Master, name: str, md) -> dict[str, Any]:
+    """run.json's record of one component's FMU: where it came from, how it was found, its
+    GUID and SHA-256 (an archive's FMU is named ``x.ssp!resources/X.fmu``, not its temporary copy)."""
+    ident = master.system.fmu_identity(name)
+    return {"file": ident.origin, "resolved_by": ident.resolved_by, "guid": ident.guid,
+            "model": md.modelName, "fmi_version": md.fmiVersion, "sha256": ident.sha256}
+
+
 def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
                  on_message=None, inputs=None) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
@@ -112,12 +120,26 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
     file (:class:`~orchestration.core.inputs.InputTable`).
     """
     system = read_ssd(scenario.system)
+    try:
+        return _build(scenario, system, fmi_call_logger, record, on_message, inputs)
+    except BaseException:
+        system.close()  # an archive's private folder goes with the failed set-up
+        raise
+
+
+def _build(scenario, system, fmi_call_logger, record, on_message, inputs) -> Master:
     unknown = [i for i in scenario.components if i not in system.components]
     if unknown:
         raise ScenarioError(f"{scenario.source}: [components] names unknown instance(s) {unknown}; "
                             f"instances of {Path(scenario.system).name}: {list(system.components)}")
     for inst, source in scenario.components.items():
         system = system.with_source(inst, source)
+    unknown = [i for i in scenario.pins if i not in system.components]
+    if unknown:
+        raise ScenarioError(f"{scenario.source}: [pins] names unknown instance(s) {unknown}; "
+                            f"instances: {list(system.components)}")
+    if scenario.pins:
+        system = system.with_pins(scenario.pins)
     params = {k: dict(v) for k, v in scenario.parameters.items()}
     unknown = [i for i in params if i not in system.components]
     if unknown:
@@ -311,8 +333,13 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
         raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
     master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs)  # validates
-    _prepare(out_dir)
-    lock = RunLock(out_dir).acquire()
+    try:
+        _prepare(out_dir)
+        lock = RunLock(out_dir).acquire()
+    except BaseException:
+        master.close()
+        master.system.close()
+        raise
     try:
         return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume)
     finally:
@@ -334,12 +361,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "duration": scenario.duration,
             "seed": scenario.seed,
             "order": master.order,
-            "fmus": {
-                name: {"file": str(master.fmu_path(name)), "guid": md.guid,
-                       "model": md.modelName, "fmi_version": md.fmiVersion,
-                       "sha256": _sha256(master.fmu_path(name))}
-                for name, md in master.model_descriptions.items()
-            },
+            "fmus": {name: _fmu_record(master, name, md) for name, md in master.model_descriptions.items()},
             "parameters": master.parameters,
             "dropped_parameters": master.dropped_parameters,
             "input_file": None if master.inputs is None else {
@@ -433,6 +455,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                 status = "failed"
                 error = f"{error}; then {exc}" if error else str(exc)
         master.close()
+        master.system.close()  # an archive's private folder
     wall = time.perf_counter() - t_wall
     rows = rows_before + (writer.rows if writer is not None else 0)
     meta.update(

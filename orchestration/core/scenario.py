@@ -18,6 +18,10 @@ A scenario file::
     [components]                        # swap an FMU: one line
     controller = "RegionTrackingController.fmu"
 
+    [pins]                              # optional: the FMU an instance must run
+    plant = "3f5c...e9"                 # its SHA-256 (64 hex digits), or
+    controller = { sha256 = "...", guid = "{...}" }   # SHA-256 and/or GUID
+
     [parameters.controller]             # per instance; a list sets name[1..n]
     K = [50.0, 50.0, 50.0, 10.0, 10.0, 10.0]
     kappa_r = 0.25
@@ -28,6 +32,11 @@ replaces every top-level key it sets; ``components`` and each ``parameters.<inst
 table are merged key by key (the child's value wins; a list replaces a list, an element
 ``K[3]`` overrides one element). ``name`` and ``description`` are never inherited. The
 resolved scenario is what runs and what ``scenario.toml`` of a run directory holds.
+
+**Pins.** ``[pins]`` makes a run refuse (before any FMU code loads) a component whose
+FMU file has another SHA-256 or GUID; the message names the instance, the expected and
+the found value. Pins merge like ``components``; a system file may pin too
+(orchestration/core/system.py).
 
 Unknown keys, wrong types and impossible values raise :class:`ScenarioError`
 naming the file and the key. Parameter names are checked against the FMUs when
@@ -58,7 +67,7 @@ from .validate import NUMBER, SCHEMES, check_table, expand_vectors
 _KEYS = {
     "extends": str, "name": str, "description": str, "system": str, "duration": NUMBER,
     "step": NUMBER, "start_time": NUMBER, "scheme": str, "seed": int, "record": list,
-    "record_every": int, "components": dict, "parameters": dict,
+    "record_every": int, "components": dict, "parameters": dict, "pins": dict,
     "allow_unconnected_inputs": bool,
 }
 #: What a scenario (or run) name may be made of: it names a folder under results/.
@@ -83,6 +92,8 @@ class Scenario:
     allow_unconnected_inputs: bool = False
     components: dict[str, str] = field(default_factory=dict)
     parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: instance -> {"sha256": ..., "guid": ...} (either or both): the FMU it must run
+    pins: dict[str, dict[str, str]] = field(default_factory=dict)
     #: instance -> vector parameter given as a list -> its length (checked against the FMU)
     vectors: dict[str, dict[str, int]] = field(default_factory=dict)
 
@@ -104,6 +115,8 @@ class Scenario:
             d["record"] = list(self.record)
         if self.components:
             d["components"] = dict(self.components)
+        if self.pins:
+            d["pins"] = {k: dict(v) for k, v in self.pins.items()}
         if self.parameters:
             d["parameters"] = {k: dict(v) for k, v in self.parameters.items()}
         return d
@@ -200,7 +213,7 @@ def _merge(base: dict[str, Any], child: dict[str, Any]) -> dict[str, Any]:
     """The child's keys over the base's (see the module docstring)."""
     out = {k: v for k, v in base.items() if k not in _NOT_INHERITED}
     for key, value in child.items():
-        if key == "components" and isinstance(value, dict):
+        if key in ("components", "pins") and isinstance(value, dict):
             out[key] = {**out.get(key, {}), **value}
         elif key == "parameters" and isinstance(value, dict):
             merged = {inst: dict(table) for inst, table in out.get(key, {}).items()}
@@ -250,6 +263,23 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario_from_dict(resolve_extends(data, path), path)
 
 
+_SHA256 = re.compile(r"^[0-9a-fA-F]{64}$")
+
+
+def _pin(where: str, inst: str, raw: Any) -> dict[str, str]:
+    """``pins.<inst>``: a SHA-256 string, or a table with ``sha256`` and/or ``guid``."""
+    if isinstance(raw, str):
+        raw = {"sha256": raw}
+    if not isinstance(raw, dict) or not raw or set(raw) - {"sha256", "guid"} \
+            or not all(isinstance(v, str) for v in raw.values()):
+        raise ScenarioError(f"{where}: pins.{inst} must be a SHA-256 string or a table with "
+                            f"'sha256' and/or 'guid' strings, got {raw!r}")
+    if "sha256" in raw and not _SHA256.match(raw["sha256"].strip()):
+        raise ScenarioError(f"{where}: pins.{inst}.sha256 must be 64 hexadecimal digits, "
+                            f"got {raw['sha256']!r}")
+    return {k: (v.strip().lower() if k == "sha256" else v) for k, v in raw.items()}
+
+
 def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
     where = str(path)
     check_table(where, "", data, _KEYS)
@@ -260,6 +290,7 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
     for inst, src in components.items():
         if not isinstance(src, str):
             raise ScenarioError(f"{where}: components.{inst} must be an FMU file name, got {src!r}")
+    pins = {inst: _pin(where, inst, raw) for inst, raw in data.get("pins", {}).items()}
     params: dict[str, dict[str, Any]] = {}
     vectors: dict[str, dict[str, int]] = {}
     for inst, values in data.get("parameters", {}).items():
@@ -291,6 +322,7 @@ def scenario_from_dict(data: dict[str, Any], path: Path) -> Scenario:
         allow_unconnected_inputs=data.get("allow_unconnected_inputs", False),
         components=dict(components),
         parameters=params,
+        pins=pins,
         vectors=vectors,
         source=where,
     )

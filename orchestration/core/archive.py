@@ -1,0 +1,258 @@
+"""SSP archives (``.ssp``) unpacked safely: a private folder per use, bounded, removed after.
+
+An ``.ssp`` is a zip file holding ``SystemStructure.ssd`` and, usually under
+``resources/``, the FMUs it names. :func:`extract_archive` unpacks one into a fresh
+private temporary folder (:func:`tempfile.mkdtemp`, mode 0700, in ``$TMPDIR``) and
+returns an :class:`Extraction` that owns it:
+
+* **private**: nothing is written beside the archive, nothing extracted earlier is ever
+  reused, two processes (or two runs in one process) using the same archive each get
+  their own folder, and an archive on a read-only file system runs;
+* **bounded**: at most :attr:`ArchiveLimits.max_bytes` uncompressed bytes in all
+  (default 2 GiB, ``$ODIN_COSIM_SSP_MAX_BYTES``) and :attr:`ArchiveLimits.max_members`
+  members (default 10000). The sizes the archive declares are checked before anything is
+  written, and the bytes actually written are counted while writing (a member whose data
+  is longer than it declares fails zip's own size and CRC checks);
+* **confined**: a member with an absolute name, a drive letter, a ``..`` component or a
+  NUL byte (zip slip), a symbolic link or any other special file, an encrypted member and
+  two members of the same name are refused, before anything is written;
+* **checked**: a file that is not a zip, a corrupt one (bad CRC, truncated data) and one
+  without ``SystemStructure.ssd`` at its top are a :class:`SystemFileError` naming the
+  archive.
+
+The folder is removed by :meth:`Extraction.close` (idempotent), when the extraction is
+garbage collected, or at the exit of the interpreter; a process that leaves through
+``os._exit`` (:mod:`orchestration.procs`) must have closed it first (the master's
+``close`` does, through :meth:`orchestration.core.system.System.close`).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import tempfile
+import weakref
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+from ..errors import ConfigError, SystemFileError
+
+SSD_NAME = "SystemStructure.ssd"
+#: Default limit of the uncompressed size of all members of an archive [bytes].
+DEFAULT_MAX_BYTES = 2 * 1024**3
+#: Default limit of the number of members of an archive.
+DEFAULT_MAX_MEMBERS = 10_000
+#: Environment variable overriding :data:`DEFAULT_MAX_BYTES` (an integer number of bytes).
+MAX_BYTES_ENV = "ODIN_COSIM_SSP_MAX_BYTES"
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class ArchiveLimits:
+    """What an archive may hold: total uncompressed bytes and number of members."""
+
+    max_bytes: int = DEFAULT_MAX_BYTES
+    max_members: int = DEFAULT_MAX_MEMBERS
+
+    @classmethod
+    def default(cls) -> ArchiveLimits:
+        """The defaults, with ``$ODIN_COSIM_SSP_MAX_BYTES`` if set (read when called)."""
+        env = os.environ.get(MAX_BYTES_ENV)
+        if not env:
+            return cls()
+        try:
+            value = int(env)
+        except ValueError:
+            value = -1
+        if value <= 0:
+            raise ConfigError(f"${MAX_BYTES_ENV}={env!r}: expected a positive integer number of bytes")
+        return cls(max_bytes=value)
+
+
+def _size(n: int) -> str:
+    for unit, factor in (("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if n >= factor:
+            return f"{n / factor:.3g} {unit}"
+    return f"{n} bytes"
+
+
+def member_problem(info: zipfile.ZipInfo) -> str | None:
+    """Why the member ``info`` must not be extracted, or None if it may."""
+    name = info.filename
+    if "\x00" in name:
+        return f"member {name!r}: NUL byte in its name"
+    if name.startswith(("/", "\\")) or (len(name) > 1 and name[1] == ":"):
+        return f"member {name!r}: absolute path (it would be written outside the extraction folder)"
+    parts = name.replace("\\", "/").split("/")
+    if ".." in parts:
+        return f"member {name!r}: '..' in its path (it would be written outside the extraction folder)"
+    mode = info.external_attr >> 16
+    kind = stat.S_IFMT(mode)
+    if kind == stat.S_IFLNK:
+        return f"member {name!r}: a symbolic link (links are refused)"
+    if kind not in (0, stat.S_IFREG, stat.S_IFDIR):
+        return f"member {name!r}: not a regular file or folder (mode {oct(mode)})"
+    if info.flag_bits & 0x1:
+        return f"member {name!r}: encrypted"
+    return None
+
+
+class Extraction:
+    """A private temporary folder holding the files of one archive.
+
+    Attributes
+    ----------
+    archive : Path
+        The ``.ssp`` file.
+    path : Path
+        The folder (``SystemStructure.ssd`` is ``path / "SystemStructure.ssd"``).
+    members : tuple of str
+        The files extracted (archive names).
+    """
+
+    def __init__(self, archive: Path, path: Path, members: tuple[str, ...]):
+        self.archive = archive
+        self.path = path
+        self.members = members
+        self._finalizer = weakref.finalize(self, shutil.rmtree, str(path), ignore_errors=True)
+
+    @property
+    def closed(self) -> bool:
+        return not self._finalizer.alive
+
+    def close(self) -> None:
+        """Remove the folder (idempotent)."""
+        self._finalizer()
+
+    def __enter__(self) -> Extraction:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Extraction({str(self.archive)!r} -> {str(self.path)!r}{', closed' if self.closed else ''})"
+
+
+def _open(archive: Path) -> zipfile.ZipFile:
+    try:
+        return zipfile.ZipFile(archive)
+    except zipfile.BadZipFile as exc:
+        raise SystemFileError(f"{archive}: not an SSP archive (expected a zip file holding "
+                              f"{SSD_NAME}): {exc}") from None
+    except (OSError, EOFError, ValueError, NotImplementedError) as exc:
+        raise SystemFileError(f"{archive}: cannot be read as an SSP archive (zip): {exc}") from None
+
+
+def check_members(archive: Path, infos: list[zipfile.ZipInfo], limits: ArchiveLimits) -> None:
+    """Refuse the archive (SystemFileError) if a member or the whole breaks a rule."""
+    if len(infos) > limits.max_members:
+        raise SystemFileError(f"{archive}: {len(infos)} members, more than the limit of "
+                              f"{limits.max_members}")
+    seen: set[str] = set()
+    total = 0
+    for info in infos:
+        problem = member_problem(info)
+        if problem:
+            raise SystemFileError(f"{archive}: {problem}")
+        key = str(PurePosixPath(info.filename.replace("\\", "/")))
+        if key in seen:
+            raise SystemFileError(f"{archive}: member {info.filename!r} appears twice")
+        seen.add(key)
+        total += info.file_size
+        if total > limits.max_bytes:
+            raise SystemFileError(
+                f"{archive}: uncompressed size more than the limit of {_size(limits.max_bytes)} "
+                f"(member {info.filename!r} declares {_size(info.file_size)}); "
+                f"raise ${MAX_BYTES_ENV} if the archive is trusted")
+    if SSD_NAME not in seen:
+        raise SystemFileError(f"{archive}: no {SSD_NAME} at the top of the archive "
+                              f"(an SSP archive must hold one)")
+
+
+def extract_archive(archive: str | Path, limits: ArchiveLimits | None = None,
+                    directory: str | Path | None = None) -> Extraction:
+    """Unpack ``archive`` into a new private temporary folder (module docstring).
+
+    Parameters
+    ----------
+    archive : path
+        The ``.ssp`` file.
+    limits : ArchiveLimits, optional
+        Default :meth:`ArchiveLimits.default`.
+    directory : path, optional
+        Where to create the temporary folder (default: :func:`tempfile.gettempdir`).
+
+    Raises
+    ------
+    SystemFileError
+        The file is not a zip, is corrupt, breaks a limit or a rule, or lacks
+        ``SystemStructure.ssd`` (the message names the archive and the member).
+    ConfigError
+        The temporary folder cannot be created or written (a full disk...).
+    """
+    archive = Path(archive)
+    limits = limits or ArchiveLimits.default()
+    if not archive.is_file():
+        raise SystemFileError(f"{archive}: no such SSP archive")
+    with _open(archive) as z:
+        infos = z.infolist()
+        check_members(archive, infos, limits)
+        try:
+            root = Path(tempfile.mkdtemp(prefix=f"odin-ssp-{archive.stem[:40]}-", dir=directory))
+        except OSError as exc:
+            raise ConfigError(f"{archive}: cannot create a temporary folder to extract it "
+                              f"({exc.strerror}); set $TMPDIR to a writable folder") from None
+        try:
+            members = _extract(archive, z, infos, root.resolve(), limits)
+        except BaseException:
+            shutil.rmtree(root, ignore_errors=True)
+            raise
+    return Extraction(archive, root, members)
+
+
+def _extract(archive: Path, z: zipfile.ZipFile, infos: list[zipfile.ZipInfo], root: Path,
+             limits: ArchiveLimits) -> tuple[str, ...]:
+    written = 0
+    members = []
+    for info in infos:
+        rel = PurePosixPath(info.filename.replace("\\", "/"))
+        target = root.joinpath(*[p for p in rel.parts if p not in ("", ".")])
+        if target != root and root not in target.parents:  # belt and braces: checked above
+            raise SystemFileError(f"{archive}: member {info.filename!r} leaves the extraction folder")
+        try:
+            if info.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0),
+                         0o600)
+            with os.fdopen(fd, "wb") as out, z.open(info) as src:
+                size = 0
+                while True:
+                    chunk = src.read(_CHUNK)
+                    if not chunk:
+                        break
+                    size += len(chunk)
+                    written += len(chunk)
+                    if size > info.file_size or written > limits.max_bytes:
+                        raise SystemFileError(
+                            f"{archive}: member {info.filename!r} holds more data than it "
+                            f"declares or than the limit of {_size(limits.max_bytes)}")
+                    out.write(chunk)
+        except SystemFileError:
+            raise
+        except (zipfile.BadZipFile, zlib.error, EOFError, RuntimeError, NotImplementedError,
+                ValueError) as exc:
+            raise SystemFileError(f"{archive}: member {info.filename!r} is corrupt: {exc}") from None
+        except (FileExistsError, NotADirectoryError, IsADirectoryError):
+            raise SystemFileError(f"{archive}: member {info.filename!r} collides with another "
+                                  f"member") from None
+        except OSError as exc:
+            raise ConfigError(f"{archive}: cannot extract member {info.filename!r} into "
+                              f"{root} ({exc.strerror})") from None
+        members.append(info.filename)
+    return tuple(members)
