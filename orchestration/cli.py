@@ -35,15 +35,23 @@ def cmd_build(args) -> int:
 def _fmu_files(args) -> list[Path]:
     if args.fmus:
         return [Path(f) for f in args.fmus]
-    return [config.fmu_dir() / f"{name}.fmu" for name in config.FMUS]
+    return [config.fmu_dir() / f"{name}.fmu" for name in config.FMUS] + sorted(config.SYSTEM_DIR.glob("*.ssd"))
+
+
+def _is_system(path: Path) -> bool:
+    return path.is_dir() or path.suffix.lower() in (".ssd", ".ssp")
 
 
 def cmd_validate(args) -> int:
     from .core.checks import check_fmu
+    from .core.ssd_check import validate_ssd
 
     failed = 0
     for path in _fmu_files(args):
-        problems = check_fmu(path)
+        if not path.exists():
+            problems = [f"{path}: no such file"]
+        else:
+            problems = validate_ssd(path) if _is_system(path) else check_fmu(path)
         if problems:
             failed += 1
             for p in problems:
@@ -51,7 +59,7 @@ def cmd_validate(args) -> int:
         else:
             print(f"{path.name}: no problems")
     if failed:
-        raise CliError(f"{failed} FMU(s) with problems")
+        raise CliError(f"{failed} file(s) with problems")
     return 0
 
 
@@ -118,9 +126,8 @@ def _fmu_messages(rec) -> None:
 
 
 def cmd_run(args) -> int:
-    from .core.run import run_scenario
-
     from .core.inputs import InputTable
+    from .core.run import run_scenario
 
     scenario = _scenario(args)
     inputs = InputTable.from_csv(args.input, args.input_interpolation) if args.input else None
@@ -164,19 +171,29 @@ def cmd_recover(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .studies.paper import run_paper
-    from .studies.sensitivity import sensitivity
+    from .jobs import paper_job
 
-    report = run_paper(Path(args.out) if args.out else None, progress=False if args.quiet else None,
-                       duration=args.duration)
+    for key in ("seeds", "sensitivity_seeds", "lawnmower_seeds"):
+        if getattr(args, key) < 2:
+            raise CliError(f"--{key.replace('_', '-')} must be at least 2 (an interval needs two seeds), "
+                           f"got {getattr(args, key)}")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be at least 1, got {args.workers}")
+    report = paper_job(Path(args.out) if args.out else None, duration=args.duration, seeds=args.seeds,
+                       sensitivity_seeds=args.sensitivity_seeds, lawnmower_seeds=args.lawnmower_seeds,
+                       workers=args.workers, progress=False if args.quiet else None, quick=args.quick)
     out = report["runs"][0].directory.parent
-    if args.sensitivity:
-        sensitivity(out / "sensitivity", duration=args.duration, progress=False if args.quiet else None)
     if not args.quiet:
         for exp, t in report["tables"].items():
+            paper = " (paper 0.952)" if exp == "station" else ""
             print(f"{exp}: Total input {t['proposed']['total']:.2f} N (H-inf) vs "
-                  f"{t['baseline']['total']:.2f} N (baseline), ratio {t['ratio']:.3f} (paper 0.952)")
-        print(f"report in {out}")
+                  f"{t['baseline']['total']:.2f} N (baseline), ratio {t['ratio']:.3f}{paper}")
+        if report.get("seeds"):
+            from .studies.uncertainty import format_interval
+
+            print(f"station over {report['seeds']['interval']['n']} seeds: mean ratio "
+                  f"{format_interval(report['seeds']['interval'])}")
+        print(f"report in {out} ({report['wall_time']:.0f} s)")
     return 0
 
 
@@ -311,8 +328,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmi", choices=["2", "3"], default="2", help="FMI version (default: %(default)s)")
     p.set_defaults(func=cmd_build)
 
-    p = sub.add_parser("validate", help="fmpy's checks and ours on every FMU; non-zero exit on a problem")
-    p.add_argument("fmus", nargs="*", help="FMU files (default: every built FMU)")
+    p = sub.add_parser("validate", help="fmpy's checks and ours on every FMU, the SSP 1.0 schema and "
+                                        "our checks on system files; non-zero exit on a problem")
+    p.add_argument("fmus", nargs="*", metavar="FILE",
+                   help="FMU files, .ssd/.ssp files or SSP folders (default: every built FMU and "
+                        "every shipped system file)")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("run", help="run a scenario (shipped name or TOML path)")
@@ -354,7 +374,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="reproduce the paper: Table 1, Figs. 2-6, summary (results/paper)")
     p.add_argument("--out", help="output folder (default: results/paper)")
     p.add_argument("--duration", type=float, help="override every scenario's duration [s]")
-    p.add_argument("--sensitivity", action="store_true", help="also run the sensitivity study")
+    p.add_argument("--quick", action="store_true",
+                   help="the five paper runs and their report only: no seed, lawnmower or sensitivity campaign")
+    from . import jobs
+
+    p.add_argument("--seeds", type=int, default=jobs.TABLE1_SEEDS, metavar="N",
+                   help="seeds of the Table-1 seed table (default: %(default)s)")
+    p.add_argument("--sensitivity-seeds", type=int, default=jobs.SENSITIVITY_SEEDS, metavar="N",
+                   help="seeds of each sensitivity variant (default: %(default)s)")
+    p.add_argument("--lawnmower-seeds", type=int, default=jobs.LAWNMOWER_SEEDS, metavar="N",
+                   help="seeds of the lawnmower comparisons (default: %(default)s)")
+    p.add_argument("--workers", type=int, metavar="N", help="campaign worker processes (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_paper)
 

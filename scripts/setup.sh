@@ -49,7 +49,8 @@ if ! command -v "${CC:-gcc}" >/dev/null 2>&1; then
     apt_install gcc libc6-dev
 fi
 
-extra=""
+# The main job (odin-cosim paper) runs its seed and sensitivity campaigns on Dask.
+extra="[sweep]"
 if [ "${1:-}" = "test" ]; then
     extra="[test]"
     # ecospy (the Ecos FMI master of the cross-check tests) links against Debian's libtbb12.

@@ -88,9 +88,12 @@ ALLOWED = {
                                "orchestration.studies.metrics"},
     "orchestration.interop": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
                               "orchestration.procs", "orchestration.core"},
+    "orchestration.jobs": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
+                           "orchestration.procs", "orchestration.core", "orchestration.studies",
+                           "orchestration.campaign"},
     "orchestration.cli": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
                           "orchestration.procs", "orchestration.core", "orchestration.studies",
-                          "orchestration.campaign", "orchestration.interop"},
+                          "orchestration.campaign", "orchestration.interop", "orchestration.jobs"},
 }
 
 

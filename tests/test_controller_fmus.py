@@ -141,6 +141,69 @@ def test_outputs_equal_the_pure_law_and_allocation_reproduces_tau(fmu_paths, mod
         f.close()
 
 
+TERMS = ("feedback", "inertia", "coriolis", "damping", "restoring")
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+@pytest.mark.parametrize("inside", [False, True], ids=["outside", "inside"])
+def test_restoring_compensation_changes_exactly_its_rows(fmu_paths, model, inside):
+    # Expected: g(eta) of the nominal model (odin_model.dynamics.g_vec, eq. A.3) at a tilted
+    # state. "full": tau_restoring = g^ (all six rows); "forces": its rows 1-3, rows 4-6 zero;
+    # "none": zero. Every other term and the other outputs are the same under all three, and
+    # tau is the sum of the five terms (issue 12: tau_* outputs add up to tau exactly).
+    from odin_model.dynamics import g_vec
+
+    nominal = P.with_changes(m=125.5, z_G=0.045)
+    eta = ETA0 + (np.array([0.01, 0.0, 0.0, 0.02, -0.03, 0.0]) if inside
+                  else np.array([0.4, -0.2, 0.1, 0.15, -0.2, 0.3]))
+    inputs = (eta, np.array([0.05, -0.02, 0.01, 0.02, -0.01, 0.03]), ETA0,
+              np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(6))
+    g = g_vec(eta, nominal)
+    assert np.all(np.abs(g[:5]) > 1e-3) and g[5] == 0.0  # rows 1-5 matter here (no yaw moment: x_G = y_G = 0)
+    expected = {"full": g, "forces": np.r_[g[:3], 0.0, 0.0, 0.0], "none": np.zeros(6)}
+    got = {}
+    for mode in ("full", "forces", "none"):
+        f = _open(fmu_paths, model, restoring_compensation=mode, nominal_m=125.5, nominal_z_G=0.045)
+        try:
+            _set_inputs(f, *inputs)
+            f.init()
+            got[mode] = {t: f.vector(f"tau_{t}", 6) for t in TERMS}
+            got[mode]["tau"] = f.vector("tau", 6)
+            got[mode]["inside"] = f.get("inside_region")
+        finally:
+            f.close()
+        assert bool(got[mode]["inside"]) == inside
+        np.testing.assert_allclose(got[mode]["restoring"], expected[mode], rtol=1e-12, atol=1e-12)
+        total = sum(got[mode][t] for t in TERMS)
+        np.testing.assert_allclose(got[mode]["tau"], total, rtol=1e-12, atol=1e-12)
+    for mode in ("forces", "none"):
+        for t in TERMS[:-1]:
+            np.testing.assert_array_equal(got[mode][t], got["full"][t], err_msg=f"{mode}: {t}")
+        np.testing.assert_allclose(got[mode]["tau"] - got["full"]["tau"], expected[mode] - g,
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_inside_region_control_off_zeroes_tau_inside_only(fmu_paths):
+    # The paper's text: "as long as the AUV is inside the desired region, the control input
+    # is turned off": every term 0 while f <= 0; outside, the law as printed (same tau).
+    def outputs(inputs, mode):
+        f = _open(fmu_paths, "RegionHinfController", inside_region_control=mode)
+        try:
+            _set_inputs(f, *inputs)
+            f.init()
+            return f.vector("tau", 6), {t: f.vector(f"tau_{t}", 6) for t in TERMS}, f.get("inside_region")
+        finally:
+            f.close()
+
+    outside = (ETA0 + np.array([0.4, 0.2, -0.1, 0, 0, 0.1]),) + INSIDE[1:]
+    tau_in, terms_in, flag = outputs(INSIDE, "off")
+    assert flag and not np.any(tau_in) and not any(np.any(v) for v in terms_in.values())
+    assert np.any(outputs(INSIDE, "law")[0])
+    tau_out, _, flag = outputs(outside, "off")
+    assert not flag
+    np.testing.assert_array_equal(tau_out, outputs(outside, "law")[0])
+
+
 def test_hinf_integral_of_the_region_error_advances_once_per_step(fmu_paths):
     # Held inputs outside the region: after n steps of h the integral in (9) is n h e_B,
     # and tau equals the pure law with that integral.

@@ -1,4 +1,13 @@
-"""The paper pipeline (issue 6) on short runs: Table 1, figures and summary from the saved series."""
+"""The paper job (orchestration.jobs.paper_job) on short runs and few seeds: Table 1, the
+attribution, the seed and sensitivity studies, figures and summary, each recomputed here from
+the saved series.
+
+Expected values: the paper's own Table 1 (its 2-norm check), the definitions in
+orchestration/studies (Table 1 = 2-norm of the sampled applied forces; the attribution
+identity |f|^2 = Z^2/4 + (K^2 + M^2)/(2 d_v^2) + n^2, exact for the orthogonal vertical rows
+of the thruster matrix; tau = the sum of its five terms, eq. 11), and standard statistics
+(Student's t interval, recomputed with scipy.stats here).
+"""
 
 from __future__ import annotations
 
@@ -10,18 +19,23 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestration.studies import experiments, metrics, paper, sensitivity
+from orchestration import jobs
+from orchestration.studies import assumptions, experiments, metrics, paper
 
 pytestmark = pytest.mark.slow
 
 DURATION = 12.0
+SEEDS = 3
 VERTICAL_COLS = [f"plant.thrust_applied[{i}]" for i in (5, 6, 7, 8)]
+VARIANTS = ("nominal", "restoring-forces", "inside-off")
 
 
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory, fmu_dir):
     out = tmp_path_factory.mktemp("paper")
-    paper.run_paper(out, progress=False, duration=DURATION, build=False)
+    variants = [v for v in assumptions.variants() if v.key in VARIANTS]
+    jobs.paper_job(out, duration=DURATION, seeds=SEEDS, sensitivity_seeds=2, lawnmower_seeds=2,
+                   variants=variants, workers=2, progress=False, build=False)
     return out
 
 
@@ -74,7 +88,10 @@ def test_table1_recomputed_from_the_saved_series(report_dir):
             assert float(mine[4]["duration_s"]) == pytest.approx(df["time"].iloc[-1] - df["time"].iloc[0])
         ratio = got["proposed"] / got["baseline"]
         assert float(mine[4]["ratio"]) == pytest.approx(ratio, rel=1e-12)
-        assert float(mine[4]["paper_ratio"]) == pytest.approx(111.30 / 116.97)
+        if exp == experiments.PAPER_TABLE1_EXPERIMENT:
+            assert float(mine[4]["paper_ratio"]) == pytest.approx(111.30 / 116.97)
+        else:  # the paper gives Table 1 for station keeping only
+            assert mine[4]["paper_ratio"] == "" and mine[4]["paper_baseline_N"] == ""
         # The Markdown table carries the same numbers (rounded) and the sampling.
         section = md.split(f"## {experiments.EXPERIMENT_TITLES[exp]}")[1].split("\n## ")[0]
         total_line = next(line for line in section.splitlines() if line.startswith("| Total input"))
@@ -82,6 +99,8 @@ def test_table1_recomputed_from_the_saved_series(report_dir):
         assert float(cells[1]) == pytest.approx(got["baseline"], abs=0.006)
         assert float(cells[2]) == pytest.approx(got["proposed"], abs=0.006)
         assert f"**{ratio:.3f}**" in section and "0.952" in section
+        header = next(line for line in section.splitlines() if line.startswith("| |"))
+        assert ("paper set-point" in header) == (exp == experiments.PAPER_TABLE1_EXPERIMENT)
         assert "Sampling interval 0.01 s" in section and f"duration {DURATION:g} s" in section
 
 
@@ -100,6 +119,12 @@ def test_figures_exist_and_plot_the_saved_series(report_dir):
             if not isinstance(s, dict) or "source" not in s:
                 continue
             src = s["source"]
+            if "csv" in src:  # a study figure: its points are those of the CSV
+                table = pd.read_csv(report_dir / src["csv"])
+                for ax, col in zip(("x", "y"), src["columns"]):
+                    np.testing.assert_allclose(s[ax], table[col].to_numpy(), rtol=1e-15)
+                    checked += 1
+                continue
             df = series_cache.setdefault(src["run"], _series(report_dir / src["run"]))
             if "radius" in s:  # the region tube: radius kappa_r of that run
                 meta = json.loads((report_dir / src["run"] / "run.json").read_text())
@@ -123,6 +148,13 @@ def test_figures_exist_and_plot_the_saved_series(report_dir):
     # Fig. 2 marks the start with an "x" at the vehicle's initial position [1.5, 0, -1.2].
     start = data["fig2"]["series"]["start"]
     assert [start["x"][0], start["y"][0], start["z"][0]] == pytest.approx([1.5, 0.0, -1.2])
+    # The 3-D views draw NED z downward (z axis inverted, read back from matplotlib) and
+    # mark the start of the vehicle path (docs/design.md: NED, z positive down).
+    for key in ("fig2", "fig3", "fig5"):
+        assert data[key]["series"]["z_down"] is True, key
+    for key in ("fig3", "fig5"):
+        start = data[key]["series"]["start"]
+        assert len(start["x"]) == 1 and start["source"]["columns"][2] == "plant.eta[3]"
 
 
 def test_summary_states_the_comparison_plainly(report_dir):
@@ -153,32 +185,172 @@ def test_make_report_is_reproducible_from_the_run_directories(report_dir):
     assert (report_dir / "table1.csv").read_text() == before
 
 
-def test_sensitivity_writes_the_ratio_per_variant(tmp_path, fmu_dir):
-    variants = [("nominal", "scenario values", []),
-                ("nominal_m", "125.0 kg", ["controller.nominal_m=125.0"])]
-    rows = sensitivity.sensitivity(tmp_path, duration=3.0, variants=variants)
-    with open(tmp_path / "sensitivity.csv") as fh:
-        written = list(csv.DictReader(fh))
-    assert [r["parameter"] for r in written] == ["nominal", "nominal_m"]
+def test_tau_terms_add_up_to_tau_in_the_closed_loop(report_dir):
+    # eq. (11): tau = -K_v r + M^ v_r_dot + C^ v_r + D^ v_r + g^, logged term by term.
+    for run in ("station-hinf", "station-setpoint", "lawnmower-region"):
+        df = _series(report_dir / run)
+        tau = df[[f"controller.tau[{i}]" for i in range(1, 7)]].to_numpy()
+        terms = sum(df[[f"controller.tau_{t}[{i}]" for i in range(1, 7)]].to_numpy()
+                    for t in ("feedback", "inertia", "coriolis", "damping", "restoring"))
+        np.testing.assert_allclose(terms, tau, rtol=1e-12, atol=1e-12 * np.abs(tau).max(), err_msg=run)
+        assert np.abs(tau).max() > 1.0
+
+
+def test_attribution_identity_holds_on_the_saved_runs(report_dir):
+    # |f|^2 = Z^2/4 + (K^2 + M^2)/(2 d_v^2) + n^2 per sample, with Z, K, M from the vertical
+    # rows of the thruster matrix (docs/design.md section 2) and n the null direction; the
+    # term shares add up to the total when nothing saturates.
+    from odin_model.params import ThrusterParameters
+
+    d_v = ThrusterParameters().d_v
+    with open(report_dir / "attribution.csv") as fh:
+        rows = {(r["experiment"], r["role"]): r for r in csv.DictReader(fh)}
+    assert len(rows) == 2 * len(experiments.EXPERIMENTS)
+    for (exp, role), r in rows.items():
+        df = _series(report_dir / r["scenario"])
+        f5, f6, f7, f8 = df[VERTICAL_COLS].to_numpy().T
+        Z, K, M = -(f5 + f6 + f7 + f8), d_v * (f5 - f7), d_v * (f8 - f6)
+        n = (f5 - f6 + f7 - f8) / 2
+        total = np.sum(f5**2 + f6**2 + f7**2 + f8**2)
+        heave, rp = np.sum(Z**2) / 4, np.sum(K**2 + M**2) / (2 * d_v**2)
+        assert heave + rp + np.sum(n**2) == pytest.approx(total, rel=1e-12)
+        assert float(r["total_sq_N2"]) == pytest.approx(total, rel=1e-12)
+        assert float(r["heave_N2"]) == pytest.approx(heave, rel=1e-12)
+        assert float(r["roll_pitch_N2"]) == pytest.approx(rp, rel=1e-12)
+        assert float(r["heave_bias_N2"]) == pytest.approx(len(Z) * np.mean(Z) ** 2 / 4, rel=1e-12)
+        inside = df["controller.inside_region"].to_numpy(dtype=bool)
+        assert float(r["roll_pitch_inside_N2"]) == pytest.approx(
+            np.sum((K**2 + M**2)[inside]) / (2 * d_v**2), rel=1e-12, abs=1e-9)
+        shares = sum(float(r[f"term_{t}_N2"]) for t in ("feedback", "inertia", "coriolis", "damping", "restoring"))
+        assert shares + float(r["saturation_N2"]) == pytest.approx(total, rel=1e-9)
+        assert abs(float(r["saturation_N2"])) < 1e-9 * total  # no thruster saturates here
+        assert r["command_lag_rows"] == "1"
+
+
+def test_seed_table_mean_and_interval_recomputed_from_the_saved_runs(report_dir):
+    # Per seed: Table-1 totals from the two runs' series; the mean ratio and its t interval
+    # (scipy.stats.t) must be those of table1_seeds.csv and summary.json.
+    import pyarrow.parquet as pq
+    from scipy import stats
+
+    with open(report_dir / "table1_seeds.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["seed"]) for r in rows] == list(range(1, SEEDS + 1))
+    summary_df = pq.read_table(report_dir / "seeds" / "summary.parquet").to_pandas()
+    ratios = []
     for r in rows:
-        assert r["ratio"] == pytest.approx(r["proposed_total_N"] / r["baseline_total_N"])
-    meta = json.loads((tmp_path / "01-nominal_m" / "station-hinf" / "run.json").read_text())
-    assert meta["parameters"]["controller"]["nominal_m"] == 125.0
+        totals = {}
+        for role in ("baseline", "proposed"):
+            run = report_dir / r[f"{role}_run"]
+            meta = json.loads((run / "run.json").read_text())
+            assert meta["seed"] == int(r["seed"]) and meta["status"] == "complete"
+            assert meta["duration"] == DURATION and meta["step"] == 0.01
+            df = _series(run)
+            assert len(df) == round(DURATION / 0.01) + 1  # full resolution
+            totals[role] = np.linalg.norm(np.linalg.norm(df[VERTICAL_COLS].to_numpy(), axis=0))
+            assert float(r[f"{role}_total_N"]) == pytest.approx(totals[role], rel=1e-12)
+            # The campaign's own metric agrees (an independent path: the worker).
+            camp = summary_df.loc[summary_df["run_id"] == run.name, "table1_total_N"].item()
+            assert camp == pytest.approx(totals[role], rel=1e-12)
+        ratios.append(totals["proposed"] / totals["baseline"])
+        assert float(r["ratio"]) == pytest.approx(ratios[-1], rel=1e-12)
+    # Each seed is its own realization: no two seeds give the same totals.
+    assert len({round(float(r["baseline_total_N"]), 9) for r in rows}) == SEEDS
+    x = np.array(ratios)
+    half = stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / np.sqrt(len(x))
+    iv = json.loads((report_dir / "summary.json").read_text())["seeds"]["interval"]
+    assert iv["n"] == SEEDS and iv["mean"] == pytest.approx(np.mean(x), rel=1e-12)
+    assert iv["t_low"] == pytest.approx(np.mean(x) - half, rel=1e-12)
+    assert iv["t_high"] == pytest.approx(np.mean(x) + half, rel=1e-12)
+    assert min(x) <= iv["boot_low"] <= iv["mean"] <= iv["boot_high"] <= max(x)
+    text = (report_dir / "summary.md").read_text()
+    assert f"{np.mean(x):.3f} [{np.mean(x) - half:.3f}, {np.mean(x) + half:.3f}]" in text
 
 
-def test_sensitivity_variants_scale_the_scenario_values():
-    # K and the disturbance std come from the station-hinf scenario, the mass errors are
-    # relative to the plant's m (OdinParameters), not copies of them.
+def test_sensitivity_rows_pair_the_variants_runs(report_dir):
+    # Every variant is a campaign of both laws over the same seeds; its overrides reach the
+    # runs it should (both laws, or the proposed law only); its ratio is recomputed here.
+    with open(report_dir / "sensitivity.csv") as fh:
+        rows = {r["variant"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == set(VARIANTS)
+    for key in VARIANTS:
+        folder = report_dir / "sensitivity" / key
+        summary = pd.read_parquet(folder / "summary.parquet")
+        assert set(summary["status"]) == {"complete"} and sorted(set(summary["seed"])) == [1, 2]
+        ratios = []
+        for seed in (1, 2):
+            totals, params = {}, {}
+            for label in ("setpoint", "hinf"):
+                run_id = summary.loc[(summary["seed"] == seed) & (summary["controller"] == label), "run_id"].item()
+                run = folder / "runs" / run_id
+                meta = json.loads((run / "run.json").read_text())
+                params[label] = meta["parameters"]["controller"]
+                df = _series(run)
+                assert np.median(np.diff(df["time"])) == pytest.approx(jobs.SUBSAMPLE * 0.01)
+                totals[label] = np.linalg.norm(df[VERTICAL_COLS].to_numpy())
+            ratios.append(totals["hinf"] / totals["setpoint"])
+            if key == "restoring-forces":
+                assert params["setpoint"]["restoring_compensation"] == "forces"
+                assert params["hinf"]["restoring_compensation"] == "forces"
+            if key == "inside-off":
+                assert params["hinf"]["inside_region_control"] == "off"
+                assert params["setpoint"].get("inside_region_control", "law") == "law"
+        assert float(rows[key]["mean_ratio"]) == pytest.approx(np.mean(ratios), rel=1e-12)
+        assert rows[key]["direction"] in ("saves", "costs more", "not decided")
+    # "forces" feeds no restoring moment forward: its restoring share is only heave.
+    assert float(rows["restoring-forces"]["proposed_restoring_share_mean_N2"]) < \
+        float(rows["nominal"]["proposed_restoring_share_mean_N2"])
+
+
+def test_lawnmower_comparisons_over_seeds(report_dir):
+    with open(report_dir / "lawnmower_seeds.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    from orchestration.studies.comparison import LAWNMOWER_PAIRS
+
+    assert {r["comparison"] for r in rows} == {label for label, _, _ in LAWNMOWER_PAIRS}
+    for r in rows:
+        assert float(r["ratio"]) == pytest.approx(float(r["proposed_total_N"]) / float(r["baseline_total_N"]))
+
+
+def test_summary_gives_the_verdict_first(report_dir):
+    text = (report_dir / "summary.md").read_text()
+    assert text.index("## Verdict") < text.index("## Does the proposed controller")
+    for needle in ("Over 3 seeds", "What decides the direction", "The lawnmower", "Where the difference is",
+                   "Assumptions these numbers rest on"):
+        assert needle in text, needle
+    for name in ("table1_seeds.csv", "attribution.csv", "sensitivity.csv", "lawnmower_seeds.csv",
+                 "seeds_ratio.png", "sensitivity.png"):
+        assert (report_dir / name).is_file(), name
+    # The paper's 0.952 appears only beside the station-keeping comparison (issue 16).
+    for line in text.splitlines():
+        if line.startswith("- Lawnmower"):
+            assert "paper 0.952" not in line
+
+
+def test_a_second_job_keeps_the_campaign_runs(report_dir):
+    # The campaigns resume: a second job into the same folder re-runs nothing (same sweep
+    # files, verified runs) and writes the same seed table.
+    before = (report_dir / "table1_seeds.csv").read_text()
+    res = jobs.paper_job(report_dir, duration=DURATION, seeds=SEEDS, sensitivity_seeds=2, lawnmower_seeds=2,
+                         variants=[v for v in assumptions.variants() if v.key in VARIANTS], workers=1,
+                         progress=False, build=False)
+    assert (report_dir / "table1_seeds.csv").read_text() == before
+    assert set(res["campaigns"]) == {"seeds", "seeds-lawnmower", *(f"sensitivity/{k}" for k in VARIANTS)}
+
+
+def test_variants_scale_the_scenario_values():
+    # K and the disturbance std come from the station-hinf scenario, the exact values from
+    # the plant's parameters (OdinParameters, ThrusterParameters): not copies of them.
     from odin_model.params import OdinParameters
     from orchestration.core.scenario import load_scenario
 
-    params = load_scenario(sensitivity.SENSITIVITY_SCENARIO).parameters
+    params = load_scenario(assumptions.STATION[1]).parameters
     K = [params["controller"][f"K[{i}]"] for i in range(1, 7)]
     dist = [params["current"][f"disturbance_std[{i}]"] for i in range(1, 7)]
-    variants = {(p, label): sets for p, label, sets in sensitivity.sensitivity_variants()}
-    assert variants[("K", "2 x [200,200,200,20,20,20]")] == [f"controller.K={[2 * k for k in K]!r}"]
-    assert variants[("disturbance_std", "2 x [2,2,2,0.5,0.5,0.5]")] == [
-        f"current.disturbance_std={[2 * d for d in dist]!r}"
-    ]
-    m0 = OdinParameters().m
-    assert variants[("nominal_m", f"{m0:g} kg (+0.0 %)")] == [f"controller.nominal_m={m0!r}"]
+    v = {x.key: x for x in assumptions.variants()}
+    assert v["K-double"].both == {"controller.K": [2 * k for k in K]}
+    assert v["disturbance-double"].both == {"current.disturbance_std": [2 * d for d in dist]}
+    assert v["mass-exact"].both == {"controller.nominal_m": OdinParameters().m}
+    assert v["zG-exact"].both == {"controller.nominal_z_G": OdinParameters().z_G}
+    assert v["inside-off"].both == {} and v["inside-off"].proposed
+    assert all(set(x.both) | set(x.proposed) for x in v.values() if x.key != "nominal")

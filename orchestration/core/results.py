@@ -360,10 +360,18 @@ def recover(directory: str | Path) -> dict[str, Any]:
     return meta
 
 
-def read_run(directory: str | Path):
-    """Load a run directory: (metadata dict, pandas DataFrame of the time series)."""
+def read_run(directory: str | Path, columns: list[str] | None = None):
+    """Load a run directory: (metadata dict, pandas DataFrame of the time series).
+
+    ``columns``: read only these (those the run did not record are left out), not all.
+    """
     import pandas as pd
 
     directory = Path(directory)
     meta = json.loads((directory / "run.json").read_text())
-    return meta, pd.read_parquet(directory / TIMESERIES)
+    if columns is None:
+        return meta, pd.read_parquet(directory / TIMESERIES)
+    import pyarrow.parquet as pq
+
+    have = set(pq.ParquetFile(directory / TIMESERIES).schema_arrow.names)
+    return meta, pd.read_parquet(directory / TIMESERIES, columns=[c for c in columns if c in have])

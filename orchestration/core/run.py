@@ -360,6 +360,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "start_time": scenario.start_time,
             "duration": scenario.duration,
             "seed": scenario.seed,
+            "record_every": scenario.record_every,
             "order": master.order,
             "fmus": {name: _fmu_record(master, name, md) for name, md in master.model_descriptions.items()},
             "parameters": master.parameters,

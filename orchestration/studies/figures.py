@@ -8,7 +8,6 @@ plotted data with the saved time series.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ import numpy as np
 
 from .experiments import BASELINE_LABEL, EXPERIMENTS, PROPOSED_LABEL
 from .metrics import THRUST_COLUMNS, VERTICAL, tracking_metrics
+
 
 class _Recorder:
     """Records the arrays actually handed to matplotlib (read back from the artists)."""
@@ -86,6 +86,8 @@ def make_figures(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, 
              col(ref_run, "plant.eta[1]")[:1], col(ref_run, "plant.eta[2]")[:1],
              col(ref_run, "plant.eta[3]")[:1], "x", color="k", ms=10, label="initial position")
     ax.set_xlabel("x (north) [m]"); ax.set_ylabel("y (east) [m]"); ax.set_zlabel("z (down) [m]")
+    ax.invert_zaxis()  # NED: z is positive down, so deeper is drawn lower
+    rec.extra("z_down", bool(ax.zaxis_inverted()))
     ax.set_title("Fig. 2: desired lawnmower trajectory"); ax.legend()
     fig.savefig(out_dir / "fig2_desired_path.png", dpi=110); plt.close(fig)
 
@@ -107,7 +109,11 @@ def make_figures(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, 
         rec.extra("tube", {"radius": kappa, "stride": stride, "source": _src(run, *dcols, stride=stride)})
         rec.line(ax, "desired", _src(run, *dcols), xd, yd, zd, color="tab:green", lw=1, label="desired path")
         rec.line(ax, "vehicle", _src(run, *vcols), x, y, z, color="tab:blue", lw=1.2, label="vehicle path")
-        ax.set_xlabel("x [m]"); ax.set_ylabel("y [m]"); ax.set_zlabel("z [m]")
+        rec.line(ax, "start", _src(run, *vcols, stride=10 ** 9), x[:1], y[:1], z[:1], "x", color="k", ms=10,
+                 label="initial position")
+        ax.set_xlabel("x (north) [m]"); ax.set_ylabel("y (east) [m]"); ax.set_zlabel("z (down) [m]")
+        ax.invert_zaxis()  # NED: z is positive down, so deeper is drawn lower
+        rec.extra("z_down", bool(ax.zaxis_inverted()))
         ax.set_title(f"{'Fig. 3' if k3 == 'fig3' else 'Fig. 5'}: {title}\n(rings: region radius "
                      f"kappa_r = {kappa:g} m)", fontsize=9)
         ax.legend(fontsize=8)
@@ -131,7 +137,7 @@ def make_figures(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, 
     # Thruster forces and f(t) for both experiments.
     for exp, (base, prop) in EXPERIMENTS.items():
         key = f"thrust_{exp}"
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        fig, axes = plt.subplots(2, 1, figsize=(10.5, 6), sharex=True)
         rec.start(key, f"{key}.png", f"Vertical thruster forces, {exp}")
         for ax, run, lab in ((axes[0], base, BASELINE_LABEL[exp]), (axes[1], prop, PROPOSED_LABEL)):
             t = col(run, "time")
@@ -139,7 +145,8 @@ def make_figures(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, 
                 rec.line(ax, f"{run}:{c}", _src(run, "time", c), t, col(run, c), lw=0.7,
                          label=f"thruster {i} (paper {i - 4})")
             ax.set_ylabel("applied force [N]"); ax.set_title(f"{run}: {lab}", fontsize=9)
-            ax.legend(fontsize=7, ncol=4)
+            # Outside the axes, so no legend covers data.
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         axes[1].set_xlabel("time [s]")
         fig.tight_layout(); fig.savefig(out_dir / f"{key}.png", dpi=110); plt.close(fig)
 
@@ -160,5 +167,51 @@ def make_figures(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, 
         ax.legend(fontsize=8)
         fig.tight_layout(); fig.savefig(out_dir / f"{key}.png", dpi=110); plt.close(fig)
 
-    (out_dir / "figures_data.json").write_text(json.dumps(rec.figures))
+    return rec.figures
+
+
+def make_study_figures(out_dir: Path, seeds: dict | None, sens: dict | None,
+                       paper_ratio: float) -> dict[str, Any]:
+    """``seeds_ratio.png`` (the ratio per seed, the mean and its interval) and
+    ``sensitivity.png`` (each variant's mean ratio with its interval), where they ran."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    rec = _Recorder()
+    if seeds is not None:
+        rows, iv = seeds["rows"], seeds["interval"]
+        fig, ax = plt.subplots(figsize=(9, 4))
+        rec.start("seeds_ratio", "seeds_ratio.png", "Table-1 ratio per seed")
+        rec.line(ax, "ratio", {"csv": "table1_seeds.csv", "columns": ["seed", "ratio"]},
+                 [r["seed"] for r in rows], [r["ratio"] for r in rows], "o", color="tab:blue", ms=4,
+                 label="ratio H-inf / set-point, one seed")
+        ax.axhspan(iv["t_low"], iv["t_high"], color="tab:blue", alpha=0.15,
+                   label=f"mean {iv['mean']:.3f}, 95 % t interval [{iv['t_low']:.3f}, {iv['t_high']:.3f}]")
+        rec.extra("interval", {k: iv[k] for k in ("mean", "t_low", "t_high", "boot_low", "boot_high")})
+        ax.axhline(iv["mean"], color="tab:blue", lw=1)
+        ax.axhline(1.0, color="k", lw=0.8, ls="--", label="1 (equal thrust)")
+        ax.axhline(paper_ratio, color="tab:red", lw=0.8, ls=":", label=f"paper {paper_ratio:.3f}")
+        ax.set_xlabel("seed"); ax.set_ylabel("Total-input ratio")
+        ax.set_title("Table 1 (station keeping) over seeds", fontsize=9)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        fig.tight_layout(); fig.savefig(out_dir / "seeds_ratio.png", dpi=110); plt.close(fig)
+    if sens is not None:
+        rows = sens["rows"]
+        fig, ax = plt.subplots(figsize=(9, 0.35 * len(rows) + 1.5))
+        rec.start("sensitivity", "sensitivity.png", "Table-1 ratio per assumption")
+        y = np.arange(len(rows))[::-1]
+        mean = np.array([r["mean_ratio"] for r in rows])
+        lo, hi = np.array([r["t_low"] for r in rows]), np.array([r["t_high"] for r in rows])
+        ax.errorbar(mean, y, xerr=[mean - lo, hi - mean], fmt="o", color="tab:blue", ms=4, capsize=3)
+        rec.extra("rows", {"csv": "sensitivity.csv", "variant": [r["variant"] for r in rows],
+                           "mean": mean.tolist(), "t_low": lo.tolist(), "t_high": hi.tolist(), "y": y.tolist()})
+        ax.axvline(1.0, color="k", lw=0.8, ls="--")
+        ax.axvline(paper_ratio, color="tab:red", lw=0.8, ls=":")
+        ax.set_yticks(y, [f"{r['assumption']} = {r['value']}" for r in rows], fontsize=7)
+        ax.set_xlabel("mean Total-input ratio H-inf / set-point, 95 % t interval (dashed: 1; dotted: paper)")
+        ax.set_title(f"Station keeping, {len(sens['seeds'])} seeds per variant", fontsize=9)
+        fig.tight_layout(); fig.savefig(out_dir / "sensitivity.png", dpi=110); plt.close(fig)
     return rec.figures

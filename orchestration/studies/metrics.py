@@ -49,11 +49,16 @@ def sampling(meta: dict, df) -> dict[str, float]:
             "duration": float(t[-1] - t[0]) if len(t) else 0.0, "samples": int(len(t))}
 
 
-def read_complete_run(run_dir: Path):
-    """(run.json, time series) of a run directory; :class:`ReportError` unless complete."""
+def read_complete_run(run_dir: Path, columns: list[str] | None = None):
+    """(run.json, time series) of a run directory; :class:`ReportError` unless complete.
+
+    ``columns``: only these (where recorded), see :func:`orchestration.core.results.read_run`.
+    """
     from ..core.results import read_run
 
-    meta, df = read_run(run_dir)
+    if not (Path(run_dir) / "run.json").is_file():
+        raise ReportError(f"{run_dir}: no run.json (not a run directory)")
+    meta, df = read_run(run_dir, columns)
     if meta.get("status") != "complete":
         raise ReportError(f"{run_dir}: run status {meta.get('status')!r}, not complete")
     return meta, df

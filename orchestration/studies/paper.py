@@ -1,21 +1,21 @@
-"""Reproduce the paper (Ismail & Dunnigan 2013): Table 1, Figures 2-6, a summary.
+"""The report of ``odin-cosim paper`` (Ismail & Dunnigan 2013): Table 1, Figs. 2-6, what explains them.
 
-:func:`run_paper` builds the FMUs, runs the four paper scenarios (each into a
-run directory of its own, as ``odin-cosim run`` writes them) and calls
-:func:`make_report`, which works *only* from those saved run directories, so a
-test (or a user) can recompute every number and every plotted array from the
-time series.
+:func:`make_report` works *only* from saved run and campaign directories in the report
+folder (what :func:`orchestration.jobs.paper_job` runs), so a test (or a user) can
+recompute every number and every plotted array from the time series:
 
-Table 1 of the paper gives, per vertical thruster, the 2-norm of its sampled
-force series and as "Total input" the 2-norm of the four values (the paper's own
-numbers check: sqrt(45.20^2 + 71.38^2 + 45.38^2 + 66.96^2) = 116.97). The
-paper's "Thrusters 1-4" are our vertical thrusters 5-8; we use the force the
-plant actually applied (``plant.thrust_applied[5..8]``, after saturation). A
-2-norm of samples grows with sqrt(sample count), so the table also gives the
-RMS (2-norm / sqrt(N)) and states the sampling interval, duration and N.
+* ``table1.csv`` / ``table1.md``: Table 1 for each comparison of :data:`.experiments.EXPERIMENTS`
+  (the paper's numbers beside the station-keeping one, the only one the paper gives);
+* ``attribution.csv``: where the thrust goes (:mod:`.comparison`, :mod:`.attribution`);
+* ``table1_seeds.csv``, ``lawnmower_seeds.csv``, ``sensitivity.csv``: the seed and
+  assumption studies, each with 95 % intervals (:mod:`.comparison`, :mod:`.uncertainty`);
+* the figures (:mod:`.figures`) and ``summary.md`` / ``summary.json``: the verdict first.
 
-The metrics are in :mod:`.metrics`, the figures in :mod:`.figures`, the sensitivity
-study in :mod:`.sensitivity`.
+Table 1 of the paper gives, per vertical thruster, the 2-norm of its sampled force
+series and as "Total input" the 2-norm of the four values (the paper's own numbers
+check: sqrt(45.20^2 + 71.38^2 + 45.38^2 + 66.96^2) = 116.97): a norm of samples in N,
+not a force, which grows with sqrt(sample count). The paper's "Thrusters 1-4" are our
+vertical thrusters 5-8; we use the force the plant applied (``plant.thrust_applied[5..8]``).
 """
 
 from __future__ import annotations
@@ -28,6 +28,13 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from .. import config
+from ..errors import ReportError
+from .comparison import (
+    attribution_report,
+    lawnmower_report,
+    seeds_report,
+    sensitivity_report,
+)
 from .experiments import (
     BASELINE_LABEL,
     EXPERIMENT_TITLES,
@@ -38,10 +45,12 @@ from .experiments import (
     PAPER_PROPOSED_TOTAL,
     PAPER_RATIO,
     PAPER_SCENARIOS,
+    PAPER_TABLE1_EXPERIMENT,
     PROPOSED_LABEL,
 )
-from .figures import make_figures
+from .figures import make_figures, make_study_figures
 from .metrics import VERTICAL, read_complete_run, table1_pair, tracking_metrics
+from .uncertainty import format_interval, side
 
 
 def default_out_dir() -> Path:
@@ -69,6 +78,7 @@ def _table_rows(exp: str, t: dict[str, Any]) -> list[dict[str, Any]]:
     b, p = t["baseline"], t["proposed"]
     bn, pn = b["norms"] + [b["total"]], p["norms"] + [p["total"]]
     br, pr = b["rms"] + [b["rms_total"]], p["rms"] + [p["rms_total"]]
+    paper = exp == PAPER_TABLE1_EXPERIMENT
     pb = list(PAPER_BASELINE) + [PAPER_BASELINE_TOTAL]
     pp = list(PAPER_PROPOSED) + [PAPER_PROPOSED_TOTAL]
     s = t["sampling_baseline"]
@@ -77,7 +87,9 @@ def _table_rows(exp: str, t: dict[str, Any]) -> list[dict[str, Any]]:
             "experiment": exp, "quantity": name,
             "baseline_norm_N": bn[i], "proposed_norm_N": pn[i], "ratio": pn[i] / bn[i] if bn[i] else float("nan"),
             "baseline_rms_N": br[i], "proposed_rms_N": pr[i],
-            "paper_baseline_N": pb[i], "paper_proposed_N": pp[i], "paper_ratio": pp[i] / pb[i],
+            # The paper gives Table 1 for station keeping only: empty elsewhere.
+            "paper_baseline_N": pb[i] if paper else "", "paper_proposed_N": pp[i] if paper else "",
+            "paper_ratio": pp[i] / pb[i] if paper else "",
             "step_s": s["step"], "duration_s": s["duration"], "samples": s["samples"],
         })
     return rows
@@ -97,32 +109,36 @@ def write_table1(out_dir: Path, tables: dict[str, Any]) -> list[dict[str, Any]]:
         w.writeheader()
         for r in rows:
             w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    md = ["# Table 1: vehicle forces for the four vertical thrusters (N)", "",
+    md = ["# Table 1: the four vertical thrusters, 2-norms of their sampled force series (N)", "",
           "Per thruster: the 2-norm of its sampled applied-force series "
           "(`plant.thrust_applied[5..8]`; the paper's thrusters 1-4 are our vertical thrusters 5-8). "
-          "Total input: the 2-norm of the four. RMS = 2-norm / sqrt(samples), independent of the "
-          "sample count. Paper: Ismail & Dunnigan 2013, Table 1 (its sampling interval and duration "
-          "are not given, so only the ratios are comparable).", ""]
+          "Total input: the 2-norm of the four (a norm of samples, in N, not a force: it grows with "
+          "the square root of the sample count). RMS = 2-norm / sqrt(samples), independent of the "
+          "sample count. Paper: Ismail & Dunnigan 2013, Table 1, station keeping only (its sampling "
+          "interval and duration are not given, so only the ratios are comparable).", ""]
     for exp, t in tables.items():
         s = t["sampling_baseline"]
         base = BASELINE_LABEL[exp]
+        paper = exp == PAPER_TABLE1_EXPERIMENT
         md += [f"## {EXPERIMENT_TITLES[exp]}", "",
                f"Sampling interval {s['step']:g} s, duration {s['duration']:g} s, "
                f"{s['samples']} samples per thruster (t = 0 included). Runs: "
                f"`{t['baseline_scenario']}` (baseline: {base}) and `{t['proposed_scenario']}` "
                f"(proposed: {PROPOSED_LABEL}).", "",
-               f"| | {base} 2-norm | H-inf 2-norm | ratio | {base} RMS | H-inf RMS | "
-               "paper set-point | paper H-inf | paper ratio |",
-               "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+               f"| | {base} 2-norm | H-inf 2-norm | ratio | {base} RMS | H-inf RMS |"
+               + (" paper set-point | paper H-inf | paper ratio |" if paper else ""),
+               "|---|---:|---:|---:|---:|---:|" + ("---:|---:|---:|" if paper else "")]
         for r in rows:
             if r["experiment"] != exp:
                 continue
             md.append(f"| {r['quantity']} | {r['baseline_norm_N']:.2f} | {r['proposed_norm_N']:.2f} | "
-                      f"{r['ratio']:.3f} | {r['baseline_rms_N']:.4f} | {r['proposed_rms_N']:.4f} | "
-                      f"{r['paper_baseline_N']:.2f} | {r['paper_proposed_N']:.2f} | "
-                      f"{r['paper_ratio']:.3f} |")
-        md += ["", f"Total-input ratio proposed/baseline: **{t['ratio']:.3f}** "
-               f"(paper: 111.30/116.97 = {PAPER_RATIO:.3f}).", ""]
+                      f"{r['ratio']:.3f} | {r['baseline_rms_N']:.4f} | {r['proposed_rms_N']:.4f} |"
+                      + (f" {r['paper_baseline_N']:.2f} | {r['paper_proposed_N']:.2f} | "
+                         f"{r['paper_ratio']:.3f} |" if paper else ""))
+        md += ["", f"Total-input ratio proposed/baseline: **{t['ratio']:.3f}**"
+               + (f" (paper: 111.30/116.97 = {PAPER_RATIO:.3f})." if paper else
+                  f" (the paper gives no thrust numbers for this comparison; its station-keeping "
+                  f"ratio is {PAPER_RATIO:.3f})."), ""]
     (out_dir / "table1.md").write_text("\n".join(md))
     return rows
 
@@ -145,15 +161,83 @@ def shared_gains(runs: dict[str, tuple[dict, Any]]) -> dict[str, Any]:
     return {"shared": shared, "specific": specific}
 
 
-def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[dict, Any]]) -> str:
+def _verdict(tables: dict[str, Any], seeds: dict | None, sens: dict | None,
+             lawn: dict | None) -> list[str]:
+    """The answer first: the direction of Table 1, how sure, and what decides it (from the numbers)."""
+    t = tables.get(PAPER_TABLE1_EXPERIMENT)
+    lines = ["## Verdict", ""]
+    if t is None:
+        return []
+    r = t["ratio"]
+    word = "less" if r < 1 else "more"
+    lines.append(f"- **Table 1 (station keeping, seed 2013)**: the region H-infinity law uses "
+                 f"{abs(100 * (1 - r)):.1f} % {word} total vertical thrust than set-point tracking "
+                 f"(Total input, a 2-norm of the sampled forces: {t['proposed']['total']:.2f} N vs "
+                 f"{t['baseline']['total']:.2f} N, ratio {r:.3f}); the paper: 4.8 % less "
+                 f"({PAPER_RATIO:.3f}).")
+    if seeds is not None:
+        iv = seeds["interval"]
+        d = side(iv, 1.0)
+        how = {"above": "more thrust, decided at the 5 % level (both intervals above 1)",
+               "below": "less thrust, decided at the 5 % level (both intervals below 1)",
+               "contains": "no decided direction (an interval contains 1)"}[d]
+        lines.append(f"- **Over {iv['n']} seeds**: mean ratio {format_interval(iv)}: {how}; the paper's "
+                     f"{PAPER_RATIO:.3f} is {'inside' if side(iv, PAPER_RATIO) == 'contains' else 'outside'} "
+                     "the interval. One seed does not decide Table 1 (the seed-to-seed spread is "
+                     f"{iv['std']:.2f}), the mean over seeds does.")
+    ta = tables.get(PAPER_TABLE1_EXPERIMENT, {})
+    if ta.get("attribution"):
+        b, p = ta["attribution"]
+        lines.append(f"- **Where the difference is** (seed 2013, `attribution.csv`): the heave part goes "
+                     f"from {b['heave_N2']:.0f} to {p['heave_N2']:.0f} N^2 ({_pct(p['heave_N2'], b['heave_N2'])}), "
+                     f"the roll/pitch part from {b['roll_pitch_N2']:.0f} to {p['roll_pitch_N2']:.0f} N^2 "
+                     f"({_pct(p['roll_pitch_N2'], b['roll_pitch_N2'])})"
+                     + (f"; the restoring term g^(eta) of eq. (11) carries {p['term_restoring_N2']:.0f} N^2 of "
+                        f"the H-infinity total {p['total_sq_N2']:.0f} N^2 (set-point: "
+                        f"{b['term_restoring_N2']:.0f} of {b['total_sq_N2']:.0f})" if "term_restoring_N2" in p else "")
+                     + ". Inside the region e_B = 0, so nothing in eq. (11) holds the attitude, while "
+                     "g^(eta) keeps feeding forward the nominal restoring moment z^_G W^ sin(theta), which "
+                     "cancels most of ODIN's own pendulum stiffness z_G W: the vehicle tilts slowly and "
+                     "the feed-forward pays for holding the tilt, at 1/(2 d_v^2) = 5.2 N^2 per (N m)^2.")
+    if sens is not None:
+        groups: dict[str, list[str]] = {"saves": [], "costs more": [], "not decided": []}
+        for row in sens["rows"]:
+            groups[row["direction"]].append(f"{row['assumption']} = {row['value']} "
+                                            f"({row['mean_ratio']:.3f} [{row['t_low']:.3f}, {row['t_high']:.3f}])")
+        lines.append(f"- **What decides the direction** ({len(sens['seeds'])} seeds per variant, "
+                     "`sensitivity.csv`): the region H-infinity law **saves** thrust under "
+                     + ("; ".join(groups["saves"]) or "no variant") + ". It **costs more** under "
+                     + ("; ".join(groups["costs more"]) or "no variant") + ". **Not decided**: "
+                     + ("; ".join(groups["not decided"]) or "none") + ".")
+    if lawn is not None:
+        parts = [f"{c['comparison']}: {c['interval']['mean']:.3f} [{c['interval']['t_low']:.3f}, "
+                 f"{c['interval']['t_high']:.3f}]" for c in lawn["comparisons"]]
+        lines.append("- **The lawnmower** (mean ratio, 95 % t interval): " + "; ".join(parts) + ".")
+    lines += ["", "Assumptions these numbers rest on: our plant (the paper's appendix model, "
+              "docs/model.md), our thruster layout (d_v = 0.31 m), our environment and model error "
+              "(docs/paper.md), eq. (11) as printed unless a variant says otherwise, the same gains "
+              "for both laws, independent seeds (the intervals treat them as exchangeable draws).", ""]
+    return lines
+
+
+def _pct(a: float, b: float) -> str:
+    return f"{100.0 * (a / b - 1.0):+.0f} %" if b else "-"
+
+
+def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[dict, Any]],
+                  sections: dict[str, Any] | None = None) -> str:
+    """``summary.md`` / ``summary.json``: the verdict, the comparisons, their explanation."""
     out_dir = Path(out_dir)
+    sections = sections or {}
+    seeds, sens, lawn, att = (sections.get(k) for k in ("seeds", "sensitivity", "lawnmower", "attribution"))
     lines = ["# Paper reproduction: summary", "",
-             "Every number below is computed from the saved run directories in this folder "
-             "(`orchestration.studies.paper.make_report`). Region: f = sum s_i (eta_i - eta_d,i)^2 - kappa_r^2 "
-             "(eq. 22), inside when f <= 0 (from `controller.region_f` / `controller.inside_region`); "
-             "excursion outside = max(0, sqrt(f + kappa_r^2) - kappa_r); thrust energy = "
-             "integral of the sum over all 8 applied thruster forces squared (trapezoid).", ""]
-    lines += ["## Does the proposed controller use less total vertical thrust?", ""]
+             "Every number below is computed from the saved run and campaign directories in this "
+             "folder (`orchestration.studies.paper.make_report`). Region: f = sum s_i (eta_i - eta_d,i)^2 "
+             "- kappa_r^2 (eq. 22), inside when f <= 0 (from `controller.region_f` / "
+             "`controller.inside_region`); excursion outside = max(0, sqrt(f + kappa_r^2) - kappa_r); "
+             "thrust energy = integral of the sum over all 8 applied thruster forces squared (trapezoid).", ""]
+    lines += _verdict(tables, seeds, sens, lawn)
+    lines += ["## Does the proposed controller use less total vertical thrust? (seed 2013)", ""]
     for exp, t in tables.items():
         b, p = t["baseline"]["total"], t["proposed"]["total"]
         pct = 100.0 * (1.0 - p / b)
@@ -162,9 +246,11 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
                    f"thrust than {BASELINE_LABEL[exp]}" if p < b else
                    f"**No**: the region H-infinity controller uses {-pct:.1f} % more total vertical "
                    f"thrust than {BASELINE_LABEL[exp]}")
-        lines.append(f"- {EXPERIMENT_TITLES[exp].split(' (')[0]} ({s['duration']:g} s, {s['step']:g} s "
-                     f"sampling): {verdict} (Total input {p:.2f} N vs {b:.2f} N, ratio {t['ratio']:.3f}; "
-                     f"paper {PAPER_RATIO:.3f}, i.e. {100 * (1 - PAPER_RATIO):.1f} % less).")
+        paper = (f"paper {PAPER_RATIO:.3f}, i.e. {100 * (1 - PAPER_RATIO):.1f} % less"
+                 if exp == PAPER_TABLE1_EXPERIMENT else "the paper gives no thrust numbers for it")
+        lines.append(f"- {EXPERIMENT_TITLES[exp]} ({s['duration']:g} s, {s['step']:g} s sampling): "
+                     f"{verdict} (Total input, a 2-norm of the sampled forces: {p:.2f} N vs {b:.2f} N, "
+                     f"ratio {t['ratio']:.3f}; {paper}).")
     g = shared_gains(runs)
     sh = {k: v for k, v in g["shared"].items()}
     lines += ["", "Gains: both laws use the same values of "
@@ -177,7 +263,10 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
               + ". beta and kappa (the H-infinity terms) exist only in the proposed law; "
               "`setpoint_mode` selects set-point tracking (plain error) vs region tracking in the "
               "baseline controller. No gain was tuned for this comparison.", ""]
-    lines += ["## Tracking metrics", "",
+    for sec in (att, seeds, lawn, sens):
+        if sec is not None:
+            lines += [sec["text"], ""]
+    lines += ["## Tracking metrics (seed 2013)", "",
               "| experiment | run | controller | inside [%] | inside [s] | worst excursion [m] | "
               "RMS excursion [m] | thrust energy [N^2 s] | vertical thrust energy [N^2 s] | "
               "RMS position error [m] |",
@@ -194,24 +283,42 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
                          f"{m['thrust_energy_N2s']:.1f} | {m['vertical_thrust_energy_N2s']:.1f} | "
                          f"{m['rms_position_error_m']:.4f} |")
     lines += ["", "RMS excursion is over all samples (zero while inside). Table 1 with the "
-              "per-thruster values: `table1.md`; figures: `fig*.png`, `thrust_*.png`, `region_f_*.png` "
-              "(their data: `figures_data.json`).", ""]
+              "per-thruster values: `table1.md`; figures: `fig*.png`, `thrust_*.png`, `region_f_*.png`, "
+              "`seeds_ratio.png`, `sensitivity.png` (their data: `figures_data.json`).", ""]
     text = "\n".join(lines)
     (out_dir / "summary.md").write_text(text)
-    (out_dir / "summary.json").write_text(json.dumps({"tables": tables, "metrics": metrics,
-                                                      "gains": g}, indent=1, default=str))
+    numbers = {"tables": tables, "metrics": metrics, "gains": g,
+               "seeds": None if seeds is None else {k: v for k, v in seeds.items() if k not in ("text", "rows")},
+               "lawnmower": None if lawn is None else lawn["comparisons"],
+               "sensitivity": None if sens is None else sens["rows"],
+               "attribution": None if att is None else att["rows"]}
+    (out_dir / "summary.json").write_text(json.dumps(numbers, indent=1, default=str))
     return text
 
 
 def make_report(out_dir: Path | None = None) -> dict[str, Any]:
-    """Table 1, figures and summary, computed only from ``out_dir/<scenario>/`` run directories."""
+    """Table 1, attribution, seed and sensitivity studies, figures and summary, computed only
+    from the run directories ``out_dir/<scenario>/`` and the campaign folders beside them
+    (those of the studies that did not run are left out)."""
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir()
     runs = {name: read_complete_run(out_dir / name) for name in PAPER_SCENARIOS}
     tables = table1(out_dir)
     rows = write_table1(out_dir, tables)
+    att = attribution_report(out_dir, runs)
+    by_exp: dict[str, list] = {}
+    for r in att["rows"]:
+        by_exp.setdefault(r["experiment"], []).append(r)
+    for exp, pair in by_exp.items():
+        tables[exp]["attribution"] = pair
+    seeds = seeds_report(out_dir, tables.get(PAPER_TABLE1_EXPERIMENT))
+    lawn = lawnmower_report(out_dir)
+    sens = sensitivity_report(out_dir, seeds["rows"] if seeds else None)
     figures = make_figures(out_dir, runs)
-    summary = write_summary(out_dir, tables, runs)
-    return {"tables": tables, "rows": rows, "figures": figures, "summary": summary}
+    figures.update(make_study_figures(out_dir, seeds, sens, PAPER_RATIO))
+    (out_dir / "figures_data.json").write_text(json.dumps(figures))
+    sections = {"attribution": att, "seeds": seeds, "lawnmower": lawn, "sensitivity": sens}
+    summary = write_summary(out_dir, tables, runs, sections)
+    return {"tables": tables, "rows": rows, "figures": figures, "summary": summary, **sections}
 
 
 # --------------------------------------------------------------------------- running
@@ -226,7 +333,8 @@ class PaperRun:
 
 
 def run_one(name: str, out: Path, duration: float | None, sets: list[str] | None,
-             progress: bool) -> PaperRun:
+            progress: bool | None) -> PaperRun:
+    """Run the shipped scenario ``name`` into ``out`` (with ``--set``-style overrides)."""
     from ..core.run import run_scenario
     from ..core.scenario import load_scenario
 
@@ -234,24 +342,6 @@ def run_one(name: str, out: Path, duration: float | None, sets: list[str] | None
     t0 = time.perf_counter()
     result = run_scenario(scenario, out, csv=False, progress=progress)
     if result.status != "complete":
-        raise RuntimeError(f"{name}: run {result.status} at t = {result.end_time:g} s: {result.error}")
+        raise ReportError(f"{name}: run {result.status} at t = {result.end_time:g} s: {result.error}"
+                          f" (run directory {out})")
     return PaperRun(name, out, time.perf_counter() - t0, result.steps)
-
-
-def run_paper(out_dir: Path | str | None = None, progress: bool = True, duration: float | None = None,
-              build: bool = True) -> dict[str, Any]:
-    """Build the FMUs, run the four paper scenarios into ``out_dir/<scenario>/``, make the report."""
-    out_dir = Path(out_dir) if out_dir is not None else default_out_dir()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if build:
-        from fmus.build import build_all
-
-        build_all(config.fmu_dir())
-    runs = []
-    for name in PAPER_SCENARIOS:
-        runs.append(run_one(name, out_dir / name, duration, None, progress))
-        if progress:
-            print(f"{name}: {runs[-1].steps} steps in {runs[-1].wall_time:.1f} s -> {runs[-1].directory}")
-    report = make_report(out_dir)
-    report["runs"] = runs
-    return report

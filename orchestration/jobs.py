@@ -1,0 +1,199 @@
+"""Jobs: what ``odin-cosim paper`` runs, composed from the engine, the campaign runner and the studies.
+
+:func:`paper_job` writes ``OUT`` (default ``results/paper/``)::
+
+    <scenario>/                 the five paper runs (seed 2013, full resolution), as
+                                ``odin-cosim run`` writes them: station-setpoint, station-hinf,
+                                lawnmower-region, lawnmower-setpoint, lawnmower-hinf
+    seeds/                      campaign: the station-keeping pair over seeds 1..N
+                                (shipped sweep ``table1-seeds``)
+    seeds-lawnmower/            campaign: the lawnmower with all three laws, eq. (11) as
+                                printed and with ``restoring_compensation = "forces"``
+    sensitivity/<variant>/      one campaign per assumption (:mod:`.studies.assumptions`),
+                                both laws over seeds 1..S
+    table1*.csv/md, attribution.*, table1_seeds.csv, sensitivity.csv, summary.md/json, *.png
+                                the report (:func:`orchestration.studies.paper.make_report`),
+                                computed only from the folders above
+
+The campaigns run on one Dask cluster (:func:`orchestration.campaign.executor.start_client`),
+``workers`` processes. Each campaign folder is an ordinary ``odin-cosim sweep`` folder: its
+``sweep.toml`` re-runs it, a second ``paper_job`` into the same folder keeps the runs that
+are still valid (the campaign's resume) and re-runs only the rest.
+
+**What is recorded.** The campaign runs record only the columns the report reads
+(:data:`RECORD`), not every output; the sensitivity and lawnmower campaigns keep every
+:data:`SUBSAMPLE` th communication point (0.1 s), which keeps ``results/paper`` near
+150 MB instead of several GB. The Table-1 2-norm depends on the sample count, the ratio of
+two runs sampled alike does not, to within what docs/paper.md measures. The seed table
+keeps full resolution (0.01 s, Table 1's definition).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from . import config
+from .studies import assumptions
+from .studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
+
+#: Seeds of the seed table (1..N) and of each sensitivity variant and the lawnmower study (1..S).
+TABLE1_SEEDS = 32
+SENSITIVITY_SEEDS = 8
+LAWNMOWER_SEEDS = 8
+#: Keep every n-th communication point in the sensitivity and lawnmower campaigns.
+SUBSAMPLE = 10
+#: Columns the report reads from campaign runs (run.json says what each run recorded).
+RECORD = ["plant.thrust_applied[*]", "plant.eta[*]", "reference.eta_d[*]", "controller.thrust[*]",
+          "controller.inside_region", "controller.region_f", "controller.tau_*"]
+#: The seed table's columns: no tau terms (the heave / roll-pitch split needs none).
+RECORD_SEEDS = [r for r in RECORD if r != "controller.tau_*"]
+
+#: Labels of the lawnmower study's laws: label -> (scenario, restoring_compensation).
+LAWNMOWER_LAWS = {
+    "setpoint": ("lawnmower-setpoint", "full"), "region": ("lawnmower-region", "full"),
+    "hinf": ("lawnmower-hinf", "full"), "setpoint-forces": ("lawnmower-setpoint", "forces"),
+    "region-forces": ("lawnmower-region", "forces"), "hinf-forces": ("lawnmower-hinf", "forces"),
+}
+
+
+def _toml(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else repr(v)
+
+
+def _write(path: Path, text: str) -> Path:
+    """Write ``text`` (atomically); unchanged files keep their time stamp."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_file() and path.read_text() == text:
+        return path
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+def recording_scenario(folder: Path, scenario: str, record: list[str], every: int) -> str:
+    """``folder/scenarios/<scenario>.toml``: the shipped scenario, recording only ``record``.
+
+    Returns the path relative to ``folder`` (a sweep file there refers to it).
+    """
+    rel = f"scenarios/{scenario}.toml"
+    _write(folder / rel, f'extends = "{scenario}"\nname = "{scenario}"\n'
+                         f"description = \"{scenario}, recording only what the paper report reads\"\n"
+                         f"record = {_toml(record)}\nrecord_every = {every}\n")
+    return rel
+
+
+def sweep_text(name: str, description: str, controllers: dict[str, tuple[str, dict[str, Any]]],
+               baseline: str, seeds: list[int], duration: float | None) -> str:
+    """A sweep file: ``controllers`` = {label: (scenario path, parameter overrides)}, grid = seeds."""
+    lines = [f"name = {_toml(name)}", f"description = {_toml(description)}", f"baseline = {_toml(baseline)}"]
+    if duration is not None:
+        lines.append(f"duration = {_toml(float(duration))}")
+    for label, (scenario, params) in controllers.items():
+        lines += ["", f"[controllers.{label}]", f"scenario = {_toml(scenario)}"]
+        if params:
+            lines.append("parameters = { " + ", ".join(f'"{k}" = {_toml(v)}' for k, v in params.items()) + " }")
+    lines += ["", "[grid]", f"seed = {_toml(list(seeds))}", ""]
+    return "\n".join(lines)
+
+
+def seeds_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
+    """``folder/sweep.toml``: the shipped ``table1-seeds`` sweep with ``seeds`` seeds, recording
+    :data:`RECORD_SEEDS` at full resolution."""
+    base, prop = EXPERIMENTS["station"]
+    ctrls = {"setpoint": (recording_scenario(folder, base, RECORD_SEEDS, 1), {}),
+             "hinf": (recording_scenario(folder, prop, RECORD_SEEDS, 1), {})}
+    text = sweep_text("table1-seeds", "Table 1 (station keeping) over seeds: set-point vs region H-inf",
+                      ctrls, "setpoint", list(range(1, seeds + 1)), duration)
+    return _write(folder / "sweep.toml", text)
+
+
+def lawnmower_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
+    ctrls = {}
+    for label, (scenario, rc) in LAWNMOWER_LAWS.items():
+        params = {} if rc == "full" else {"controller.restoring_compensation": rc}
+        ctrls[label] = (recording_scenario(folder, scenario, RECORD, SUBSAMPLE), params)
+    text = sweep_text("seeds-lawnmower", "The lawnmower with set-point, region and region H-inf "
+                      "tracking, eq. (11) as printed and without the restoring-moment feed-forward",
+                      ctrls, "setpoint", list(range(1, seeds + 1)), duration)
+    return _write(folder / "sweep.toml", text)
+
+
+def variant_sweep(folder: Path, v: assumptions.Variant, seeds: int, duration: float | None) -> Path:
+    base, prop = assumptions.STATION
+    ctrls = {"setpoint": (recording_scenario(folder, base, RECORD, SUBSAMPLE), dict(v.both)),
+             "hinf": (recording_scenario(folder, prop, RECORD, SUBSAMPLE), {**v.both, **v.proposed})}
+    text = sweep_text(f"sensitivity-{v.key}", f"{v.assumption} = {v.label}: {v.note}", ctrls, "setpoint",
+                      list(range(1, seeds + 1)), duration)
+    return _write(folder / "sweep.toml", text)
+
+
+def _say(progress: bool, msg: str) -> None:
+    if progress:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def paper_job(out: Path | str | None = None, *, duration: float | None = None,
+              seeds: int = TABLE1_SEEDS, sensitivity_seeds: int = SENSITIVITY_SEEDS,
+              lawnmower_seeds: int = LAWNMOWER_SEEDS, variants: list[assumptions.Variant] | None = None,
+              workers: int | None = None, progress: bool | None = None, build: bool = True,
+              quick: bool = False) -> dict[str, Any]:
+    """Build, run the paper scenarios and the campaigns into ``out``, make the report.
+
+    ``quick``: the five paper runs and the report only (no campaigns). ``progress``: one
+    line per stage on stderr unless False; the campaigns' progress bars only where
+    ``progress`` is True, or None and stderr is a terminal.
+    """
+    from .studies.paper import default_out_dir, make_report, run_one
+
+    out = Path(out) if out is not None else default_out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    say = progress is not False  # stage lines also in logs; the campaigns' bars only on a terminal
+    t0 = time.perf_counter()
+    if build:
+        from fmus.build import build_all
+
+        build_all(config.fmu_dir())
+    runs = []
+    for name in PAPER_SCENARIOS:
+        runs.append(run_one(name, out / name, duration, None, False))
+        _say(say, f"{name}: {runs[-1].steps} steps in {runs[-1].wall_time:.1f} s -> {runs[-1].directory}")
+    campaigns: dict[str, Path] = {}
+    if not quick:
+        from .campaign.executor import run_sweep, start_client
+        from .campaign.spec import load_sweep
+
+        jobs = [("seeds", seeds_sweep(out / "seeds", seeds, duration)),
+                ("seeds-lawnmower", lawnmower_sweep(out / "seeds-lawnmower", lawnmower_seeds, duration))]
+        for v in variants if variants is not None else assumptions.variants():
+            jobs.append((f"sensitivity/{v.key}", variant_sweep(out / "sensitivity" / v.key, v,
+                                                                sensitivity_seeds, duration)))
+        client, cluster = start_client(workers)
+        try:
+            for key, path in jobs:
+                res = run_sweep(load_sweep(path), path.parent, client=client, progress=progress,
+                                report=False)
+                if res.failed:
+                    raise RuntimeError(f"{path.parent}: {len(res.failed)} of {len(res.points)} runs did not "
+                                       f"complete (errors in {path.parent / 'summary.csv'})")
+                campaigns[key] = path.parent
+                _say(say, f"{key}: {len(res.executed)} runs, {len(res.skipped)} kept, "
+                          f"{res.wall_time:.1f} s -> {path.parent}")
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    report = make_report(out)
+    report["runs"] = runs
+    report["campaigns"] = campaigns
+    report["wall_time"] = time.perf_counter() - t0
+    return report

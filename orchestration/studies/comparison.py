@@ -1,0 +1,287 @@
+"""The parts of the paper report that explain the comparison: attribution, seeds, sensitivity.
+
+Each function reads saved run or campaign directories under the report folder, writes
+its CSV and returns its numbers and a Markdown section; :mod:`.paper` puts the sections
+into ``summary.md`` and the numbers into ``summary.json``.
+
+* :func:`attribution_report`: for every comparison of the paper runs, the exact split of
+  the Table-1 squared total (:mod:`.attribution`) into heave and roll/pitch parts, bias
+  and fluctuation, inside and outside the region, and the share of each tau term
+  (``attribution.csv``).
+* :func:`seeds_report`: Table 1 over the seeds of ``seeds/`` (``table1_seeds.csv``), the
+  mean ratio with its 95 % intervals, and where the paper run's seed 2013 falls.
+* :func:`lawnmower_report`: the lawnmower comparisons over the seeds of
+  ``seeds-lawnmower/`` (``lawnmower_seeds.csv``).
+* :func:`sensitivity_report`: every variant of :mod:`.assumptions` over its seeds
+  (``sensitivity.csv``), each with its interval and which way it decides the ratio.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+from .assumptions import variants as all_variants
+from .attribution import TERMS, attribute
+from .experiments import BASELINE_LABEL, EXPERIMENT_TITLES, EXPERIMENTS, PAPER_RATIO
+from .seeds import ratio_interval, seed_table, write_seed_table
+from .uncertainty import format_interval, side
+
+#: Decided directions of a ratio interval (both intervals on one side of 1).
+VERDICT = {"below": "saves", "above": "costs more", "contains": "not decided"}
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], fields: list[str] | None = None) -> None:
+    fields = fields or (list(rows[0]) if rows else [])
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    tmp.replace(path)
+
+
+def _pct(a: float, b: float, scale: float | None = None) -> str:
+    """``a`` relative to ``b`` in %; "-" where ``b`` is 0 or negligible against ``scale``."""
+    if not b or (scale and abs(b) < 1e-9 * scale):
+        return "-"
+    return f"{100.0 * (a / b - 1.0):+.0f} %"
+
+
+# --------------------------------------------------------------------------- attribution
+
+
+def attribution_row(experiment: str, role: str, scenario: str, a: dict[str, Any]) -> dict[str, Any]:
+    """One ``attribution.csv`` row from :func:`.attribution.attribute`."""
+    row = {"experiment": experiment, "role": role, "scenario": scenario, "total_N": a["total"],
+           "total_sq_N2": a["total_sq"], "heave_N2": a["parts"]["heave"],
+           "roll_pitch_N2": a["parts"]["roll_pitch"], "null_N2": a["parts"]["null"],
+           "heave_bias_N2": a["Z"]["bias"], "heave_fluctuation_N2": a["Z"]["fluctuation"],
+           "roll_pitch_bias_N2": a["K"]["bias"] + a["M"]["bias"],
+           "roll_pitch_fluctuation_N2": a["K"]["fluctuation"] + a["M"]["fluctuation"],
+           "Z_mean_N": a["Z"]["mean"], "K_mean_Nm": a["K"]["mean"], "M_mean_Nm": a["M"]["mean"],
+           "identity_error": a["identity_error"], "d_v_m": a["d_v"], "samples": a["samples"]}
+    if "inside" in a:
+        row.update(inside_share=a["inside"]["share_of_samples"],
+                   heave_inside_N2=a["inside"]["heave"], heave_outside_N2=a["outside"]["heave"],
+                   roll_pitch_inside_N2=a["inside"]["roll_pitch"],
+                   roll_pitch_outside_N2=a["outside"]["roll_pitch"])
+    if "terms" in a:
+        row.update({f"term_{t}_N2": a["terms"][t] for t in TERMS})
+        row.update(saturation_N2=a["saturation"], command_lag_rows=a["lag"])
+    return row
+
+
+def attribution_report(out_dir: Path, runs: dict[str, tuple[dict, Any]]) -> dict[str, Any]:
+    """``attribution.csv`` and the Markdown section for every comparison of the paper runs."""
+    rows, text = [], ["## Where the thrust goes", "",
+                      "Exact split of each run's squared Table-1 total (sum over samples of "
+                      "f5^2 + ... + f8^2, `attribution.csv`; `orchestration/studies/attribution.py` "
+                      "derives it): the four vertical thrusters add in quadrature, so |f|^2 = Z^2/4 "
+                      "(heave) + (K^2 + M^2)/(2 d_v^2) (roll/pitch) + the allocation's null direction. "
+                      "At d_v = 0.31 m a moment of 1 N m costs 5.2 N^2, a heave force of 1 N 0.25 N^2: "
+                      "moments are 21 times dearer. Bias = N mean^2, fluctuation = the rest. Term "
+                      "shares: sum f . (P tau_j) over samples for each term tau_j of tau (eq. 11; P the "
+                      "vertical rows of the allocation), aligned to the applied thrust; they add up to "
+                      "the total (a negative share works against the others).", ""]
+    for exp, (base, prop) in EXPERIMENTS.items():
+        if base not in runs or prop not in runs:
+            continue
+        ab, ap = attribute(*runs[base]), attribute(*runs[prop])
+        rows += [attribution_row(exp, "baseline", base, ab), attribution_row(exp, "proposed", prop, ap)]
+        b, p = rows[-2], rows[-1]
+        text += [f"### {EXPERIMENT_TITLES[exp]}", "",
+                 f"| N^2 | {BASELINE_LABEL[exp]} (`{base}`) | region H-inf (`{prop}`) | change |",
+                 "|---|---:|---:|---:|"]
+        for key, label in (("total_sq_N2", "squared total"), ("heave_N2", "heave part Z^2/4"),
+                           ("heave_bias_N2", "  heave bias"), ("heave_fluctuation_N2", "  heave fluctuation"),
+                           ("roll_pitch_N2", "roll/pitch part (K^2+M^2)/(2 d_v^2)"),
+                           ("roll_pitch_bias_N2", "  roll/pitch bias"),
+                           ("roll_pitch_fluctuation_N2", "  roll/pitch fluctuation"),
+                           ("null_N2", "null direction")):
+            text.append(f"| {label} | {b[key]:.0f} | {p[key]:.0f} | {_pct(p[key], b[key], b['total_sq_N2'])} |")
+        if "inside_share" in p:
+            text.append(f"| roll/pitch inside / outside the region | {b['roll_pitch_inside_N2']:.0f} / "
+                        f"{b['roll_pitch_outside_N2']:.0f} | {p['roll_pitch_inside_N2']:.0f} / "
+                        f"{p['roll_pitch_outside_N2']:.0f} | |")
+            text.append(f"| time inside the region | {100 * b['inside_share']:.1f} % | "
+                        f"{100 * p['inside_share']:.1f} % | |")
+        if "term_feedback_N2" in p:
+            for t in TERMS:
+                text.append(f"| share of the {t} term | {b[f'term_{t}_N2']:.0f} | {p[f'term_{t}_N2']:.0f} | |")
+        text += ["", f"Mean heave force Z: {b['Z_mean_N']:+.2f} N vs {p['Z_mean_N']:+.2f} N; mean roll "
+                 f"moment K: {b['K_mean_Nm']:+.3f} vs {p['K_mean_Nm']:+.3f} N m; mean pitch moment M: "
+                 f"{b['M_mean_Nm']:+.3f} vs {p['M_mean_Nm']:+.3f} N m.", ""]
+    if rows:
+        fields = list(dict.fromkeys(k for r in rows for k in r))
+        _write_csv(Path(out_dir) / "attribution.csv", rows, fields)
+    return {"rows": rows, "text": "\n".join(text)}
+
+
+# --------------------------------------------------------------------------- seeds
+
+
+def seeds_report(out_dir: Path, paper_pair: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """``table1_seeds.csv`` from ``out_dir/seeds/`` (None if that campaign is absent)."""
+    folder = Path(out_dir) / "seeds"
+    if not (folder / "summary.parquet").is_file():
+        return None
+    rows = seed_table(folder, "setpoint", "hinf")
+    write_seed_table(Path(out_dir) / "table1_seeds.csv", rows)
+    iv = ratio_interval(rows)
+    out: dict[str, Any] = {"interval": iv, "seeds": [r["seed"] for r in rows], "rows": rows}
+    text = ["## Table 1 over seeds", "",
+            f"The station-keeping pair over {iv['n']} seeds (disturbance and current realizations "
+            f"{min(out['seeds'])}..{max(out['seeds'])}; campaign `seeds/`, one row per seed in "
+            "`table1_seeds.csv`, totals recomputed from each run's saved series).", "",
+            f"- Mean ratio H-inf / set-point: **{format_interval(iv)}**; median {iv['median']:.3f}, "
+            f"range {iv['min']:.3f} to {iv['max']:.3f}; {iv['below_one']} of {iv['n']} seeds below 1.",
+            f"- Mean heave part: {iv['baseline_heave_mean_N2']:.0f} N^2 (set-point) vs "
+            f"{iv['proposed_heave_mean_N2']:.0f} N^2 (H-inf); roll/pitch part "
+            f"{iv['baseline_roll_pitch_mean_N2']:.0f} vs {iv['proposed_roll_pitch_mean_N2']:.0f} N^2."]
+    if paper_pair is not None:
+        r = paper_pair["ratio"]
+        ratios = sorted(x["ratio"] for x in rows)
+        n = len(ratios) + 1
+        rank = 1 + sum(1 for x in ratios if x < r)
+        out["paper_seed"] = {"ratio": r, "rank": rank, "of": n}
+        typical = 0.2 <= rank / n <= 0.8
+        text.append(f"- The paper runs' seed 2013 (Table 1 above, ratio {r:.3f}) ranks {rank} of {n} "
+                    f"among these seeds and itself ({'a typical draw' if typical else 'not a typical draw'}); "
+                    f"the paper's {PAPER_RATIO:.3f} is {_where(iv, PAPER_RATIO)}.")
+    out["text"] = "\n".join(text + [""])
+    return out
+
+
+def _where(iv: dict[str, Any], value: float) -> str:
+    s = side(iv, value)
+    return {"below": "above the interval", "above": "below the interval", "contains": "inside the interval"}[s]
+
+
+# --------------------------------------------------------------------------- lawnmower
+
+#: The lawnmower comparisons: (label, baseline, proposed) controller labels of seeds-lawnmower/.
+LAWNMOWER_PAIRS = [
+    ("H-inf / set-point, eq. (11) as printed", "setpoint", "hinf"),
+    ("H-inf / region tracking, eq. (11) as printed", "region", "hinf"),
+    ("H-inf / set-point, restoring forces only", "setpoint-forces", "hinf-forces"),
+    ("H-inf / region tracking, restoring forces only", "region-forces", "hinf-forces"),
+]
+
+
+def lawnmower_report(out_dir: Path) -> dict[str, Any] | None:
+    """``lawnmower_seeds.csv`` from ``out_dir/seeds-lawnmower/`` (None if absent)."""
+    folder = Path(out_dir) / "seeds-lawnmower"
+    if not (folder / "summary.parquet").is_file():
+        return None
+    all_rows, results = [], []
+    text = ["## The lawnmower over seeds", "",
+            "Campaign `seeds-lawnmower/` (every 10th sample recorded; one row per seed and "
+            "comparison in `lawnmower_seeds.csv`):", "",
+            "| comparison | mean ratio [95 % t interval] | bootstrap | seeds below 1 | direction |",
+            "|---|---|---|---:|---|"]
+    for label, base, prop in LAWNMOWER_PAIRS:
+        rows = seed_table(folder, base, prop)
+        for r in rows:
+            r["comparison"] = label
+        all_rows += rows
+        iv = ratio_interval(rows)
+        results.append({"comparison": label, "baseline": base, "proposed": prop, "interval": iv})
+        text.append(f"| {label} | {iv['mean']:.3f} [{iv['t_low']:.3f}, {iv['t_high']:.3f}] | "
+                    f"[{iv['boot_low']:.3f}, {iv['boot_high']:.3f}] | {iv['below_one']} of {iv['n']} | "
+                    f"{VERDICT[side(iv, 1.0)]} |")
+    from .seeds import SEED_FIELDS
+
+    _write_csv(Path(out_dir) / "lawnmower_seeds.csv", all_rows, ["comparison", *SEED_FIELDS])
+    return {"comparisons": results, "text": "\n".join(text + [""])}
+
+
+# --------------------------------------------------------------------------- sensitivity
+
+SENSITIVITY_FIELDS = ["variant", "assumption", "value", "overrides", "n", "mean_ratio", "t_low", "t_high",
+                      "boot_low", "boot_high", "direction", "vs_paper", "below_one",
+                      "baseline_heave_mean_N2", "baseline_roll_pitch_mean_N2", "proposed_heave_mean_N2",
+                      "proposed_roll_pitch_mean_N2", "proposed_restoring_share_mean_N2",
+                      "proposed_inside_percent_mean", "sample_step_s", "note"]
+
+
+def _variant_row(v, rows: list[dict[str, Any]], restoring: float, step: float) -> dict[str, Any]:
+    iv = ratio_interval(rows)
+    return {"variant": v.key, "assumption": v.assumption, "value": v.label, "overrides": v.overrides(),
+            "n": iv["n"], "mean_ratio": iv["mean"], "t_low": iv["t_low"], "t_high": iv["t_high"],
+            "boot_low": iv["boot_low"], "boot_high": iv["boot_high"],
+            "direction": VERDICT[side(iv, 1.0)], "vs_paper": _where(iv, PAPER_RATIO),
+            "below_one": iv["below_one"],
+            "baseline_heave_mean_N2": iv["baseline_heave_mean_N2"],
+            "baseline_roll_pitch_mean_N2": iv["baseline_roll_pitch_mean_N2"],
+            "proposed_heave_mean_N2": iv["proposed_heave_mean_N2"],
+            "proposed_roll_pitch_mean_N2": iv["proposed_roll_pitch_mean_N2"],
+            "proposed_restoring_share_mean_N2": restoring,
+            "proposed_inside_percent_mean": (sum(r["proposed_inside_percent"] for r in rows) / len(rows)
+                                             if rows else math.nan),
+            "sample_step_s": step, "note": v.note}
+
+
+def _mean_share(rows: list[dict[str, Any]], term: str, role: str = "proposed") -> float:
+    """Mean share of one tau term in the ``role`` runs' squared totals [N^2] (NaN if unrecorded)."""
+    shares = [r[f"{role}_terms"][term] for r in rows if r.get(f"{role}_terms")]
+    return sum(shares) / len(shares) if shares else math.nan
+
+
+def sensitivity_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None) -> dict[str, Any] | None:
+    """``sensitivity.csv`` from ``out_dir/sensitivity/<variant>/`` (None if absent).
+
+    Every variant, the nominal one included, runs over the same seeds and the same
+    (coarser) sampling. ``sampling_check``: the nominal variant's ratio per seed against
+    the seed table's (full resolution) for the seeds both have, the largest difference.
+    """
+    root = Path(out_dir) / "sensitivity"
+    if not root.is_dir():
+        return None
+    table, nominal_rows = [], None
+    common: set[int] | None = None
+    for v in all_variants():
+        folder = root / v.key
+        if not (folder / "summary.parquet").is_file():
+            continue
+        rows = seed_table(folder, "setpoint", "hinf")
+        if v.key == "nominal":
+            nominal_rows = rows
+        common = {r["seed"] for r in rows} if common is None else common & {r["seed"] for r in rows}
+        step = rows[0]["sample_step_s"] if rows else math.nan
+        table.append(_variant_row(v, rows, _mean_share(rows, "restoring"), step))
+    if not table:
+        return None
+    check = None
+    if nominal_rows and seeds_rows:
+        full = {r["seed"]: r["ratio"] for r in seeds_rows}
+        diffs = [abs(r["ratio"] - full[r["seed"]]) for r in nominal_rows if r["seed"] in full]
+        if diffs:
+            check = {"seeds": len(diffs), "max_abs_diff": max(diffs),
+                     "step_s": nominal_rows[0]["sample_step_s"], "full_step_s": seeds_rows[0]["sample_step_s"]}
+    _write_csv(Path(out_dir) / "sensitivity.csv", table, SENSITIVITY_FIELDS)
+    text = ["## Which assumptions decide the direction", "",
+            f"Each variant changes one of our assumptions in both laws (docs/paper.md) and runs the "
+            f"station-keeping pair over the same seeds ({len(common or ())} each, campaigns "
+            "`sensitivity/<variant>/`, every 10th sample; `sensitivity.csv`). Direction: where both "
+            "95 % intervals of the mean ratio lie (saves: below 1; costs more: above 1)."
+            + ("" if check is None else
+               f" Sampling: the nominal ratios at {check['step_s']:g} s sampling differ from the seed "
+               f"table's at {check['full_step_s']:g} s by at most {check['max_abs_diff']:.4f} "
+               f"({check['seeds']} seeds)."), "",
+            "| assumption | value | mean ratio [95 % t] | bootstrap | direction | paper's 0.952 | "
+            "H-inf heave / roll-pitch [N^2] | set-point heave / roll-pitch [N^2] | restoring share, H-inf [N^2] |",
+            "|---|---|---|---|---|---|---|---|---:|"]
+    for r in table:
+        share = "-" if not math.isfinite(r["proposed_restoring_share_mean_N2"]) else \
+            f"{r['proposed_restoring_share_mean_N2']:.0f}"
+        text.append(f"| {r['assumption']} | {r['value']} | {r['mean_ratio']:.3f} [{r['t_low']:.3f}, "
+                    f"{r['t_high']:.3f}] | [{r['boot_low']:.3f}, {r['boot_high']:.3f}] | {r['direction']} | "
+                    f"{r['vs_paper']} | {r['proposed_heave_mean_N2']:.0f} / "
+                    f"{r['proposed_roll_pitch_mean_N2']:.0f} | {r['baseline_heave_mean_N2']:.0f} / "
+                    f"{r['baseline_roll_pitch_mean_N2']:.0f} | {share} |")
+    return {"rows": table, "seeds": sorted(common or ()), "sampling_check": check,
+            "text": "\n".join(text + [""])}
