@@ -84,7 +84,7 @@ def variants(scenario: str = STATION[1]) -> list[Variant]:
         return [x * s for x in v]
 
     out = [
-        Variant("nominal", "nominal", "the scenario files",
+        Variant("nominal", "nominal", "our scenario, eq. (11) as printed",
                 note=f"eq. (11) as printed, z^_G = {zg:g} m, s = 1, d_v = {thr.d_v:g} m"),
         Variant("restoring-forces", "restoring_compensation", '"forces"',
                 both={"controller.restoring_compensation": "forces"},

@@ -210,7 +210,7 @@ def make_study_figures(out_dir: Path, seeds: dict | None, sens: dict | None,
                            "mean": mean.tolist(), "t_low": lo.tolist(), "t_high": hi.tolist(), "y": y.tolist()})
         ax.axvline(1.0, color="k", lw=0.8, ls="--")
         ax.axvline(paper_ratio, color="tab:red", lw=0.8, ls=":")
-        ax.set_yticks(y, [f"{r['assumption']} = {r['value']}" for r in rows], fontsize=7)
+        ax.set_yticks(y, [f"{r['assumption']}: {r['value']}" for r in rows], fontsize=7)
         ax.set_xlabel("mean Total-input ratio H-inf / set-point, 95 % t interval (dashed: 1; dotted: paper)")
         ax.set_title(f"Station keeping, {len(sens['seeds'])} seeds per variant", fontsize=9)
         fig.tight_layout(); fig.savefig(out_dir / "sensitivity.png", dpi=110); plt.close(fig)

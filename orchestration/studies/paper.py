@@ -193,8 +193,9 @@ def _verdict(tables: dict[str, Any], seeds: dict | None, sens: dict | None,
                      f"the roll/pitch part from {b['roll_pitch_N2']:.0f} to {p['roll_pitch_N2']:.0f} N^2 "
                      f"({_pct(p['roll_pitch_N2'], b['roll_pitch_N2'])})"
                      + (f"; the restoring term g^(eta) of eq. (11) carries {p['term_restoring_N2']:.0f} N^2 of "
-                        f"the H-infinity total {p['total_sq_N2']:.0f} N^2 (set-point: "
-                        f"{b['term_restoring_N2']:.0f} of {b['total_sq_N2']:.0f})" if "term_restoring_N2" in p else "")
+                        f"the H-infinity squared total {p['total_sq_N2']:.0f} N^2 (the feedback term "
+                        f"{p['term_feedback_N2']:+.0f}; set-point: restoring {b['term_restoring_N2']:.0f} of "
+                        f"{b['total_sq_N2']:.0f})" if "term_restoring_N2" in p else "")
                      + ". Inside the region e_B = 0, so nothing in eq. (11) holds the attitude, while "
                      "g^(eta) keeps feeding forward the nominal restoring moment z^_G W^ sin(theta), which "
                      "cancels most of ODIN's own pendulum stiffness z_G W: the vehicle tilts slowly and "
@@ -202,8 +203,10 @@ def _verdict(tables: dict[str, Any], seeds: dict | None, sens: dict | None,
     if sens is not None:
         groups: dict[str, list[str]] = {"saves": [], "costs more": [], "not decided": []}
         for row in sens["rows"]:
-            groups[row["direction"]].append(f"{row['assumption']} = {row['value']} "
-                                            f"({row['mean_ratio']:.3f} [{row['t_low']:.3f}, {row['t_high']:.3f}])")
+            what = ("our scenario as it is (eq. 11 as printed)" if row["variant"] == "nominal"
+                    else f"{row['assumption']} = {row['value']}")
+            groups[row["direction"]].append(f"{what} ({row['mean_ratio']:.3f} [{row['t_low']:.3f}, "
+                                            f"{row['t_high']:.3f}])")
         lines.append(f"- **What decides the direction** ({len(sens['seeds'])} seeds per variant, "
                      "`sensitivity.csv`): the region H-infinity law **saves** thrust under "
                      + ("; ".join(groups["saves"]) or "no variant") + ". It **costs more** under "
