@@ -269,26 +269,35 @@ def cmd_list(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .campaign.executor import run_sweep
-    from .campaign.plan import plan
+    from .campaign.executor import CampaignInterrupted, run_sweep
     from .campaign.spec import load_sweep
 
     sweep = load_sweep(args.sweep)
     out = Path(args.out) if args.out else None
     if args.dry_run:
-        from .campaign.plan import default_out, read_row
+        from .campaign.plan import default_out, plan_resume, read_row
 
         out = out or default_out(sweep)
-        points, todo, kept = plan(sweep, out, args.retry_failed)
-        for p in points:
-            row = read_row(out, p.run_id)
-            state = "keep" if p in kept else "run"
-            print(f"{p.run_id:24s} {state:4s} {(row or {}).get('status', 'pending'):11s} {p.values}")
-        print(f"{len(points)} runs: {len(todo)} to run, {len(kept)} kept -> {out}")
+        rp = plan_resume(sweep, out, args.retry_failed)
+        kept = {p.run_id for p in rp.kept}
+        for p in rp.points:
+            status = ("rejected" if p.run_id in rp.rejected
+                      else (read_row(out, p.run_id) or {}).get("status", "pending"))
+            why = rp.reasons.get(p.run_id)
+            print(f"{p.run_id:24s} {'keep' if p.run_id in kept else 'run':4s} {status:11s} {p.values}"
+                  + (f"  ({why})" if why else ""))
+        print(f"{len(rp.points)} runs: {len(rp.todo)} to run, {len(rp.kept)} kept -> {out}")
         return 0
-    result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                       retry_failed=args.retry_failed, progress=False if args.quiet else None,
-                       report=not args.no_report)
+    security = {k: v for k, v in (("tls_ca_file", args.tls_ca_file), ("tls_client_cert", args.tls_cert),
+                                  ("tls_client_key", args.tls_key)) if v} or None
+    try:
+        timeout = {} if args.connect_timeout is None else {"connect_timeout": args.connect_timeout}
+        result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, security=security,
+                           retry_failed=args.retry_failed, progress=False if args.quiet else None,
+                           report=not args.no_report, **timeout)
+    except CampaignInterrupted as exc:
+        print(f"odin-cosim sweep: {exc}", file=sys.stderr)
+        return 128 + int(exc.signum or 2)  # 130 SIGINT, 143 SIGTERM, 129 SIGHUP
     if not args.quiet:
         print(f"{sweep.name}: {len(result.executed)} runs executed, {len(result.skipped)} kept from "
               f"before, {len(result.failed)} not complete, in {result.wall_time:.1f} s -> {result.out}")
@@ -302,10 +311,7 @@ def cmd_sweep(args) -> int:
 def cmd_sweep_report(args) -> int:
     from .campaign.report import make_report
 
-    out = Path(args.out)
-    if not (out / "summary.parquet").is_file():
-        raise CliError(f"{out}: no summary.parquet (not a campaign folder)")
-    rep = make_report(out)
+    rep = make_report(Path(args.out))  # a ReportError names the folder if it is not a campaign's
     if not args.quiet:
         print(rep["text"])
     return 0
@@ -445,8 +451,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run or resume a campaign (SWEEP.toml) on Dask; see docs/sweep.md")
     p.add_argument("sweep", help="the sweep file")
     p.add_argument("--out", help="campaign folder (default: results/sweeps/<name>)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: CPU count)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a LocalCluster")
+    p.add_argument("--workers", type=int,
+                   help="local worker processes = runs at a time (an integer >= 1; default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, tcp://HOST:PORT or tls://HOST:PORT")
+    p.add_argument("--tls-ca-file", metavar="FILE",
+                   help="TLS: CA certificate(s) the cluster's certificates are checked against (PEM)")
+    p.add_argument("--tls-cert", metavar="FILE", help="TLS: this client's certificate (PEM; may also hold the key)")
+    p.add_argument("--tls-key", metavar="FILE", help="TLS: this client's private key (PEM), unless in --tls-cert")
+    p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
+                   help="give up on --scheduler after this long (default: 10)")
     p.add_argument("--retry-failed", action="store_true", help="also re-run runs that failed before")
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report at the end")
     p.add_argument("--dry-run", action="store_true", help="list the runs and what a resume would do")

@@ -155,6 +155,36 @@ def test_unknown_instance_or_parameter_is_named(tmp_path):
         check_parameters(s, expand(s))
 
 
+def test_components_swap_any_instance_as_run_component_does(tmp_path):
+    # A controller table's `components` is `odin-cosim run --component`: the resolved scenario
+    # runs that FMU for that instance; `fmu` is the same for "controller"; an unknown instance
+    # is named before anything runs.
+    p = write(tmp_path, """
+    base = "station-hinf"
+    [controllers.hinf]
+    [controllers.tracking]
+    components = { controller = "RegionTrackingController.fmu" }
+    [grid]
+    seed = [1]
+    """)
+    s = load_sweep(p)
+    pts = {pt.controller: pt for pt in expand(s)}
+    assert pts["tracking"].scenario.components == {"controller": "RegionTrackingController.fmu"}
+    assert pts["hinf"].scenario.components == {}
+    check_parameters(s, list(pts.values()))  # beta/kappa of the base are dropped at run time
+    p = write(tmp_path, PAIR + "[controllers.x]\nscenario = 'station-hinf'\ncomponents = { pilot = 'A.fmu' }\n")
+    s = load_sweep(p)
+    with pytest.raises(SweepError, match=r"swaps unknown instance\(s\) \['pilot'\]"):
+        check_parameters(s, expand(s))
+    p = write(tmp_path, "base = 'station-hinf'\n[controllers.x]\nfmu = 'A.fmu'\n"
+                        "components = { controller = 'B.fmu' }\n")
+    with pytest.raises(SweepError, match="disagree"):
+        load_sweep(p)
+    p = write(tmp_path, "base = 'station-hinf'\n[controllers.x]\ncomponents = { plant = 3 }\n")
+    with pytest.raises(SweepError, match="components.plant must name an .fmu file"):
+        load_sweep(p)
+
+
 # --------------------------------------------------------------------------- campaigns
 
 

@@ -2,16 +2,31 @@
 
 Execution (:func:`run_sweep`): every run is a task on a Dask distributed cluster
 (a ``LocalCluster`` of processes with one thread each by default, or an existing
-scheduler), started by :func:`.launch.execute_task` in a process of its own. Outputs in ``OUT``::
+scheduler, optionally over TLS), started by :func:`.launch.execute_task` in a process of
+its own. Outputs in ``OUT``::
 
     sweep.toml, campaign.json          the sweep file and every point (id, controller, values)
     runs/<run_id>/                     the run directory (run.json, timeseries.parquet,
                                        scenario.toml) + task.json + metrics.json
-    timeseries/run_id=<run_id>/part-0.parquet   hive-partitioned dataset of complete runs
-                                       (hard links to the run's parquet file)
+    timeseries/run_id=<run_id>/part-0.parquet   hive-partitioned dataset of the complete,
+                                       verified runs (hard links to the runs' parquet
+                                       files; :mod:`.dataset` says why and what else)
     summary.parquet, summary.csv       one row per run: parameters, controller, status,
                                        error, metrics, wall time (rewritten as runs finish)
     report/                            :func:`make_report` (:mod:`.report`)
+
+**Resume** (:func:`.plan.plan_resume`): the kept runs are verified first; one that fails
+is marked ``pending`` with the reason and run again, and the dataset is rebuilt from the
+verified runs only.
+
+**Stopping.** SIGINT, SIGTERM or SIGHUP stop the campaign in order: no new run starts
+(tasks not started are cancelled), the running ones get SIGTERM and record themselves as
+``interrupted`` (:func:`.launch.stop_runs`), the campaign waits for them (at most
+:data:`STOP_WAIT` s), *then* writes the summary, closes its cluster and raises
+:class:`CampaignInterrupted` (a ``KeyboardInterrupt``: the CLI exits with 130). A second
+signal skips the wait (the summary is still written). Worker processes of the
+campaign's own ``LocalCluster`` ignore SIGINT, so a Ctrl-C in the terminal (sent to the
+whole process group) reaches the campaign and the runs, not the workers that report them.
 """
 
 from __future__ import annotations
@@ -19,16 +34,46 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import queue
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Mapping
 
 from ..core.results import write_json_atomic
+from ..errors import ConfigError, SweepError
 from ..studies.metrics import METRIC_COLUMNS
-from .launch import execute_task, fmu_dir_env
-from .plan import Point, check_parameters, default_out, plan, read_row
+from .dataset import rebuild_dataset
+from .launch import GRACE, execute_task, fmu_dir_env, stop_runs
+from .plan import Point, check_parameters, default_out, plan_resume, read_row
 from .spec import Sweep, load_sweep
+
+#: Seconds an interrupted campaign waits for its running runs to report before the summary.
+STOP_WAIT = GRACE + 10.0
+#: Seconds to reach an external scheduler (and for its first worker) before giving up.
+CONNECT_TIMEOUT = 10.0
+#: Address schemes of a Dask scheduler (inproc: one in this process, for the Python API).
+SCHEMES = ("tcp", "tls", "inproc")
+TLS_OPTIONS = {"tls_ca_file": "--tls-ca-file", "tls_client_cert": "--tls-cert",
+               "tls_client_key": "--tls-key"}
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """The campaign was stopped by a signal after writing its summary.
+
+    ``signal``: what came ("SIGTERM", "SIGINT, then SIGTERM"); ``signum``: the first
+    signal's number (a CLI exits with 128 + signum); ``out``: the campaign folder.
+    """
+
+    def __init__(self, signame: str, out: Path | None = None, signum: int | None = None):
+        super().__init__(f"stopped by {signame}" + (f"; summary written to {out / 'summary.parquet'}"
+                                                    if out else ""))
+        self.signal = signame
+        self.signum = signum if signum is not None else getattr(signal, signame.split(",")[0], signal.SIGINT)
+        self.out = out
 
 
 @dataclass
@@ -39,19 +84,31 @@ class SweepResult:
     skipped: list[str]
     rows: dict[str, dict]
     wall_time: float
+    #: run id -> why a kept run was not kept (failed verification), re-run this time
+    rejected: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @property
     def failed(self) -> list[str]:
         return [rid for rid, r in self.rows.items() if r.get("status") != "complete"]
 
 
-def summary_frame(sweep: Sweep, points: list[Point], out: Path):
-    """One row per point: parameters, controller, status (``pending`` if never run), metrics."""
+# --------------------------------------------------------------------------- summary
+
+
+def summary_frame(sweep: Sweep, points: list[Point], out: Path, rows: Mapping[str, dict] | None = None):
+    """One row per point: parameters, controller, status (``pending`` if never run), metrics.
+
+    ``rows``: run id -> its metrics row, where known already (the others are read from
+    ``runs/<id>/metrics.json``).
+    """
     import pandas as pd
 
-    rows = []
+    rows = rows or {}
+    out_rows = []
     for p in points:
-        r = read_row(out, p.run_id) or {"status": "pending"}
+        r = rows.get(p.run_id)
+        if r is None:
+            r = read_row(out, p.run_id) or {"status": "pending"}
         row = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
                "status": r.get("status"), "error": r.get("error")}
         for k, v in p.values.items():
@@ -60,31 +117,34 @@ def summary_frame(sweep: Sweep, points: list[Point], out: Path):
         row["duration"] = p.scenario.duration
         for k in METRIC_COLUMNS:
             row[k] = r.get(k, float("nan"))
-        for k in ("steps", "end_time", "sim_wall_time_s", "wall_time_s", "host", "metrics_error"):
+        for k in ("steps", "end_time", "sim_wall_time_s", "wall_time_s", "cpu_time_s", "host",
+                  "metrics_error", "rerun_reason"):
             row[k] = r.get(k)
         row["started"] = pd.to_datetime(r["started"], unit="s", utc=True) if r.get("started") else pd.NaT
         row["finished"] = pd.to_datetime(r["finished"], unit="s", utc=True) if r.get("finished") else pd.NaT
-        rows.append(row)
-    df = pd.DataFrame(rows)
+        out_rows.append(row)
+    df = pd.DataFrame(out_rows)
     for k in ("steps",):
         df[k] = pd.to_numeric(df[k], errors="coerce").astype("Int64")
-    for k in ("end_time", "sim_wall_time_s", "wall_time_s", *METRIC_COLUMNS):
+    for k in ("end_time", "sim_wall_time_s", "wall_time_s", "cpu_time_s", *METRIC_COLUMNS):
         df[k] = pd.to_numeric(df[k], errors="coerce")
-    for k in ("error", "host", "metrics_error"):
+    for k in ("error", "host", "metrics_error", "rerun_reason", "status"):
         df[k] = df[k].astype("string")
     return df
 
 
-def write_summary(sweep: Sweep, points: list[Point], out: Path):
+def write_summary(sweep: Sweep, points: list[Point], out: Path, rows: Mapping[str, dict] | None = None):
     """``summary.parquet`` and ``summary.csv`` (each replaced atomically)."""
     out = Path(out)
-    df = summary_frame(sweep, points, out)
-    tmp = out / "summary.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, out / "summary.parquet")
-    tmp = out / "summary.csv.tmp"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, out / "summary.csv")
+    df = summary_frame(sweep, points, out, rows)
+    for name, write in (("summary.parquet", lambda p: df.to_parquet(p, index=False)),
+                        ("summary.csv", lambda p: df.to_csv(p, index=False))):
+        tmp = out / f".{name}.{os.getpid()}.tmp"
+        try:
+            write(tmp)
+            os.replace(tmp, out / name)
+        finally:
+            tmp.unlink(missing_ok=True)
     return df
 
 
@@ -98,112 +158,509 @@ def _write_campaign(sweep: Sweep, points: list[Point], out: Path) -> None:
                     "values": p.values} for p in points]})
 
 
-def _task(sweep: Sweep, p: Point, out: Path) -> Path:
+def _task(sweep: Sweep, p: Point, out: Path, session: str | None = None, reason: str | None = None) -> Path:
     run_dir = out / "runs" / p.run_id
     run_dir.mkdir(parents=True, exist_ok=True)
+    session = session or f"{time.time():.6f}-{os.getpid()}"
     task = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller, "values": p.values,
-            "campaign": sweep.name, "attempt": f"{time.time():.6f}-{os.getpid()}",
+            "campaign": sweep.name, "session": session, "attempt": f"{session}-{p.run_id}",
             "scenario": p.scenario.to_toml_dict(), "scenario_source": p.scenario.source,
             "timeseries_dir": str((out / "timeseries").resolve())}
+    if reason:
+        task["rerun_reason"] = reason
     write_json_atomic(run_dir / "task.json", task)
     return run_dir / "task.json"
 
 
-def start_client(workers: int | None = None, scheduler: str | None = None):
-    """(client, cluster or None): an existing scheduler, or a LocalCluster of processes."""
+def _mark_pending(out: Path, p: Point, reason: str) -> None:
+    """A kept run that failed verification: ``pending`` with the reason until it is re-run."""
+    write_json_atomic(out / "runs" / p.run_id / "metrics.json", {
+        "run_id": p.run_id, "point_id": p.point_id, "controller": p.controller, "values": p.values,
+        "status": "pending", "error": f"{reason}; to be run again", "rerun_reason": reason})
+
+
+def campaign_fmus(points: list[Point]) -> list[str]:
+    """Every FMU the campaign's runs load: absolute paths where found here, else the
+    file names (a worker looks for them in its own FMU folder)."""
+    from ..core.system import read_ssd
+    from ..errors import OdinCosimError
+
+    seen, out = set(), []
+    for p in points:
+        key = (p.scenario.system, tuple(sorted(p.scenario.components.items())))
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            system = read_ssd(p.scenario.system)
+            for inst, src in p.scenario.components.items():
+                system = system.with_source(inst, src)
+        except OdinCosimError:
+            continue
+        for inst, comp in system.components.items():
+            try:
+                ref = os.path.realpath(system.fmu_path(inst))
+            except OdinCosimError:
+                ref = Path(comp.source).name
+            if ref not in out:
+                out.append(ref)
+    return out
+
+
+# --------------------------------------------------------------------------- options, client
+
+
+def check_workers(workers: Any) -> int | None:
+    """``--workers``: None or an integer >= 1; :class:`SweepError` naming the option otherwise."""
+    if workers is None:
+        return None
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise SweepError(f"--workers: expected an integer >= 1 (worker processes), got {workers!r}")
+    return workers
+
+
+def check_scheduler(address: Any) -> str:
+    """``--scheduler``: ``tcp://host:port``, ``tls://host:port`` (or ``inproc://...``, a
+    scheduler in this process); :class:`SweepError` naming the address otherwise."""
+    from urllib.parse import urlsplit
+
+    expected = "expected tcp://HOST:PORT or tls://HOST:PORT (e.g. tcp://10.0.0.5:8786)"
+    if not isinstance(address, str) or not address.strip():
+        raise SweepError(f"--scheduler {address!r}: {expected}")
+    address = address.strip()
+    if "://" not in address:
+        raise SweepError(f"--scheduler {address}: no protocol; {expected}")
+    parts = urlsplit(address)
+    if parts.scheme not in SCHEMES:
+        raise SweepError(f"--scheduler {address}: unknown protocol {parts.scheme!r}; {expected}")
+    if parts.scheme == "inproc":
+        return address
+    try:
+        port = parts.port
+    except ValueError:
+        raise SweepError(f"--scheduler {address}: the port must be a number in 1..65535; {expected}") from None
+    if not parts.hostname or port is None or not 0 < port < 65536 or parts.path not in ("", "/") \
+            or parts.query or parts.fragment or parts.username or parts.password:
+        raise SweepError(f"--scheduler {address}: {expected}")
+    return address
+
+
+def make_security(security: Any = None, tls_ca_file=None, tls_client_cert=None, tls_client_key=None):
+    """A ``distributed.security.Security`` from an instance, a mapping of the three paths, or
+    the paths themselves (``--tls-ca-file``, ``--tls-cert``, ``--tls-key``); None if none.
+
+    Files must exist; CA file and certificate are required together (the key may be in the
+    certificate's file). :class:`SweepError` naming the option otherwise.
+    """
+    from distributed.security import Security
+
+    if isinstance(security, Security):
+        if any((tls_ca_file, tls_client_cert, tls_client_key)):
+            raise SweepError("security: give a Security object or the TLS files, not both")
+        return security
+    paths = {"tls_ca_file": tls_ca_file, "tls_client_cert": tls_client_cert, "tls_client_key": tls_client_key}
+    if security is not None:
+        if not isinstance(security, Mapping):
+            raise SweepError(f"security: expected a distributed.security.Security or a mapping of "
+                             f"{', '.join(TLS_OPTIONS)}, got {type(security).__name__}")
+        unknown = sorted(set(security) - set(TLS_OPTIONS))
+        if unknown:
+            raise SweepError(f"security: unknown key(s) {unknown}; expected {', '.join(TLS_OPTIONS)}")
+        for k, v in security.items():
+            if paths[k] is not None and v is not None and paths[k] != v:
+                raise SweepError(f"{TLS_OPTIONS[k]}: given twice ({paths[k]} and {v})")
+            paths[k] = paths[k] or v
+    if not any(paths.values()):
+        return None
+    for k, v in paths.items():
+        if v is None:
+            continue
+        p = Path(v).expanduser()
+        if not p.is_file():
+            raise SweepError(f"{TLS_OPTIONS[k]} {v}: no such file")
+        if not os.access(p, os.R_OK):
+            raise SweepError(f"{TLS_OPTIONS[k]} {v}: not readable")
+        paths[k] = str(p)
+    for k in ("tls_ca_file", "tls_client_cert"):
+        if paths[k] is None:
+            raise SweepError(f"{TLS_OPTIONS[k]}: required for TLS (with "
+                             f"{', '.join(TLS_OPTIONS.values())})")
+    return Security(require_encryption=True, **{k: v for k, v in paths.items() if v is not None})
+
+
+def check_options(workers=None, scheduler=None, security=None, tls_ca_file=None, tls_client_cert=None,
+                  tls_client_key=None):
+    """(workers, scheduler address, Security or None), every option checked (no connection
+    yet); :class:`SweepError` naming the option and what it expects otherwise."""
+    workers = check_workers(workers)
+    sec = make_security(security, tls_ca_file, tls_client_cert, tls_client_key)
+    if scheduler is None:
+        if sec is not None:
+            raise SweepError("--tls-ca-file/--tls-cert/--tls-key apply to an external scheduler "
+                             "(--scheduler tls://HOST:PORT); the local cluster listens on 127.0.0.1 only")
+        return workers, None, None
+    address = check_scheduler(scheduler)
+    if workers is not None:
+        raise SweepError("--workers and --scheduler exclude each other: --workers sizes the "
+                         "local cluster, an external scheduler has its own workers")
+    scheme = address.split("://", 1)[0]
+    if scheme == "tls" and sec is None:
+        raise SweepError(f"--scheduler {address}: a tls:// scheduler needs --tls-ca-file and "
+                         f"--tls-cert (and --tls-key unless the certificate file holds the key)")
+    if scheme == "tcp" and sec is not None:
+        raise SweepError(f"--scheduler {address}: TLS files given for a tcp:// address; use tls://")
+    return workers, address, sec
+
+
+def check_timeout(seconds: Any) -> float:
+    """``--connect-timeout``: a number of seconds > 0."""
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not 0 < seconds < float("inf"):
+        raise SweepError(f"--connect-timeout: expected a number of seconds > 0, got {seconds!r}")
+    return float(seconds)
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Fail at once if nothing listens at a tcp/tls address (before Dask's retries)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    try:
+        with socket.create_connection((parts.hostname, parts.port), timeout=min(timeout, 5.0)):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"--scheduler {address}: cannot connect ({exc.strerror or exc}); is "
+                          f"'dask scheduler' running there and the port open?") from None
+
+
+def start_client(workers: int | None = None, scheduler: str | None = None, *, security=None,
+                 tls_ca_file: str | None = None, tls_client_cert: str | None = None,
+                 tls_client_key: str | None = None, connect_timeout: float = CONNECT_TIMEOUT):
+    """(client, cluster or None): an existing scheduler, or a LocalCluster of processes.
+
+    ``workers``: LocalCluster worker processes (default: the CPU count), an integer >= 1.
+    ``scheduler``: the address of an existing scheduler, ``tcp://host:port`` or
+    ``tls://host:port``; reached within ``connect_timeout`` s (or :class:`ConfigError`
+    naming it), and it must have a worker by then. ``security``: a
+    ``distributed.security.Security``, or a mapping of ``tls_ca_file``,
+    ``tls_client_cert``, ``tls_client_key`` (the same as the keyword arguments); a
+    ``tls://`` address requires it, a ``tcp://`` one refuses it.
+    """
     import logging
 
     from dask.distributed import Client, LocalCluster
 
-    for name in ("distributed", "distributed.worker", "distributed.nanny", "distributed.scheduler"):
+    workers, address, sec = check_options(workers, scheduler, security, tls_ca_file,
+                                          tls_client_cert, tls_client_key)
+    connect_timeout = check_timeout(connect_timeout)
+    scheme = address.split("://", 1)[0] if address else None
+    for name in ("distributed", "distributed.worker", "distributed.nanny", "distributed.scheduler",
+                 "distributed.client", "distributed.comm"):
         logging.getLogger(name).setLevel(logging.ERROR)
-    if scheduler:
-        return Client(scheduler), None
+    if scheduler is not None:
+        if scheme != "inproc":
+            _probe(address, connect_timeout)
+        try:
+            client = Client(address, security=sec, timeout=connect_timeout)
+        except Exception as exc:  # OSError, TimeoutError, ssl errors, comm errors
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within "
+                              f"{connect_timeout:g} s ({type(exc).__name__}: {msg[:300]})") from None
+        try:
+            client.wait_for_workers(1, timeout=connect_timeout)
+        except Exception:
+            client.close()
+            raise ConfigError(f"--scheduler {address}: the scheduler has no workers (none joined "
+                              f"within {connect_timeout:g} s); start them with 'dask worker "
+                              f"{address} --nthreads 1'") from None
+        return client, None
     n = workers or os.cpu_count() or 1
     import dask
 
-    # Non-daemonic workers may fork their run processes from a fork server (_launch).
+    # Non-daemonic workers may fork their run processes from a fork server (.launch).
     dask.config.set({"distributed.worker.daemon": False})
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    # The worker processes inherit an ignored SIGINT: a Ctrl-C in the terminal goes to the
+    # whole process group, and the workers must outlive it to report the stopped runs.
+    old = _set_signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster), cluster
+
+
+def _set_signal(sig, handler):
+    """``signal.signal`` in the main thread; None (nothing done) elsewhere."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    try:
+        return signal.signal(sig, handler)
+    except (ValueError, OSError):
+        return None
+
+
+class _StopSignals:
+    """SIGINT, SIGTERM, SIGHUP set :attr:`signame` (the first) instead of killing the
+    campaign; a second one raises :class:`CampaignInterrupted` at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None))
+
+    def __init__(self):
+        self.signame: str | None = None
+        self.signum: int | None = None
+        self.old: dict = {}
+
+    def _handler(self, signum, frame):
+        name = signal.Signals(signum).name
+        if self.signame is not None:
+            raise CampaignInterrupted(f"{self.signame}, then {name}", signum=self.signum)
+        self.signame, self.signum = name, signum
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            if sig is not None:
+                old = _set_signal(sig, self._handler)
+                if old is not None:
+                    self.old[sig] = old
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self.old.items():
+            signal.signal(sig, old)
+
+
+# --------------------------------------------------------------------------- the campaign
+
+
+def _crash_row(p: Point, exc: BaseException) -> dict:
+    return {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
+            "status": "crashed", "error": f"dask task failed: {type(exc).__name__}: {exc}",
+            "values": p.values, "finished": time.time()}
+
+
+def _stop_campaign(client, session: str, pending: dict, done: queue.Queue, collect) -> None:
+    """Cancel what has not started, stop what runs, wait for the running ones to report."""
+    try:
+        client.run(stop_runs, session, on_error="ignore")
+    except Exception:
+        pass
+    try:
+        busy = {k for keys in client.processing().values() for k in keys}
+    except Exception:
+        busy = set(pending)
+    idle = [f for k, f in pending.items() if k not in busy]
+    if idle:
+        try:
+            client.cancel(idle)
+        except Exception:
+            pass
+        for f in idle:
+            pending.pop(f.key, None)
+    deadline = time.monotonic() + STOP_WAIT
+    while pending and time.monotonic() < deadline:
+        try:
+            fut = done.get(timeout=0.25)
+        except queue.Empty:
+            continue
+        if fut.key in pending:
+            pending.pop(fut.key)
+            collect(fut)
 
 
 def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, workers: int | None = None,
               scheduler: str | None = None, client=None, retry_failed: bool = False,
-              progress: bool = True, report: bool = True, summary_every: float = 10.0) -> SweepResult:
-    """Run (or resume) a campaign into ``out``; see the module docstring."""
+              progress: bool | None = True, report: bool = True, summary_every: float = 10.0,
+              security=None, connect_timeout: float = CONNECT_TIMEOUT) -> SweepResult:
+    """Run (or resume) a campaign into ``out``; see the module docstring.
+
+    ``workers``, ``scheduler``, ``security``, ``connect_timeout``: :func:`start_client`
+    (checked before anything else); ``client``: use this Dask client instead;
+    ``progress``: a bar on stderr (None: only if stderr is a terminal).
+    """
+    own_client = None
+    if client is None:
+        check_options(workers, scheduler, security)
+        check_timeout(connect_timeout)
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     out = Path(out) if out is not None else default_out(sweep)
     t0 = time.perf_counter()
-    points, todo, kept = plan(sweep, out, retry_failed)
-    check_parameters(sweep, points)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "runs").mkdir(exist_ok=True)
-    (out / "timeseries").mkdir(exist_ok=True)
-    _write_campaign(sweep, points, out)
-    rows: dict[str, dict] = {p.run_id: read_row(out, p.run_id) for p in kept}
-    executed: list[str] = []
-    if todo:
-        own = client is None
-        cluster = None
-        if own:
-            client, cluster = start_client(workers, scheduler)
-        bar = None
-        futures = []
+    if client is None and scheduler is not None:  # reachable? before planning anything
+        client, _ = start_client(scheduler=scheduler, security=security, connect_timeout=connect_timeout)
+        own_client = client
+    try:
+        return _run(sweep, out, workers, scheduler, client, retry_failed, progress, report, summary_every,
+                    security, connect_timeout, t0)
+    finally:
+        if own_client is not None:
+            own_client.close()
+
+
+class _CampaignLock:
+    """``OUT/.sweep.lock``: one ``odin-cosim sweep`` at a time on a campaign folder."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / ".sweep.lock"
+        self.fd: int | None = None
+
+    def __enter__(self):
+        import errno
+        import fcntl
+
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            from dask.distributed import as_completed
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(self.fd)
+            self.fd = None
+            if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                raise
+            try:
+                holder = f" (pid {self.path.read_text().strip()})"
+            except OSError:
+                holder = ""
+            raise ConfigError(f"{self.path.parent}: another 'odin-cosim sweep' is running on this "
+                              f"campaign folder{holder}; wait for it, or choose another --out") from None
+        os.ftruncate(self.fd, 0)
+        os.write(self.fd, f"{os.getpid()}\n".encode())
+        return self
 
-            env = fmu_dir_env()
-            by_key = {}
-            for p in todo:
-                f = client.submit(execute_task, str(_task(sweep, p, out).resolve()), sweep.timeout, env,
-                                  key=f"odin-run-{p.run_id}-{time.time_ns()}", pure=False, retries=0)
-                by_key[f.key] = p
-                futures.append(f)
-            if progress:
-                from tqdm import tqdm
+    def __exit__(self, *exc):
+        import fcntl
 
-                bar = tqdm(total=len(points), initial=len(kept), unit="run", desc=sweep.name, file=sys.stderr)
-            last = time.monotonic()
-            n_bad = sum(1 for r in rows.values() if r.get("status") != "complete")
-            for fut in as_completed(futures):
-                p = by_key[fut.key]
-                try:
-                    row = fut.result()
-                except Exception as exc:  # the task itself died (worker lost...): record it
-                    row = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
-                           "status": "crashed", "error": f"dask task failed: {type(exc).__name__}: {exc}",
-                           "values": p.values, "finished": time.time()}
-                    write_json_atomic(out / "runs" / p.run_id / "metrics.json", row)
-                rows[p.run_id] = row
-                executed.append(p.run_id)
-                if row.get("status") != "complete":
-                    n_bad += 1
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(failed=n_bad, refresh=False)
-                if time.monotonic() - last > summary_every:
-                    write_summary(sweep, points, out)
-                    last = time.monotonic()
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
-        finally:
-            if bar is not None:
-                bar.close()
-            write_summary(sweep, points, out)
-            if own:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-    else:
-        write_summary(sweep, points, out)
-    result = SweepResult(out, points, executed, [p.run_id for p in kept], rows, time.perf_counter() - t0)
+        if self.fd is not None:
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+
+def _run(sweep, out, workers, scheduler, client, retry_failed, progress, report, summary_every, security,
+         connect_timeout, t0) -> SweepResult:
+    with _StopSignals() as stop:
+        rp = plan_resume(sweep, out, retry_failed)
+        check_parameters(sweep, rp.points)
+        out.mkdir(parents=True, exist_ok=True)
+        with _CampaignLock(out):
+            result = _run_locked(sweep, out, rp, stop, workers, scheduler, client, progress,
+                                 summary_every, security, connect_timeout, t0)
     if report:
         from .report import make_report
 
         make_report(out)
     return result
+
+
+def _run_locked(sweep, out, rp, stop, workers, scheduler, client, progress, summary_every, security,
+                connect_timeout, t0) -> SweepResult:
+    """The campaign with its folder locked: mark rejected runs, rebuild the dataset, run."""
+    points, todo, kept = rp.points, rp.todo, rp.kept
+    (out / "runs").mkdir(exist_ok=True)
+    _write_campaign(sweep, points, out)
+    for p in todo:
+        if p.run_id in rp.rejected:
+            _mark_pending(out, p, rp.rejected[p.run_id])
+    rows: dict[str, dict] = {p.run_id: read_row(out, p.run_id) for p in kept}
+    rebuild_dataset(out, {rid for rid, r in rows.items() if r.get("status") == "complete"})
+    executed: list[str] = []
+    if todo and stop.signame is None:
+        _execute(sweep, out, points, todo, kept, rp.reasons, rows, executed, stop, client, workers,
+                 scheduler, security, connect_timeout, progress, summary_every)
+    else:
+        write_summary(sweep, points, out, rows)
+    if stop.signame is not None:
+        raise CampaignInterrupted(stop.signame, out, stop.signum)
+    return SweepResult(out, points, executed, [p.run_id for p in kept], rows, time.perf_counter() - t0,
+                       rejected=dict(rp.rejected))
+
+
+def _execute(sweep, out, points, todo, kept, reasons, rows, executed, stop, client, workers, scheduler,
+             security, connect_timeout, progress, summary_every) -> None:
+    """Submit the runs of ``todo``, collect their rows into ``rows``; the summary at the end,
+    after an orderly stop if a signal came (:class:`_StopSignals`)."""
+    own = client is None
+    cluster = None
+    bar = None
+    pending: dict[str, Any] = {}
+    done: queue.Queue = queue.Queue()
+    by_key: dict[str, Point] = {}
+    n_bad = [sum(1 for r in rows.values() if r.get("status") != "complete")]
+
+    def collect(fut) -> None:
+        p = by_key[fut.key]
+        try:
+            row = fut.result()
+        except Exception as exc:  # the task itself died (worker lost...): record it
+            if type(exc).__name__ == "CancelledError":
+                return
+            row = _crash_row(p, exc)
+            if reasons.get(p.run_id):
+                row["rerun_reason"] = reasons[p.run_id]
+            write_json_atomic(out / "runs" / p.run_id / "metrics.json", row)
+        if row.get("not_started"):
+            return
+        rows[p.run_id] = row
+        executed.append(p.run_id)
+        if row.get("status") != "complete":
+            n_bad[0] += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(failed=n_bad[0], refresh=False)
+
+    session = f"{time.time():.6f}-{os.getpid()}"
+    try:
+        if own:
+            client, cluster = start_client(workers, scheduler, security=security,
+                                           connect_timeout=connect_timeout)
+        env = fmu_dir_env()
+        fmus = campaign_fmus(points)
+        for p in todo:
+            if stop.signame is not None:
+                break
+            task = str(_task(sweep, p, out, session, reasons.get(p.run_id)).resolve())
+            f = client.submit(execute_task, task, sweep.timeout, env, fmus,
+                              key=f"odin-run-{p.run_id}-{time.time_ns()}", pure=False, retries=0)
+            by_key[f.key] = p
+            pending[f.key] = f
+            f.add_done_callback(done.put)
+        if progress is None:  # default: a bar only on a terminal
+            progress = sys.stderr.isatty()
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(points), initial=len(kept), unit="run", desc=sweep.name, file=sys.stderr)
+        last = time.monotonic()
+        while pending and stop.signame is None:
+            try:
+                fut = done.get(timeout=0.25)
+            except queue.Empty:
+                continue
+            if pending.pop(fut.key, None) is None:
+                continue
+            collect(fut)
+            if time.monotonic() - last > summary_every:
+                write_summary(sweep, points, out, rows)
+                last = time.monotonic()
+        if stop.signame is not None and client is not None:
+            if bar is not None:
+                bar.set_description(f"{sweep.name}: stopping ({stop.signame})")
+            _stop_campaign(client, session, pending, done, collect)
+    except BaseException:
+        if pending and client is not None:
+            try:
+                client.run(stop_runs, session, on_error="ignore")
+                client.cancel(list(pending.values()))
+            except BaseException:
+                pass
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        # runs not collected (not started, or still running after STOP_WAIT): from disk
+        write_summary(sweep, points, out, rows)
+        if own and client is not None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+

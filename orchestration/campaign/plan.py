@@ -13,11 +13,14 @@ scenario gives new ids instead of silently reusing old results. ``point_id``
 hashes the swept values only; runs with the same ``point_id`` are paired.
 
 
-Resume: a re-run of the same sweep skips every run whose ``metrics.json`` says
+Resume: a re-run of the same sweep keeps every run whose ``metrics.json`` says
 ``complete`` or ``failed`` (the simulation reported an error: deterministic, it
-would fail again) and runs the others (never run, ``interrupted``, ``crashed``,
-or without ``metrics.json``). ``retry_failed=True`` (``--retry-failed``) also
-re-runs the ``failed`` ones.
+would fail again) *and whose files pass* :func:`.dataset.verify_run` (run.json
+agrees, the time series of a complete run opens and has the rows its metrics
+counted), and runs the others (never run, ``pending``, ``interrupted``,
+``crashed``, without ``metrics.json``, or failing the verification), each with the
+reason (:attr:`ResumePlan.reasons`, the summary's ``rerun_reason``).
+``retry_failed=True`` (``--retry-failed``) also re-runs the ``failed`` ones.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from .. import config
 from ..core.scenario import Scenario, load_scenario
 from ..core.validate import type_ok
 from ..errors import ScenarioError, SweepError, SystemFileError
+from .dataset import read_json, verify_run
 from .spec import Controller, Sweep
 
 #: Statuses a resume keeps (``failed`` only without ``retry_failed``).
@@ -127,8 +131,9 @@ def resolve(sweep: Sweep, controller: Controller, values: dict[str, Any],
         except ScenarioError as exc:
             raise SweepError(f"{sweep.source}: controllers.{controller.label}: {exc}") from None
     s = cache[controller.scenario]
-    if controller.fmu:
-        s = dataclasses.replace(s, components={**s.components, "controller": controller.fmu})
+    swaps = {**controller.components, **({"controller": controller.fmu} if controller.fmu else {})}
+    if swaps:
+        s = dataclasses.replace(s, components={**s.components, **swaps})
     specs = {p.key: p for p in (*sweep.grid, *sweep.sample)}
     sets = [f"{k}={_toml_literal(v)}" for k, v in controller.parameters.items() if k != "seed"]
     seed = controller.parameters.get("seed", s.seed)
@@ -164,10 +169,9 @@ def expand(sweep: Sweep) -> list[Point]:
 
 def check_parameters(sweep: Sweep, points: list[Point]) -> None:
     """Every swept or overridden ``instance.parameter`` exists in its FMU (read from the FMU's
-    modelDescription.xml, no library loaded). Skipped for FMUs not found here (a remote cluster
-    may have its own); a bad *value* is the run's own failure, recorded in the summary."""
-    from fmpy import read_model_description
-
+    modelDescription.xml, no library loaded), and every swapped instance exists. Skipped for
+    FMUs not found here (a remote cluster may have its own); a bad *value* is the run's own
+    failure, recorded in the summary."""
     from ..core.system import read_ssd
 
     mds: dict[str, Any] = {}
@@ -177,31 +181,41 @@ def check_parameters(sweep: Sweep, points: list[Point]) -> None:
         if key in seen:
             continue
         seen.add(key)
-        system = read_ssd(p.scenario.system)
-        for inst, src in p.scenario.components.items():
-            system = system.with_source(inst, src)
-        ctrl = next(c for c in sweep.controllers if c.label == p.controller)
-        keys = [(k, f"grid/sample {k}") for k in p.values if k != "seed"]
-        keys += [(k, f"controllers.{ctrl.label}.parameters.{k}") for k in ctrl.parameters if k != "seed"]
-        for k, label in keys:
-            inst, pname = k.split(".", 1)
-            if inst not in system.components:
-                raise SweepError(f"{sweep.source}: {label}: unknown instance {inst!r}; "
-                                 f"instances: {', '.join(system.components)}")
-            try:
-                fmu = system.fmu_path(inst)
-            except SystemFileError:
-                continue
-            if str(fmu) not in mds:
-                mds[str(fmu)] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
-            vs = mds[str(fmu)]
-            v = vs.get(pname) or vs.get(f"{pname}[1]")
-            if v is None:
-                raise SweepError(f"{sweep.source}: {label}: FMU {fmu.name} ({p.controller}) has no "
-                                 f"parameter {pname!r}")
-            if v.causality not in ("parameter", "input"):
-                raise SweepError(f"{sweep.source}: {label}: {inst}.{pname} has causality "
-                                 f"{v.causality!r}; cannot be set")
+        with read_ssd(p.scenario.system) as system:
+            _check_point(sweep, p, system, mds)
+
+
+def _check_point(sweep: Sweep, p: Point, system, mds: dict[str, Any]) -> None:
+    from fmpy import read_model_description
+
+    unknown = [i for i in p.scenario.components if i not in system.components]
+    if unknown:
+        raise SweepError(f"{sweep.source}: controllers.{p.controller}: swaps unknown instance(s) "
+                         f"{unknown}; instances: {', '.join(system.components)}")
+    for inst, src in p.scenario.components.items():
+        system = system.with_source(inst, src)
+    ctrl = next(c for c in sweep.controllers if c.label == p.controller)
+    keys = [(k, f"grid/sample {k}") for k in p.values if k != "seed"]
+    keys += [(k, f"controllers.{ctrl.label}.parameters.{k}") for k in ctrl.parameters if k != "seed"]
+    for k, label in keys:
+        inst, pname = k.split(".", 1)
+        if inst not in system.components:
+            raise SweepError(f"{sweep.source}: {label}: unknown instance {inst!r}; "
+                             f"instances: {', '.join(system.components)}")
+        try:
+            fmu = system.fmu_path(inst)
+        except SystemFileError:
+            continue
+        if str(fmu) not in mds:
+            mds[str(fmu)] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+        vs = mds[str(fmu)]
+        v = vs.get(pname) or vs.get(f"{pname}[1]")
+        if v is None:
+            raise SweepError(f"{sweep.source}: {label}: FMU {fmu.name} ({p.controller}) has no "
+                             f"parameter {pname!r}")
+        if v.causality not in ("parameter", "input"):
+            raise SweepError(f"{sweep.source}: {label}: {inst}.{pname} has causality "
+                             f"{v.causality!r}; cannot be set")
 
 
 def default_out(sweep: Sweep) -> Path:
@@ -210,21 +224,59 @@ def default_out(sweep: Sweep) -> Path:
 
 
 def read_row(out: Path, run_id: str) -> dict | None:
-    p = Path(out) / "runs" / run_id / "metrics.json"
-    if not p.is_file():
+    """The run's ``metrics.json`` (its summary row), or None if missing or unreadable."""
+    return read_json(Path(out) / "runs" / run_id / "metrics.json")
+
+
+@dataclass
+class ResumePlan:
+    """What an invocation of a campaign does with each of its runs."""
+
+    points: list[Point]
+    todo: list[Point]
+    kept: list[Point]
+    #: run id -> why it runs again (None: never run before)
+    reasons: dict[str, str | None]
+    #: run id -> why a run that says complete or failed is not kept (failed verification)
+    rejected: dict[str, str]
+
+
+def _why(row: dict | None, retry_failed: bool) -> str | None:
+    if row is None:
         return None
-    try:
-        return json.loads(p.read_text())
-    except ValueError:
-        return None
+    status = row.get("status")
+    if status == "pending":
+        return row.get("rerun_reason") or row.get("error") or None
+    if status == "failed" and retry_failed:
+        return f"failed before ({row.get('error') or 'no error recorded'}); --retry-failed"
+    err = row.get("error")
+    return f"was {status}" + (f": {err.splitlines()[0][:200]}" if err else "")
+
+
+def plan_resume(sweep: Sweep, out: Path, retry_failed: bool = False,
+                points: list[Point] | None = None) -> ResumePlan:
+    """The runs of ``sweep`` in ``out``: which are kept (verified) and which run, and why.
+
+    Reads only; :func:`orchestration.campaign.executor.run_sweep` acts on it.
+    """
+    points = expand(sweep) if points is None else points
+    keep = ("complete",) if retry_failed else DONE
+    todo, kept, reasons, rejected = [], [], {}, {}
+    for p in points:
+        row = read_row(out, p.run_id)
+        if row is not None and row.get("status") in keep:
+            bad = verify_run(Path(out) / "runs" / p.run_id, row)
+            if bad is None:
+                kept.append(p)
+                continue
+            rejected[p.run_id] = reasons[p.run_id] = f"kept run failed verification: {bad}"
+        else:
+            reasons[p.run_id] = _why(row, retry_failed)
+        todo.append(p)
+    return ResumePlan(points, todo, kept, reasons, rejected)
 
 
 def plan(sweep: Sweep, out: Path, retry_failed: bool = False) -> tuple[list[Point], list[Point], list[Point]]:
-    """(all points, points to run, points kept from an earlier invocation)."""
-    points = expand(sweep)
-    keep = ("complete",) if retry_failed else DONE
-    todo, kept = [], []
-    for p in points:
-        row = read_row(out, p.run_id)
-        (kept if row is not None and row.get("status") in keep else todo).append(p)
-    return points, todo, kept
+    """(all points, points to run, points kept from an earlier invocation); see :func:`plan_resume`."""
+    r = plan_resume(sweep, out, retry_failed)
+    return r.points, r.todo, r.kept

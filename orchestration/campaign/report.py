@@ -1,7 +1,8 @@
 """The report of a campaign: metric distributions per controller and paired ratios.
 
 :func:`make_report` reads only ``OUT/summary.parquet`` and ``OUT/campaign.json``
-(written by :func:`orchestration.campaign.executor.run_sweep`) and writes ``OUT/report/``:
+(written by :func:`orchestration.campaign.executor.run_sweep`) and writes ``OUT/report/``
+(:class:`~orchestration.errors.ReportError` naming the folder if it is not a campaign's):
 
 - ``report.md``: run counts per controller and status (with the errors of the runs
   that did not complete), a table of every metric per controller (n, mean, std,
@@ -71,6 +72,41 @@ def _stats(x) -> dict[str, float]:
             "median": float(np.median(x)), "min": float(np.min(x)), "max": float(np.max(x))}
 
 
+#: Columns of summary.parquet the report needs.
+NEEDED = ("run_id", "point_id", "controller", "status", "error", "wall_time_s",
+          *(k for k, _ in REPORT_METRICS))
+
+
+def read_campaign(out: Path):
+    """(summary DataFrame, campaign.json or {}) of a campaign folder; :class:`ReportError`
+    naming the folder if it is not one (no folder, no or an unreadable summary)."""
+    import pandas as pd
+
+    from ..errors import ReportError
+
+    hint = "expected the folder 'odin-cosim sweep SWEEP.toml --out OUT' writes"
+    if not out.is_dir():
+        raise ReportError(f"{out}: no such folder ({hint})")
+    summary = out / "summary.parquet"
+    if not summary.is_file():
+        raise ReportError(f"{out}: not a campaign folder: no summary.parquet ({hint})")
+    try:
+        df = pd.read_parquet(summary)
+    except Exception as exc:
+        raise ReportError(f"{summary}: unreadable ({type(exc).__name__}: {exc}); run "
+                          f"'odin-cosim sweep' on the campaign again to rewrite it") from None
+    missing = [c for c in NEEDED if c not in df.columns]
+    if missing:
+        raise ReportError(f"{summary}: not a campaign summary (no column(s) {', '.join(missing)})")
+    camp = {}
+    if (out / "campaign.json").is_file():
+        try:
+            camp = json.loads((out / "campaign.json").read_text())
+        except ValueError as exc:
+            raise ReportError(f"{out / 'campaign.json'}: not valid JSON ({exc})") from None
+    return df, camp
+
+
 def make_report(out: str | Path) -> dict[str, Any]:
     """Write ``out/report/`` from the campaign's summary; returns the numbers it wrote."""
     import matplotlib
@@ -80,10 +116,7 @@ def make_report(out: str | Path) -> dict[str, Any]:
     import pandas as pd
 
     out = Path(out)
-    if not (out / "summary.parquet").is_file():
-        raise FileNotFoundError(f"{out}: no summary.parquet (not a campaign folder?)")
-    df = pd.read_parquet(out / "summary.parquet")
-    camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
+    df, camp = read_campaign(out)
     rep = out / "report"
     rep.mkdir(exist_ok=True)
     controllers = [c["label"] for c in camp.get("controllers", [])] or sorted(df["controller"].unique())

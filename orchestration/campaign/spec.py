@@ -13,6 +13,7 @@ A sweep file (TOML)::
     [controllers.setpoint]              # one table per controller to compare (label: [A-Za-z0-9_-]+)
     scenario = "station-setpoint"       # its scenario (default: base)
     # fmu = "RegionTrackingController.fmu"          # swap the "controller" component
+    # components = { plant = "MyPlant.fmu" }        # swap any component (as run --component)
     # parameters = { "controller.setpoint_mode" = true }   # extra overrides, TOML values
     [controllers.hinf]
     scenario = "station-hinf"
@@ -53,7 +54,7 @@ from ..errors import SweepError
 
 _KEYS = {"name": str, "description": str, "base": str, "duration": NUMBER, "scheme": str,
          "baseline": str, "timeout": NUMBER, "controllers": dict, "grid": dict, "sample": dict}
-_CONTROLLER_KEYS = {"scenario": str, "fmu": str, "parameters": dict}
+_CONTROLLER_KEYS = {"scenario": str, "fmu": str, "components": dict, "parameters": dict}
 _SAMPLE_KEYS = {"n": int, "seed": int, "params": dict}
 DISTRIBUTIONS = ("uniform", "normal", "randint", "choice")
 _LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -76,6 +77,8 @@ class Controller:
     scenario: str
     fmu: str | None = None
     parameters: dict[str, Any] = field(default_factory=dict)
+    #: instance -> FMU swapped in (``fmu`` is the same for the "controller" instance)
+    components: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -236,7 +239,14 @@ def sweep_from_dict(data: dict[str, Any], path: Path, text: str = "") -> Sweep:
             _check_value(where, f"controllers.{label}.parameters.{k}", v)
         if "fmu" in spec and not spec["fmu"].endswith(".fmu"):
             raise SweepError(f"{where}: controllers.{label}.fmu must name an .fmu file, got {spec['fmu']!r}")
-        controllers.append(Controller(label, scen, spec.get("fmu"), dict(params)))
+        comps = spec.get("components", {})
+        for inst, src in comps.items():
+            if not isinstance(src, str) or not src.endswith(".fmu"):
+                raise SweepError(f"{where}: controllers.{label}.components.{inst} must name an .fmu file, "
+                                 f"got {src!r}")
+        if "fmu" in spec and comps.get("controller", spec["fmu"]) != spec["fmu"]:
+            raise SweepError(f"{where}: controllers.{label}: 'fmu' and 'components.controller' disagree")
+        controllers.append(Controller(label, scen, spec.get("fmu"), dict(params), dict(comps)))
     if not controllers:
         controllers.append(Controller(Path(base).stem if _LABEL.match(Path(base).stem) else "base", base))
     labels = [c.label for c in controllers]

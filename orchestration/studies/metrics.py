@@ -109,9 +109,18 @@ METRIC_COLUMNS = ["inside_percent", "inside_s", "max_excursion_m", "rms_excursio
                   "table1_thruster7_N", "table1_thruster8_N", "samples", "duration_s"]
 
 
+#: The recorded columns :func:`run_metrics` reads (and only those).
+METRIC_INPUT_COLUMNS = ["time", "controller.region_f", "controller.inside_region", *ALL_THRUST_COLUMNS,
+                        *[f"plant.eta[{i}]" for i in (1, 2, 3)], *[f"reference.eta_d[{i}]" for i in (1, 2, 3)]]
+
+
 def run_metrics(run_dir: Path) -> dict[str, Any]:
-    """The :data:`METRIC_COLUMNS` of one complete run directory."""
-    meta, df = read_complete_run(run_dir)
+    """The :data:`METRIC_COLUMNS` of one complete run directory (reading only
+    :data:`METRIC_INPUT_COLUMNS`; a column the run did not record is a ReportError)."""
+    meta, df = read_complete_run(run_dir, columns=METRIC_INPUT_COLUMNS)
+    missing = [c for c in METRIC_INPUT_COLUMNS if c not in df.columns]
+    if missing:
+        raise ReportError(f"{run_dir}: the run did not record {missing} (the metrics need them)")
     m = tracking_metrics(meta, df)
     t = thruster_norms(df)
     out = {k: m[k] for k in METRIC_COLUMNS if k in m}

@@ -1,0 +1,612 @@
+"""Campaigns under faults (orchestration/campaign/): what survives, what a resume does.
+
+Fault injection, each asserting what is on disk afterwards: a truncated or replaced run
+parquet is caught by the resume's verification, re-run, and the dataset is readable
+again; a run process killed with SIGKILL is ``crashed`` (its rows recovered) and re-run; a
+run over its timeout is ``crashed`` with "timeout after N s"; SIGTERM to ``odin-cosim
+sweep`` (and Ctrl-C to its process group) writes a summary whose statuses match what the
+runs wrote; bad options fail at once, naming the option.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+import pytest
+
+pytest.importorskip("dask.distributed")
+
+from orchestration.campaign.dataset import entry_path, parquet_rows, rebuild_dataset, verify_run  # noqa: E402
+from orchestration.campaign.executor import (  # noqa: E402
+    check_options,
+    check_scheduler,
+    run_sweep,
+    start_client,
+)
+from orchestration.campaign.plan import plan_resume  # noqa: E402
+from orchestration.campaign.report import make_report  # noqa: E402
+from orchestration.campaign.spec import load_sweep  # noqa: E402
+from orchestration.errors import ConfigError, OdinCosimError, ReportError, SweepError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PAIR = """
+baseline = "setpoint"
+[controllers.setpoint]
+scenario = "station-setpoint"
+[controllers.hinf]
+scenario = "station-hinf"
+"""
+
+
+def write(tmp_path: Path, body: str, name: str = "sw.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(body))
+    return p
+
+
+def summary(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "summary.parquet").set_index("run_id")
+
+
+def metrics(out: Path, rid: str) -> dict | None:
+    p = out / "runs" / rid / "metrics.json"
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def dataset_table(out: Path):
+    return ds.dataset(out / "timeseries", format="parquet", partitioning="hive").to_table(
+        columns=["run_id", "time"]).to_pandas()
+
+
+@pytest.fixture(scope="module")
+def client():
+    c, cluster = start_client(workers=2)
+    yield c
+    c.close()
+    cluster.close()
+
+
+# --------------------------------------------------------------------------- fast: no runs
+
+
+def _fake_run(run_dir: Path, rows: int, status: str = "complete", samples: int | None = None) -> dict:
+    run_dir.mkdir(parents=True)
+    t = pa.table({"time": np.arange(rows) * 0.01, "x": np.ones(rows)})
+    pq.write_table(t, run_dir / "timeseries.parquet", row_group_size=max(1, rows // 3))
+    (run_dir / "run.json").write_text(json.dumps({"scenario": run_dir.name, "status": status, "rows": rows}))
+    row = {"run_id": run_dir.name, "status": status, "samples": rows if samples is None else samples}
+    (run_dir / "metrics.json").write_text(json.dumps(row))
+    return row
+
+
+def test_verify_run_catches_damaged_or_inconsistent_files(tmp_path):
+    row = _fake_run(tmp_path / "a", 300)
+    assert verify_run(tmp_path / "a", row) is None and parquet_rows(tmp_path / "a" / "timeseries.parquet") == 300
+    # cut short in place: the footer is gone
+    f = tmp_path / "a" / "timeseries.parquet"
+    os.truncate(f, f.stat().st_size // 2)
+    assert "unreadable" in verify_run(tmp_path / "a", row)
+    # another attempt's file (fewer rows than the metrics counted)
+    row = _fake_run(tmp_path / "b", 300, samples=301)
+    assert verify_run(tmp_path / "b", row) == "timeseries.parquet has 300 rows, metrics.json samples says 301"
+    # statuses that disagree, a run.json of another run, files missing
+    row = _fake_run(tmp_path / "c", 10)
+    (tmp_path / "c" / "run.json").write_text(json.dumps({"scenario": "c", "status": "interrupted", "rows": 10}))
+    assert verify_run(tmp_path / "c", row) == "run.json says 'interrupted', metrics.json 'complete'"
+    (tmp_path / "c" / "run.json").write_text(json.dumps({"scenario": "zz", "status": "complete"}))
+    assert "of run 'zz'" in verify_run(tmp_path / "c", row)
+    (tmp_path / "c" / "run.json").unlink()
+    assert verify_run(tmp_path / "c", row) == "run.json is missing or unreadable"
+    row = _fake_run(tmp_path / "d", 10)
+    (tmp_path / "d" / "timeseries.parquet").unlink()
+    assert verify_run(tmp_path / "d", row) == "timeseries.parquet is missing"
+    # a failed run needs no time series, only agreeing statuses
+    row = _fake_run(tmp_path / "e", 5, status="failed")
+    (tmp_path / "e" / "timeseries.parquet").unlink()
+    assert verify_run(tmp_path / "e", row) is None
+
+
+def test_rebuild_dataset_keeps_exactly_the_verified_runs(tmp_path):
+    out = tmp_path / "out"
+    for rid in ("r1", "r2", "r3"):
+        _fake_run(out / "runs" / rid, 20)
+    stray = entry_path(out, "gone")                    # a run no longer in the campaign
+    stray.parent.mkdir(parents=True)
+    stray.write_bytes(b"junk")
+    old = entry_path(out, "r2")                        # an entry of an earlier file of r2
+    old.parent.mkdir(parents=True)
+    shutil.copyfile(out / "runs" / "r2" / "timeseries.parquet", old)
+    pq.write_table(pa.table({"time": [0.0], "x": [2.0]}), out / "runs" / "r2" / "timeseries.parquet")
+    (old.parent / ".part-0.parquet.123.tmp").write_bytes(b"half")
+    counts = rebuild_dataset(out, {"r1", "r2"})
+    assert counts == {"kept": 2, "linked": 2, "removed": 1}
+    assert sorted(p.name for p in (out / "timeseries").iterdir()) == ["run_id=r1", "run_id=r2"]
+    assert sorted(p.name for p in old.parent.iterdir()) == ["part-0.parquet"]
+    for rid in ("r1", "r2"):
+        assert os.path.samefile(entry_path(out, rid), out / "runs" / rid / "timeseries.parquet")
+    t = dataset_table(out)
+    assert t.groupby("run_id", observed=True).size().to_dict() == {"r1": 20, "r2": 1}
+    assert rebuild_dataset(out, {"r1", "r2"})["linked"] == 0  # nothing to do the second time
+
+
+@pytest.mark.parametrize("value, expected", [
+    ("tcp://10.0.0.5:8786", "tcp://10.0.0.5:8786"),
+    ("tls://scheduler.example.org:8786", "tls://scheduler.example.org:8786"),
+    (" tcp://[::1]:8786 ", "tcp://[::1]:8786"),
+    ("inproc://10.0.0.5/1234/1", "inproc://10.0.0.5/1234/1"),
+])
+def test_scheduler_addresses_accepted(value, expected):
+    assert check_scheduler(value) == expected
+
+
+@pytest.mark.parametrize("value, says", [
+    ("localhost:8786", "no protocol"),
+    ("http://localhost:8786", "unknown protocol 'http'"),
+    ("tcp://localhost", "expected tcp://HOST:PORT"),
+    ("tcp://localhost:99999", "port"),
+    ("tcp://localhost:port", "port"),
+    ("tcp://:8786", "expected tcp://HOST:PORT"),
+    ("tcp://localhost:8786/path", "expected tcp://HOST:PORT"),
+    ("", "expected tcp://HOST:PORT"),
+])
+def test_bad_scheduler_addresses_are_named(value, says):
+    with pytest.raises(SweepError) as exc:
+        check_scheduler(value)
+    msg = str(exc.value)
+    assert msg.startswith("--scheduler") and says in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("workers", [-1, 0, 1.5, "2", True])
+def test_bad_worker_counts_are_named(workers):
+    with pytest.raises(SweepError, match=r"^--workers: expected an integer >= 1"):
+        check_options(workers=workers)
+
+
+@pytest.mark.parametrize("seconds", [0, -1.0, float("inf"), "10", None])
+def test_bad_connect_timeouts_are_named(seconds):
+    from orchestration.campaign.executor import check_timeout
+
+    with pytest.raises(SweepError, match=r"^--connect-timeout: expected a number of seconds > 0"):
+        check_timeout(seconds)
+
+
+def test_tls_options_checked_before_connecting(tmp_path):
+    ca = tmp_path / "ca.pem"
+    ca.write_text("x")
+    with pytest.raises(SweepError, match=r"^--scheduler tls://h:1: a tls:// scheduler needs --tls-ca-file"):
+        check_options(scheduler="tls://h:1")
+    with pytest.raises(SweepError, match=r"^--tls-cert: required"):
+        check_options(scheduler="tls://h:1", security={"tls_ca_file": str(ca)})
+    with pytest.raises(SweepError, match=r"^--tls-key .*nope.pem: no such file"):
+        check_options(scheduler="tls://h:1", security={"tls_ca_file": str(ca), "tls_client_cert": str(ca),
+                                                       "tls_client_key": str(tmp_path / "nope.pem")})
+    with pytest.raises(SweepError, match="use tls://"):
+        check_options(scheduler="tcp://h:1", security={"tls_ca_file": str(ca), "tls_client_cert": str(ca)})
+    with pytest.raises(SweepError, match="apply to an external scheduler"):
+        check_options(workers=2, security={"tls_ca_file": str(ca), "tls_client_cert": str(ca)})
+    with pytest.raises(SweepError, match="exclude each other"):
+        check_options(workers=2, scheduler="tcp://h:1")
+    _, address, sec = check_options(scheduler="tls://h:1", security={"tls_ca_file": str(ca),
+                                                                    "tls_client_cert": str(ca)})
+    assert address == "tls://h:1" and sec.require_encryption and sec.tls_ca_file == str(ca)
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--workers", "-1"], "--workers"),
+    (["--workers", "0"], "--workers"),
+    (["--scheduler", "localhost:8786"], "--scheduler localhost:8786"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler tcp://127.0.0.1:1"),
+])
+def test_cli_bad_options_fail_fast(tmp_path, capsys, args, names):
+    from orchestration.cli import main
+
+    p = write(tmp_path, "duration = 1.0\n" + PAIR + "[grid]\nseed = [1]\n")
+    t0 = time.monotonic()
+    assert main(["sweep", str(p), "--out", str(tmp_path / "out"), "--quiet", *args]) == 2
+    assert time.monotonic() - t0 < 8.0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and names in err, err
+    assert not (tmp_path / "out" / "runs").exists()  # nothing was planned or run
+
+
+def test_unreachable_scheduler_is_a_config_error_naming_it():
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"^--scheduler tcp://127\.0\.0\.1:1: cannot connect"):
+        start_client(scheduler="tcp://127.0.0.1:1")
+    assert time.monotonic() - t0 < 6.0
+
+
+def test_sweep_report_on_a_folder_that_is_not_a_campaign(tmp_path, capsys):
+    from orchestration.cli import main
+
+    with pytest.raises(ReportError, match=f"^{tmp_path}: not a campaign folder: no summary.parquet"):
+        make_report(tmp_path)
+    with pytest.raises(ReportError, match="no such folder"):
+        make_report(tmp_path / "nope")
+    (tmp_path / "summary.parquet").write_bytes(b"PAR1 garbage")
+    with pytest.raises(ReportError, match="summary.parquet: unreadable"):
+        make_report(tmp_path)
+    assert issubclass(ReportError, OdinCosimError)
+    assert main(["sweep-report", str(tmp_path / "nope")]) == 2
+    assert str(tmp_path / "nope") in capsys.readouterr().err
+
+
+def test_one_campaign_at_a_time_per_folder(tmp_path):
+    from orchestration.campaign.executor import _CampaignLock
+
+    p = write(tmp_path, "duration = 1.0\n" + PAIR + "[grid]\nseed = [1]\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    with _CampaignLock(out):
+        with pytest.raises(ConfigError, match=f"^{out}: another 'odin-cosim sweep' is running on this "
+                                              f"campaign folder \\(pid {os.getpid()}\\)"):
+            run_sweep(load_sweep(p), out, client=object(), progress=False, report=False)
+    assert not (out / "runs").exists()
+
+
+def test_a_second_start_of_a_run_waits_for_the_first_and_touches_nothing(tmp_path, monkeypatch):
+    """A rescheduled task (its Dask worker died) while the first run process still holds
+    the run directory: the second waits, then gives up as ``crashed`` (a resume runs it),
+    leaving the first one's files alone; never ``failed``, which a resume would keep."""
+    from orchestration.campaign import worker
+    from orchestration.campaign.executor import _task
+    from orchestration.campaign.plan import expand
+    from orchestration.core.results import RunLock
+
+    p = write(tmp_path, "base = 'station-hinf'\nduration = 1.0\n[grid]\nseed = [3]\n")
+    s = load_sweep(p)
+    out = tmp_path / "out"
+    (pt,) = expand(s)
+    task = _task(s, pt, out)
+    run_dir = task.parent
+    (run_dir / "run.json").write_text('{"status": "running"}')
+    monkeypatch.setattr(worker, "LOCK_WAIT", 0.5)
+    with RunLock(run_dir):
+        t0 = time.monotonic()
+        row = worker.run_task(task, launch="second")
+        assert 0.5 <= time.monotonic() - t0 < 5
+    assert row["status"] == "crashed" and row["error"].startswith("the run directory stayed locked:")
+    assert f"pid {os.getpid()}" in row["error"] and row["launch"] == "second"
+    assert (run_dir / "run.json").read_text() == '{"status": "running"}'
+    assert plan_resume(s, out).reasons[pt.run_id].startswith("was crashed: the run directory stayed locked")
+
+
+# --------------------------------------------------------------------------- campaigns
+
+
+def _metrics_of_whole_table(run_dir):
+    """The campaign metrics computed from every recorded column (no column subset)."""
+    from orchestration.core.results import read_run
+    from orchestration.studies import metrics as m
+
+    meta, df = read_run(run_dir)
+    tm, tn = m.tracking_metrics(meta, df), m.thruster_norms(df)
+    out = {k: tm[k] for k in m.METRIC_COLUMNS if k in tm}
+    out.update(table1_total_N=tn["total"], table1_rms_total_N=tn["rms_total"], samples=tn["samples"])
+    out.update({f"table1_thruster{i}_N": v for i, v in zip(m.VERTICAL, tn["norms"])})
+    return out
+
+
+@pytest.mark.slow
+def test_truncated_parquet_is_detected_rerun_and_the_dataset_is_readable(tmp_path, client):
+    from orchestration.campaign.worker import run_metrics as campaign_metrics
+    from orchestration.studies.metrics import run_metrics
+
+    p = write(tmp_path, "duration = 3.0\n" + PAIR + "[grid]\nseed = [41]\n")
+    s = load_sweep(p)
+    out = tmp_path / "out"
+    r1 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert len(r1.executed) == 2 and not r1.failed
+    victim, other = sorted(r1.executed)
+    for rid in (victim, other):
+        m = metrics(out, rid)
+        # the metrics read from a column subset equal those of the whole table, exactly
+        assert {k: m[k] for k in run_metrics(out / "runs" / rid)} == run_metrics(out / "runs" / rid)
+        assert campaign_metrics(out / "runs" / rid) == _metrics_of_whole_table(out / "runs" / rid)
+        assert m["preloaded_fmu_modules"] >= 3  # the FMUs' modules came from the fork server
+        assert os.path.samefile(entry_path(out, rid), out / "runs" / rid / "timeseries.parquet")
+    other_mtime = (out / "runs" / other / "run.json").stat().st_mtime_ns
+    before = summary(out).loc[victim, "table1_total_N"]
+
+    # truncate in place: the dataset entry (a hard link) is damaged with it
+    f = out / "runs" / victim / "timeseries.parquet"
+    os.truncate(f, f.stat().st_size - 100)
+    with pytest.raises(Exception):
+        dataset_table(out)
+    rp = plan_resume(s, out)
+    assert [q.run_id for q in rp.todo] == [victim] and "failed verification" in rp.reasons[victim]
+    assert "unreadable" in rp.rejected[victim]
+
+    r2 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert r2.executed == [victim] and r2.skipped == [other] and list(r2.rejected) == [victim]
+    sm = summary(out)
+    assert sm.loc[victim, "status"] == "complete"
+    assert "failed verification" in sm.loc[victim, "rerun_reason"] and "unreadable" in sm.loc[victim, "rerun_reason"]
+    assert pd.isna(sm.loc[other, "rerun_reason"])
+    assert sm.loc[victim, "table1_total_N"] == pytest.approx(before, rel=1e-12)  # deterministic re-run
+    assert (out / "runs" / other / "run.json").stat().st_mtime_ns == other_mtime
+    t = dataset_table(out)
+    assert t.groupby("run_id", observed=True).size().to_dict() == {victim: 301, other: 301}
+
+    # a valid file with the wrong rows (another attempt's), and a deleted dataset entry
+    tab = pq.read_table(f)
+    pq.write_table(tab.slice(0, 100), f)
+    entry_path(out, other).unlink()
+    r3 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert r3.executed == [victim] and "has 100 rows, metrics.json samples says 301" in r3.rejected[victim]
+    assert os.path.samefile(entry_path(out, other), out / "runs" / other / "timeseries.parquet")
+    assert dataset_table(out).groupby("run_id", observed=True).size().to_dict() == {victim: 301, other: 301}
+
+
+def _kill_when_running(out: Path, sig=signal.SIGKILL, after_rows: bool = True, timeout: float = 60.0):
+    """Background thread: SIGKILL the first run process that holds its run's lock."""
+    killed: list[int] = []
+
+    def watch():
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end and not killed:
+            for lock in (out / "runs").glob("*/.lock") if (out / "runs").is_dir() else ():
+                try:
+                    pid = int(lock.read_text().strip())
+                except (OSError, ValueError):
+                    continue
+                if after_rows and not list((lock.parent / ".parts").glob("part-*.parquet")):
+                    continue
+                os.kill(pid, sig)
+                killed.append(pid)
+                return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=watch, daemon=True)
+    th.start()
+    return th, killed
+
+
+@pytest.mark.slow
+def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
+    p = write(tmp_path, """
+    base = "station-hinf"
+    duration = 120.0
+    [grid]
+    seed = [51]
+    """)
+    s = load_sweep(p)
+    out = tmp_path / "out"
+    th, killed = _kill_when_running(out)
+    r = run_sweep(s, out, client=client, progress=False, report=False)
+    th.join()
+    assert killed, "the run process was never seen running"
+    (rid,) = r.executed
+    row = summary(out).loc[rid]
+    assert row["status"] == "crashed"
+    assert "killed by SIGKILL (exit code -9)" in row["error"] and "recorded rows are kept" in row["error"]
+    meta = json.loads((out / "runs" / rid / "run.json").read_text())
+    assert meta["status"] == "killed" and meta["rows"] > 0  # recovered: the rows up to the kill
+    assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
+    assert not entry_path(out, rid).exists()
+    r2 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert r2.executed == [rid]
+    row = summary(out).loc[rid]
+    assert row["status"] == "complete" and row["rerun_reason"].startswith("was crashed: run process killed by SIGKILL")
+    assert dataset_table(out).groupby("run_id", observed=True).size().to_dict() == {rid: 12001}
+
+
+@pytest.mark.slow
+def test_timeout_is_crashed_with_the_reason(tmp_path, client):
+    p = write(tmp_path, """
+    base = "station-hinf"
+    duration = 600.0
+    timeout = 3.0
+    [grid]
+    seed = [61]
+    """)
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    r = run_sweep(load_sweep(p), out, client=client, progress=False, report=False)
+    assert time.monotonic() - t0 < 30
+    (rid,) = r.executed
+    row = summary(out).loc[rid]
+    assert row["status"] == "crashed" and row["error"].startswith("timeout after 3 s"), row["error"]
+    assert "the run said: interrupted: received SIGTERM" in row["error"]
+    meta = json.loads((out / "runs" / rid / "run.json").read_text())
+    assert meta["status"] == "interrupted" and 0 < meta["rows"] < 60001  # its rows so far are readable
+    assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
+    assert not entry_path(out, rid).exists()
+    assert plan_resume(load_sweep(p), out).reasons[rid].startswith("was crashed: timeout after 3 s")
+
+
+def _sweep_cli(p: Path, out: Path, new_session: bool = False) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "orchestration.cli", "sweep", str(p), "--out", str(out),
+                             "--workers", "2", "--quiet", "--no-report"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=new_session)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
+def test_signal_to_campaign_writes_summary_with_true_statuses(tmp_path, how):
+    """SIGTERM to the campaign process (or SIGINT to its whole process group, as Ctrl-C in a
+    terminal): the summary is written after the running runs stopped, so it says what
+    each run wrote: complete, interrupted, or pending (never started); no run process is
+    left behind."""
+    p = write(tmp_path, "duration = 60.0\n" + PAIR + "[grid]\nseed = [71, 72, 73, 74]\n")
+    out = tmp_path / "out"
+    proc = _sweep_cli(p, out, new_session=how == "Ctrl-C")
+    t_end = time.monotonic() + 180
+    while time.monotonic() < t_end and proc.poll() is None:
+        done = [m for m in (out / "runs").glob("*/metrics.json")] if (out / "runs").is_dir() else []
+        running = list((out / "runs").glob("*/.lock")) if (out / "runs").is_dir() else []
+        if any(json.loads(m.read_text()).get("status") == "complete" for m in done) and running:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    locks = {lk.parent.name: int(lk.read_text()) for lk in (out / "runs").glob("*/.lock")
+             if lk.read_text().strip().isdigit()}
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    # exit 128 + the signal (the shell's convention): 143 for SIGTERM, 130 for Ctrl-C
+    assert proc.returncode == 128 + (signal.SIGTERM if how == "SIGTERM" else signal.SIGINT), err
+    assert f"stopped by {'SIGTERM' if how == 'SIGTERM' else 'SIGINT'}" in err and "summary written" in err
+    sm = summary(out)
+    assert len(sm) == 8
+    for rid, row in sm.iterrows():
+        m = metrics(out, rid)
+        assert row["status"] == (m["status"] if m else "pending"), rid
+    assert set(sm["status"]) <= {"complete", "interrupted", "pending"}
+    assert (sm["status"] == "complete").sum() >= 1
+    for rid in locks:  # the runs that were running when the signal came stopped and said so
+        assert sm.loc[rid, "status"] in ("complete", "interrupted"), (rid, sm.loc[rid, "status"])
+    for rid in sm.index[sm["status"] == "interrupted"]:  # stopped in its run, or before it began
+        run_json = out / "runs" / rid / "run.json"
+        assert (json.loads(run_json.read_text())["status"] == "interrupted" if run_json.is_file()
+                else sm.loc[rid, "error"].startswith("stopped by the campaign")), sm.loc[rid, "error"]
+    for pid in locks.values():  # no orphan run process
+        with pytest.raises(ProcessLookupError):
+            for _ in range(100):
+                os.kill(pid, 0)
+                time.sleep(0.05)
+    assert not list((out / "runs").glob("*/.lock"))
+    # a resume runs exactly what did not complete, with the reason
+    s = load_sweep(p)
+    rp = plan_resume(s, out)
+    assert sorted(q.run_id for q in rp.todo) == sorted(sm.index[sm["status"] != "complete"])
+    for rid in sm.index[sm["status"] == "interrupted"]:
+        assert rp.reasons[rid].startswith("was interrupted")
+
+
+# --------------------------------------------------------------------------- TLS
+
+
+def _openssl(*args, cwd):
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+def _certs(d: Path) -> dict[str, Path]:
+    """A CA and one certificate for 127.0.0.1 signed by it (scheduler, workers, client)."""
+    cfg = d / "san.cnf"
+    cfg.write_text("subjectAltName = IP:127.0.0.1, DNS:localhost\n")
+    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem",
+             "-days", "2", "-subj", "/CN=odin-test-ca", cwd=d)
+    _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "node.key", "-out", "node.csr",
+             "-subj", "/CN=localhost", cwd=d)
+    _openssl("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+             "-out", "node.pem", "-days", "2", "-extfile", "san.cnf", cwd=d)
+    return {"ca": d / "ca.pem", "cert": d / "node.pem", "key": d / "node.key"}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_campaign_on_an_external_tls_scheduler(tmp_path):
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not available")
+    c = _certs(tmp_path)
+    port = _free_port()
+    address = f"tls://127.0.0.1:{port}"
+    dask = str(Path(sys.executable).with_name("dask"))
+    tls = ["--tls-ca-file", str(c["ca"]), "--tls-cert", str(c["cert"]), "--tls-key", str(c["key"])]
+    sched = subprocess.Popen([dask, "scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port",
+                              str(port), "--no-dashboard", *tls],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        for _ in range(200):
+            try:
+                import socket
+
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                   "--no-dashboard", *tls], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL, env=os.environ.copy())
+        sec = {"tls_ca_file": str(c["ca"]), "tls_client_cert": str(c["cert"]), "tls_client_key": str(c["key"])}
+        # without the files: refused before any connection; tcp:// to the TLS port: no answer
+        with pytest.raises(SweepError, match="needs --tls-ca-file"):
+            start_client(scheduler=address)
+        with pytest.raises(ConfigError, match=f"--scheduler tcp://127.0.0.1:{port}"):
+            start_client(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout=3)
+        p = write(tmp_path, "base = 'station-hinf'\nduration = 2.0\n[grid]\nseed = [81, 82]\n")
+        out = tmp_path / "out"
+        r = run_sweep(load_sweep(p), out, scheduler=address, security=sec, progress=False, report=False,
+                      connect_timeout=30)
+        assert len(r.executed) == 2 and not r.failed
+        assert (summary(out)["status"] == "complete").all()
+        assert dataset_table(out).groupby("run_id", observed=True).size().tolist() == [201, 201]
+    finally:
+        for pr in (worker, sched):
+            if pr is not None:
+                pr.terminate()
+                try:
+                    pr.wait(20)
+                except subprocess.TimeoutExpired:
+                    pr.kill()
+
+
+@pytest.mark.slow
+def test_run_stops_when_its_dask_worker_dies(tmp_path):
+    """SIGKILL to the Dask worker process that runs a task: the fork server ends with it and
+    the run process gets SIGTERM (PR_SET_PDEATHSIG): it stops as ``interrupted``, no orphan."""
+    from orchestration.campaign.executor import _task, campaign_fmus
+    from orchestration.campaign.launch import execute_task, fmu_dir_env
+    from orchestration.campaign.plan import expand
+
+    p = write(tmp_path, "base = 'station-hinf'\nduration = 600.0\n[grid]\nseed = [91]\n")
+    s = load_sweep(p)
+    out = tmp_path / "out"
+    (pt,) = expand(s)
+    task = _task(s, pt, out)
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no second attempt
+        c, cluster = start_client(workers=1)
+    try:
+        fut = c.submit(execute_task, str(task), None, fmu_dir_env(), campaign_fmus([pt]), pure=False)
+        lock = out / "runs" / pt.run_id / ".lock"
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not (lock.is_file() and lock.read_text().strip()):
+            time.sleep(0.05)
+        run_pid = int(lock.read_text())
+        (worker_pid,) = c.run(os.getpid).values()
+        os.kill(worker_pid, signal.SIGKILL)
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end:
+            try:
+                os.kill(run_pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
+        else:
+            os.kill(run_pid, signal.SIGKILL)
+            pytest.fail("the run process outlived its Dask worker")
+        del fut
+    finally:
+        c.close()
+        cluster.close()
+    m = metrics(out, pt.run_id)
+    assert m["status"] == "interrupted" and m["error"] == "received SIGTERM", m
+    assert json.loads((out / "runs" / pt.run_id / "run.json").read_text())["status"] == "interrupted"
