@@ -48,8 +48,8 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import math
 import json
+import math
 import re
 import shutil
 import sys

@@ -75,8 +75,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import D, PlantModel, g_vec
 from .dynamics import C as coriolis
+from .dynamics import D, PlantModel, g_vec
 from .kinematics import J, J_inv, J_inv_dot
 from .params import OdinParameters
 from .region import RegionState, potential, region_state, validate_scale

@@ -29,9 +29,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import names
-from .control import INSIDE_REGION_CONTROL, RESTORING_COMPENSATION, RegionTrackingGains, nominal_model
+from .control import (
+    INSIDE_REGION_CONTROL,
+    RESTORING_COMPENSATION,
+    RegionTrackingGains,
+    nominal_model,
+)
 from .fmu_support import InputError, OdinSlave
-from .kernels.control import Allocation, NominalConstants, law
+from .kernels.control import Allocation, LawConfig, NominalConstants, law
 from .params import (
     ODIN_PARAMETER_TABLE,
     THRUSTER_PARAMETER_TABLE,
@@ -235,21 +240,14 @@ class RegionControllerSlave(OdinSlave):
         if self.hinf:
             self.e_B_integral = self.add_vector(names.E_B_INTEGRAL, "output",
                                                 depends_on=per_element(names.E_B_INTEGRAL))
-        self._f = 0.0
         self._inside = True
-        self._P = 0.0
-        self.add_output(
-            "region_f", lambda: self._f, "1", "region function f of eq. (22) (<= 0: inside)",
-            depends_on=deps["region_f"],
+        self.add_output("region_f", "1", "region function f of eq. (22) (<= 0: inside)",
+                        depends_on=deps["region_f"])
+        self.add_boolean_output(
+            "inside_region", lambda: self._inside, "f <= 0: inside the desired region (3)",
+            depends_on=deps["inside_region"],
         )
-        self.add_output(
-            "inside_region", lambda: self._inside, "1", "f <= 0: inside the desired region (3)",
-            depends_on=deps["inside_region"], boolean=True,
-        )
-        self.add_output(
-            "potential", lambda: self._P, "1", "potential P of eq. (6)",
-            depends_on=deps["potential"],
-        )
+        self.add_output("potential", "1", "potential P of eq. (6)", depends_on=deps["potential"])
         self.integral = [0.0] * 6
 
     # --------------------------------------------------------------- configure
@@ -282,8 +280,8 @@ class RegionControllerSlave(OdinSlave):
         self.nominal = NominalConstants.from_model(self.model)
         T = thruster_matrix(thr.d_h, thr.d_v)
         self.allocation = Allocation(T, weighted_pinv(T, weights), thr.max_thrust, weights)
-        # the keyword arguments of every evaluation of the law, built once
-        self._law_kwargs = dict(
+        # the settings of every evaluation of the law, built once
+        self._law_config = LawConfig(
             nominal=self.nominal, damping=bool(p["damping_compensation"]),
             restoring=p["restoring_compensation"], off_inside=p["inside_region_control"] == "off",
             **self.law_arguments(),
@@ -294,7 +292,7 @@ class RegionControllerSlave(OdinSlave):
         raise NotImplementedError
 
     def law_arguments(self) -> dict:
-        """The gains as the keyword arguments of :func:`odin_model.kernels.control.law`."""
+        """The gains as fields of :class:`odin_model.kernels.control.LawConfig`."""
         raise NotImplementedError  # pragma: no cover - abstract
 
     def initialize_state(self) -> None:
@@ -307,34 +305,36 @@ class RegionControllerSlave(OdinSlave):
         self.integral = [float(x) for x in state["integral"]]
 
     # ------------------------------------------------------------------- law
-    def advance(self, h: float) -> None:
-        """Update internal state over a step of size h (inputs held); none by default."""
+    def inputs(self) -> tuple[list[float], ...]:
+        """eta, nu, eta_d, eta_d_dot, eta_d_ddot, region_scale: the inputs, as the law takes them."""
+        r = self._real
+        return (r[self.eta.start:self.eta.stop], r[self.nu.start:self.nu.stop],
+                r[self.eta_d.start:self.eta_d.stop], r[self.eta_d_dot.start:self.eta_d_dot.stop],
+                r[self.eta_d_ddot.start:self.eta_d_ddot.stop],
+                r[self.region_scale.start:self.region_scale.stop])
+
+    def advance(self, h: float, eta: list[float], eta_d: list[float], s: list[float]) -> None:
+        """Update internal state over a step of size h with the inputs held (eta, eta_d and
+        the region scale s given); none by default."""
 
     def step(self, t: float, h: float) -> str | None:
-        s = self.get(self.region_scale)
+        eta, _, eta_d, _, _, s = self.inputs()
         if not min(s) > 0.0:
             try:
                 validate_scale(s)
             except ValueError as exc:
                 raise InputError(str(exc)) from None
-        self.advance(h)
+        self.advance(h, eta, eta_d, s)
         return None
 
-    def compute_outputs(self) -> None:
-        s = self.get(self.region_scale)
+    def compute_outputs(self) -> list[float]:
+        eta, nu, eta_d, eta_d_dot, eta_d_ddot, s = self.inputs()
         if not min(s) > 0.0:
             validate_scale(s)  # raises, naming the element (the inputs are finite)
-        res = law(self.get(self.eta), self.get(self.nu), self.get(self.eta_d),
-                  self.get(self.eta_d_dot), self.get(self.eta_d_ddot), s, self.integral,
-                  **self._law_kwargs)
-        self.put(self.tau, res.tau)
-        self.put(self.thrust, self.allocation(res.tau))
-        for slot, term in zip(self.tau_terms, res.terms):
-            self.put(slot, term)
-        self.put(self.e_B, res.region.e)
-        self.put(self.r, res.r)
-        if self.hinf:
-            self.put(self.e_B_integral, self.integral)
-        self._f = res.region.f
-        self._inside = res.region.inside
-        self._P = res.region.P
+        res = law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, self.integral, self._law_config)
+        feedback, inertia, coriolis, damping, restoring = res.terms  # names.TAU_TERMS order
+        reg = res.region
+        self._inside = reg.inside
+        # the order of registration: thrust, tau, the terms, e_B, r, [e_B_integral], f, P
+        return [*self.allocation(res.tau), *res.tau, *feedback, *inertia, *coriolis, *damping,
+                *restoring, *reg.e, *res.r, *(self.integral if self.hinf else ()), reg.f, reg.P]

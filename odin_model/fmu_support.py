@@ -10,10 +10,14 @@ importer can see is implemented once, here:
 
 **Value store.** All values live in two flat Python lists indexed by value reference
 (``_real`` for Reals, ``_other`` for Integers, Booleans and Strings; ``None`` where the
-reference is of the other kind), so ``fmi2GetReal``/``fmi2SetReal`` are one list
-comprehension or slice each (pythonfmu's own bodies look up and call one getter per
-variable). A vector ``eta[1..6]`` is a :class:`Slot` of consecutive references; hooks read
-it with :meth:`~OdinSlave.get` and write it with :meth:`~OdinSlave.put`, on Python floats.
+reference is of the other kind), so ``fmi2GetReal``/``fmi2SetReal`` are a slice each
+(pythonfmu's own bodies look up and call one getter per variable). A request seen before
+(a master repeats the same few every step) is recognized by one list comparison and
+served from the plan made the first time, after every check of the references was done
+then; the checks that depend on the call (the state, the values being finite, their
+number) are made on every call. A vector ``eta[1..6]`` is a :class:`Slot` of consecutive
+references; hooks read it with :meth:`~OdinSlave.get` and write it with
+:meth:`~OdinSlave.put`, on Python floats.
 
 **The FMI state machine** (FMI 2.0 section 4.2.4; the same states serve FMI 3.0's
 Co-Simulation without event mode):
@@ -66,7 +70,9 @@ Serialized states are JSON (floats as ``repr``, exact; never pickle).
 
 **Outputs are evaluated lazily**: :meth:`~OdinSlave.compute_outputs` runs when an output is
 read after an input, a parameter or the state changed, so an output that depends on an
-input has true direct feedthrough, as ``ModelStructure`` declares.
+input has true direct feedthrough, as ``ModelStructure`` declares. It returns the values
+of every Real output at once, flat, in the order of their value references; Boolean
+outputs come from their getters (:meth:`~OdinSlave.add_boolean_output`).
 
 This is the only module of ``odin_model`` (with control_fmu.py, its controller part) that
 knows about FMI; the physics modules never import it.
@@ -76,6 +82,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import threading
 from typing import Any, Callable, Iterable, Sequence
 
 from . import __version__
@@ -161,6 +169,16 @@ INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 #: A communication point may differ from the expected one by rounding only:
 #: |t - expected| <= COMM_POINT_RTOL * max(1, |t|) + COMM_POINT_HTOL * h.
 COMM_POINT_RTOL, COMM_POINT_HTOL = 1e-12, 1e-9
+
+#: Real requests (Get and Set each) an instance remembers; a master repeats a few every step.
+_RECENT = 8
+
+
+def _remember(recent: list, entry: tuple) -> None:
+    """Append ``entry`` to a list of at most :data:`_RECENT`, dropping the oldest."""
+    if len(recent) >= _RECENT:
+        del recent[0]
+    recent.append(entry)
 
 #: Format tag of serialized FMU states.
 STATE_FORMAT = "odin-cosim FMU state"
@@ -249,6 +267,13 @@ class OdinSlave(_PySlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # Offer this object to the loader shim's direct path (fmus/native/shim_fast.h): the
+        # shim that is instantiating this FMU in this thread waits for it under this name.
+        claims = getattr(sys, "_odin_cosim_claims", None)
+        if claims:
+            waiting = claims.get(threading.get_ident())
+            if waiting is not None:
+                waiting.append(self)
         self.author = "odin-cosim contributors"
         self.license = "MIT"
         self.version = self.model_version
@@ -264,9 +289,14 @@ class OdinSlave(_PySlave):
         self._dependencies: dict[str, list[str]] = {}
         self._slices: dict[tuple, tuple[int, int]] = {}
         self._read_plans: dict[tuple, list] = {}
-        self._staged: list | None = None
-        self._scalar_outputs: list[tuple[int, Callable[[], Any]]] = []
+        self._recent_gets: list[tuple] = []   # (vrs, start, stop, runs) of real requests
+        self._recent_sets: list[tuple] = []   # (vrs, start, stop, states) of real writes
+        self._boolean_outputs: list[tuple[int, Callable[[], Any]]] = []
+        self._out_runs: list[tuple[int, int, int]] | None = None
         self._choices: dict[str, tuple[str, ...]] = {}
+        #: incremented by every Set* that changed a value and by SetFMUstate: hooks may
+        #: cache what they computed from the inputs while it is unchanged
+        self.input_version = 0
         # life cycle
         self._state = INSTANTIATED
         self._reading_start_values = False
@@ -298,6 +328,7 @@ class OdinSlave(_PySlave):
             kwargs["unit"] = unit
         var = _PY_VARIABLE[kind](name, **kwargs)
         self.register_variable(var)
+        self._out_runs = None
         if var.value_reference != vr:  # pragma: no cover - pythonfmu numbers variables 0, 1, ...
             raise RuntimeError(f"{name}: value reference {var.value_reference}, expected {vr}")
         self._real.append(float(value) if kind == "real" else None)
@@ -360,29 +391,43 @@ class OdinSlave(_PySlave):
             self._choices[name] = tuple(choices)
         return self._register(name, "string", "parameter", str(value), None, description)
 
-    def add_output(
-        self,
-        name: str,
-        getter: Callable[[], float],
-        unit: str,
-        description: str,
-        depends_on: Dependencies = (),
-        boolean: bool = False,
-    ) -> int:
-        """Register a scalar output whose value ``getter()`` gives after :meth:`compute_outputs`.
+    def add_output(self, name: str, unit: str, description: str,
+                   depends_on: Dependencies = ()) -> int:
+        """Register a scalar Real output (its value is in the list :meth:`compute_outputs`
+        returns, at its place in the order of registration).
 
         ``depends_on``: the inputs it depends on directly (input :class:`Vector` s and/or
         element names).
         """
-        kind = "boolean" if boolean else "real"
-        vr = self._register(name, kind, "output", False if boolean else 0.0,
-                            None if boolean else unit, description if boolean else
-                            f"{description} [{unit}]")
-        if not boolean:
-            self._units[name] = unit
-        self._scalar_outputs.append((vr, getter))
+        vr = self._register(name, "real", "output", 0.0, unit, f"{description} [{unit}]")
+        self._units[name] = unit
         self._dependencies[name] = _dependency_names(depends_on)
         return vr
+
+    def add_boolean_output(self, name: str, getter: Callable[[], bool], description: str,
+                           depends_on: Dependencies = ()) -> int:
+        """Register a Boolean output whose value ``getter()`` gives after
+        :meth:`compute_outputs`; ``depends_on`` as for :meth:`add_output`."""
+        vr = self._register(name, "boolean", "output", False, None, description)
+        self._boolean_outputs.append((vr, getter))
+        self._dependencies[name] = _dependency_names(depends_on)
+        return vr
+
+    def _output_runs(self) -> list[tuple[int, int, int]]:
+        """Runs (start, stop, position in compute_outputs' list) of consecutive value
+        references of the Real outputs (one run when nothing else is registered between)."""
+        runs: list[list[int]] = []
+        n = 0
+        for vr, (k, c) in enumerate(zip(self._kind, self._causality)):
+            if k == "real" and c == "output":
+                if runs and runs[-1][1] == vr:
+                    runs[-1][1] = vr + 1
+                else:
+                    runs.append([vr, vr + 1, n])
+                n += 1
+        self._out_runs = [tuple(r) for r in runs]
+        self._n_real_outputs = n
+        return self._out_runs
 
     # ------------------------------------------------------- access for the hooks
     def get(self, slot: Slot) -> list[float]:
@@ -390,11 +435,8 @@ class OdinSlave(_PySlave):
         return self._real[slot.start:slot.stop]
 
     def put(self, slot: Slot, values: Sequence[float]) -> None:
-        """Write the values of a vector (from compute_outputs: staged, see :meth:`_refresh`)."""
-        if self._staged is not None:
-            self._staged.append((slot, values))
-        else:
-            self._real[slot.start:slot.stop] = values
+        """Write the values of a vector (a state kept in outputs: from initialize_state or step)."""
+        self._real[slot.start:slot.stop] = values
 
     def parameter_values(self) -> dict[str, Any]:
         """Every parameter by name (vectors element by element: ``K[1]`` ...)."""
@@ -454,6 +496,9 @@ class OdinSlave(_PySlave):
                 if runs is False:
                     self._reference_error(call, vrs, kind)
                     return [bad_value] * len(vrs)
+                if kind == "real" and isinstance(vrs, list):
+                    single = runs[0] if len(runs) == 1 else (-1, -1)
+                    _remember(self._recent_gets, (list(vrs), single[0], single[1], runs))
             if self._nonfinite_outputs:
                 self.fail(f"{call}: output {self._nonfinite_outputs} would not be finite; "
                           f"the values of the last finite evaluation are returned")
@@ -557,21 +602,61 @@ class OdinSlave(_PySlave):
             for vr, x in zip(vrs, values):
                 store[vr] = x
             self._dirty = True
+            self.input_version += 1
         except Exception as exc:  # pragma: no cover - last resort
             self.fail(f"{call} failed: {type(exc).__name__}: {exc}")
 
-    def _set_real_fast(self, call: str, vrs, values) -> None:
-        """fmi2SetReal on the hot path: consecutive settable inputs, all finite, in one slice."""
-        key = tuple(vrs)
-        span = self._slices.get(key)
-        if span is None:
-            span = self._span(key)
-        s = sum(values)
-        if span and self._state & span[2] and s - s == 0.0 and len(values) == span[1] - span[0]:
-            self._real[span[0]:span[1]] = values
-            self._dirty = True
-            return
-        self._write(call, vrs, values, "real")
+    def _get_real(self, vrs) -> list:
+        """fmi2GetReal (fmi3GetFloat64): a request seen before is one list comparison and a
+        slice or two (:attr:`_recent_gets`, filled by :meth:`_read` after its checks); all
+        else, and any call that must log an error, takes :meth:`_read`."""
+        try:
+            if self._state & _READABLE:
+                for cached, a, b, runs in self._recent_gets:
+                    if cached == vrs:
+                        if self._dirty and self._configured:
+                            self._refresh()
+                        if self._nonfinite_outputs:
+                            break
+                        real = self._real
+                        if a >= 0:
+                            return real[a:b]
+                        out = []
+                        for a, b in runs:
+                            out += real[a:b]
+                        return out
+        except Exception:  # anything unexpected: the full path says what is wrong
+            pass
+        return self._read(_CALL["real_get"], vrs, "real", self._real, math.nan)
+
+    def _set_real(self, vrs, values) -> None:
+        """fmi2SetReal (fmi3SetFloat64) on the hot path: a request seen before for
+        consecutive inputs, in a state where they may be set, all values finite and as many
+        as references: one slice. Anything else takes :meth:`_write` (every check, the error
+        messages)."""
+        try:
+            for cached, a, b, states in self._recent_sets:
+                if cached == vrs:
+                    break
+            else:
+                key = tuple(vrs)
+                span = self._slices.get(key)
+                if span is None:
+                    span = self._span(key)
+                if not span:
+                    return self._write(_CALL["real_set"], vrs, values, "real")
+                a, b, states = span
+                if isinstance(vrs, list):
+                    _remember(self._recent_sets, (list(vrs), a, b, states))
+            total = sum(values)
+            if self._state & states and total - total == 0.0 and len(values) == b - a:
+                self._real[a:b] = values
+                self._dirty = True
+                self.input_version += 1
+                return
+        except Exception:  # anything unexpected: the full path says what is wrong
+            pass
+        self._write(_CALL["real_set"], vrs, values, "real")
 
     def _span(self, key: tuple) -> tuple | None:
         """(start, stop, states in which all may be set) if ``key`` is consecutive Reals."""
@@ -590,11 +675,9 @@ class OdinSlave(_PySlave):
         return span
 
     if FMI_VERSION == 3:
-        def get_float64(self, vrs):
-            return self._read(_CALL["real_get"], vrs, "real", self._real, math.nan)
-
-        def set_float64(self, vrs, values):
-            self._set_real_fast(_CALL["real_set"], vrs, values)
+        # the hot path is the entry point itself (one Python call per FMI call)
+        get_float64 = _get_real
+        set_float64 = _set_real
 
         def get_int32(self, vrs):
             return self._read(_CALL["integer_get"], vrs, "integer", self._other, 0)
@@ -615,11 +698,9 @@ class OdinSlave(_PySlave):
         def set_uint64(self, vrs, values):
             self._write("fmi3SetUInt64", vrs, values, "uint64")
     else:
-        def get_real(self, vrs):
-            return self._read(_CALL["real_get"], vrs, "real", self._real, math.nan)
-
-        def set_real(self, vrs, values):
-            self._set_real_fast(_CALL["real_set"], vrs, values)
+        # the hot path is the entry point itself (one Python call per FMI call)
+        get_real = _get_real
+        set_real = _set_real
 
         def get_integer(self, vrs):
             return self._read(_CALL["integer_get"], vrs, "integer", self._other, 0)
@@ -645,41 +726,38 @@ class OdinSlave(_PySlave):
     def _refresh(self) -> None:
         """Evaluate the outputs (after an input, parameter or state change).
 
-        :meth:`compute_outputs` writes through :meth:`put`, which here only stages the
-        values; they are committed to the store if every one is finite, else the previous
-        outputs stay and the next Get* returns Error naming the culprits.
+        The values :meth:`compute_outputs` returns are committed to the store if there are
+        as many as Real outputs and every one is finite, else the previous outputs stay and
+        the next Get* returns Error naming the culprits.
         """
         self._dirty = False
-        staged = self._staged = []
+        runs = self._out_runs or self._output_runs()
         try:
-            self.compute_outputs()
-            scalars = [(vr, getter()) for vr, getter in self._scalar_outputs]
+            values = self.compute_outputs()
+            if self._boolean_outputs:
+                flags = [getter() for _, getter in self._boolean_outputs]
+            if len(values) != self._n_real_outputs:
+                raise ValueError(f"compute_outputs returned {len(values)} values for "
+                                 f"{self._n_real_outputs} Real outputs")
         except Exception as exc:  # keep the previous outputs, say why
             self.fail(f"outputs not updated: {type(exc).__name__}: {exc}")
             return
-        finally:
-            self._staged = None
-        total = 0.0
-        for _, values in staged:
-            total += sum(values)
-        kinds = self._kind
-        for vr, x in scalars:
-            if kinds[vr] == "real":
-                total += x
+        total = sum(values)
         if total - total != 0.0:
-            bad = [self._names[slot.start + i] for slot, values in staged
-                   for i, x in enumerate(values) if not _finite(x)]
-            bad += [self._names[vr] for vr, x in scalars if kinds[vr] == "real" and not _finite(x)]
+            names = [self._names[vr] for a, b, _ in runs for vr in range(a, b)]
+            bad = [names[i] for i, x in enumerate(values) if not _finite(x)]
             if bad:
                 self._nonfinite_outputs = ", ".join(bad)
                 return
-        real = self._real
-        for slot, values in staged:
-            real[slot.start:slot.stop] = values
-        for vr, x in scalars:
-            if kinds[vr] == "real":
-                real[vr] = float(x)
-            else:
+        if len(runs) == 1:
+            a, b, _ = runs[0]
+            self._real[a:b] = values
+        else:
+            real = self._real
+            for a, b, i in runs:
+                real[a:b] = values[i:i + b - a]
+        if self._boolean_outputs:
+            for (vr, _), x in zip(self._boolean_outputs, flags):
                 self._other[vr] = bool(x)
         self._nonfinite_outputs = ""
 
@@ -731,42 +809,43 @@ class OdinSlave(_PySlave):
             self._bug(call, exc)
 
     def do_step(self, current_time, step_size):
-        call = _CALL["do_step"]
         try:
-            ok = self._do_step(call, float(current_time), float(step_size))
-        except Exception as exc:
-            self._bug(call, exc)
+            t, h = float(current_time), float(step_size)
             ok = False
-            status = _Status.error
-        else:
-            status = _Status.ok if ok else (_Status.discard if self._state == STEP_FAILED
-                                            else _Status.error)
+            if self._state != STEP_COMPLETE:
+                self._refuse(_CALL["do_step"], STEP_COMPLETE)
+            elif not (h - h == 0.0 and h > 0.0):  # finite and positive
+                self.fail(f"{_CALL['do_step']}: communication step size must be finite and > 0, "
+                          f"got {h!r}")
+            else:
+                # |t - expected| <= COMM_POINT_RTOL max(1, |t|) + COMM_POINT_HTOL h, finite t
+                tol = COMM_POINT_RTOL * (t if t > 1.0 else (-t if t < -1.0 else 1.0)) \
+                    + COMM_POINT_HTOL * h
+                if not (t - t == 0.0 and -tol <= t - self._next_time <= tol):
+                    self.fail(f"{_CALL['do_step']}: currentCommunicationPoint = {t!r} s is not "
+                              f"the end of the previous step ({self._next_time!r} s); gaps and "
+                              f"rewinds are refused (restore an FMU state to go back)")
+                else:
+                    ok = self._step_checked(t, h)
+        except Exception as exc:
+            self._bug(_CALL["do_step"], exc)
+            ok = False
         if FMI_VERSION == 3:
-            return Fmi3StepResult(status=status)
-        return ok
+            return Fmi3StepResult(status=_Status.ok if ok else (
+                _Status.discard if self._state == STEP_FAILED else _Status.error))
+        return ok  # pythonfmu: False is Discard; the shim returns the Error logged, if any
 
-    def _do_step(self, call: str, t: float, h: float) -> bool:
-        if self._state != STEP_COMPLETE:
-            return self._refuse(call, STEP_COMPLETE)
-        if not (_finite(h) and h > 0.0):
-            return self.fail(f"{call}: communication step size must be finite and > 0, "
-                             f"got {h!r}")
-        expected = self._next_time
-        if not _finite(t) or abs(t - expected) > COMM_POINT_RTOL * max(1.0, abs(t)) \
-                + COMM_POINT_HTOL * h:
-            return self.fail(
-                f"{call}: currentCommunicationPoint = {t!r} s is not the end of the previous "
-                f"step ({expected!r} s); gaps and rewinds are refused (restore an FMU state "
-                f"to go back)")
+    def _step_checked(self, t: float, h: float) -> bool:
+        """DoStep after its checks: the hook :meth:`step`, then the state machine."""
         try:
             reason = self.step(t, h)
         except InputError as exc:
-            return self.fail(f"{call} at t = {t:g} s refused: {exc}")
+            return self.fail(f"{_CALL['do_step']} at t = {t:g} s refused: {exc}")
         if reason is not None:
             self._state = STEP_FAILED
-            self.fail(f"{call}: the step [{t:g}, {t + h:g}] s could not be completed: {reason}; "
-                      f"the state is that of t = {t:g} s (StepFailed: restore an FMU state, or "
-                      f"terminate)", status=_Status.discard)
+            self.fail(f"{_CALL['do_step']}: the step [{t:g}, {t + h:g}] s could not be "
+                      f"completed: {reason}; the state is that of t = {t:g} s (StepFailed: "
+                      f"restore an FMU state, or terminate)", status=_Status.discard)
             return False
         self._next_time = t + h
         if self._time_vr is not None:
@@ -815,6 +894,7 @@ class OdinSlave(_PySlave):
                 self.restore_hidden_state(state["hidden"])
             self._state = state["state"]
             self._dirty = True
+            self.input_version += 1
             self._nonfinite_outputs = ""
         except Exception as exc:
             self._bug(call, exc)
@@ -895,8 +975,11 @@ class OdinSlave(_PySlave):
         """
         raise NotImplementedError
 
-    def compute_outputs(self) -> None:
-        """Write the output vectors from inputs, parameters and state (:meth:`put`)."""
+    def compute_outputs(self) -> Sequence[float]:
+        """The values of every Real output, from inputs, parameters and state: one flat
+        sequence in the order of their value references (the order of registration).
+        Boolean outputs are read from their getters afterwards."""
+        return []
 
     def hidden_state(self) -> dict[str, Any]:
         """State that is not in a variable (integrals, random generators), as JSON types."""

@@ -12,7 +12,14 @@ import shutil
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String, fmi2ValueReference
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2Boolean,
+    fmi2Integer,
+    fmi2Real,
+    fmi2String,
+    fmi2ValueReference,
+)
 
 from orchestration.core.fmi import logging_callbacks
 

@@ -30,7 +30,12 @@ import pytest
 
 pytest.importorskip("dask.distributed")
 
-from orchestration.campaign.dataset import entry_path, parquet_rows, rebuild_dataset, verify_run  # noqa: E402
+from orchestration.campaign.dataset import (  # noqa: E402
+    entry_path,
+    parquet_rows,
+    rebuild_dataset,
+    verify_run,
+)
 from orchestration.campaign.executor import (  # noqa: E402
     check_options,
     check_scheduler,

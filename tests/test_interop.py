@@ -28,11 +28,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from orchestration.interop.external import run_ecos
 from orchestration.core.scenario import load_scenario
-from orchestration.interop.crosscheck import crosscheck
-from orchestration.interop.ssp import export_ssp, run_ssp, swap_source
 from orchestration.core.system import read_ssd
+from orchestration.interop.crosscheck import crosscheck
+from orchestration.interop.external import run_ecos
+from orchestration.interop.ssp import export_ssp, run_ssp, swap_source
 
 pytestmark = [pytest.mark.interop, pytest.mark.slow]
 

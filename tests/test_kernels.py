@@ -10,6 +10,7 @@ Agreement to rounding: relative 1e-12 of the largest magnitude involved.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 
 import numpy as np
 import pytest
@@ -124,10 +125,10 @@ def test_control_laws_equal_the_matrix_form(law, opts):
             ref = ref_control.region_tracking_control(*inputs, s, track_gains, nominal, **opts)
             args = dict(alpha=1.3, beta=0.0, K_fb=[200, 150, 120, 20, 15, 12], k_p=50.0,
                         kappa_r=0.25, hinf=False, setpoint=law == "setpoint")
-        got = kc.law(*[list(x) for x in inputs], list(s), list(integral), nominal=consts,
-                     damping=opts["damping_compensation"],
-                     restoring=opts["restoring_compensation"],
-                     off_inside=opts["inside_region_control"] == "off", **args)
+        got = kc.law(*[list(x) for x in inputs], list(s), list(integral), kc.LawConfig(
+            nominal=consts, damping=opts["damping_compensation"],
+            restoring=opts["restoring_compensation"],
+            off_inside=opts["inside_region_control"] == "off", **args))
         assert got.region.inside == ref.inside == (k % 2 == 0)  # both signs of f, by construction
         _close([got.region.f], [ref.f])
         _close([got.region.P], [ref.P])
@@ -172,6 +173,25 @@ def test_reference_samples_equal_the_matrix_form():
         for a, b in zip(got, ref):
             _close(a, b)
         _close(kr.region_scale(float(t), params), region_scale(float(t), params))
+
+
+def test_the_sampler_picks_the_segment_the_path_picks_at_every_boundary():
+    # Sampler finds the segment by a binary search over the segment ends; the path walks
+    # them (Lawnmower.point). At an end, just before and just after it, they must agree.
+    params = LawnmowerParameters(n_legs=4, leg_length=4.0, spacing=1.0, corner_radius=0.5)
+    path = Lawnmower.from_params(params)
+    sampler = kr.Sampler(path)
+    for sg in path.segments:
+        for p in (sg.p_start, sg.p_start + sg.length):
+            for q in (np.nextafter(p, -np.inf), p, np.nextafter(p, np.inf)):
+                q = min(max(float(q), 0.0), path.length)
+                i = min(bisect_right(sampler.ends, q), len(path.segments) - 1)
+                walked = next((g for g in path.segments if q < g.p_start + g.length),
+                              path.segments[-1])
+                assert path.segments[i] == walked
+    # and every sample equals the one of sample(): the same function
+    for t in np.linspace(-1.0, path.duration + 5.0, 3001):
+        assert sampler(float(t)) == kr.sample(path, float(t))
 
 
 def test_normal_stream_gives_the_generators_own_draws_and_restores_exactly():

@@ -21,9 +21,9 @@ import pytest
 from fmpy import read_model_description
 
 from odin_model.control_fmu import output_dependencies
+from odin_model.params import ThrusterParameters
 from odin_model.region import region_function
 from odin_model.thrusters import thruster_matrix
-from odin_model.params import ThrusterParameters
 from tests.fmi_helpers import DirectFmu
 
 ETA = np.array([1.5, 0.3, -1.2, 0.2, -0.15, 0.4])

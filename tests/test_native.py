@@ -590,8 +590,14 @@ def child_status_fmi2(path, logging_on):
 def child_log_filter_fmi2(path, null_logger=True):
     from ctypes import c_char_p
 
-    from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
 
     messages: list = []
 
@@ -749,8 +755,14 @@ def child_status_fmi3(path):
 
     # the shim refuses Scheduled Execution (pythonfmu3 would throw into the host)
     from ctypes import c_char_p, c_void_p
-    from fmpy.fmi3 import (fmi3ClockUpdateCallback, fmi3LockPreemptionCallback,
-                           fmi3LogMessageCallback, fmi3UnlockPreemptionCallback)
+
+    from fmpy.fmi3 import (
+        fmi3ClockUpdateCallback,
+        fmi3LockPreemptionCallback,
+        fmi3LogMessageCallback,
+        fmi3UnlockPreemptionCallback,
+    )
+
     from fmus.native import read_manifest
 
     instantiate = slave.dll.fmi3InstantiateScheduledExecution

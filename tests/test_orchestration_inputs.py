@@ -19,12 +19,11 @@ import pytest
 
 from orchestration import cli
 from orchestration.core.master import Master
-from orchestration.errors import MasterError
 from orchestration.core.results import read_run
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario, parse_set
-from orchestration.errors import ScenarioError
 from orchestration.core.system import Component, Connection, System, read_ssd, write_ssd
+from orchestration.errors import MasterError, ScenarioError
 
 HOVER = 2.0772774003366976 / 4  # W - B shared by the four vertical thrusters (appendix)
 

@@ -26,8 +26,8 @@ from fmpy import read_model_description
 from fmus import FMUS
 from fmus.osp import MAX_PHYSICAL, OSP_NS, SUFFIX, TYPE_ORDER, osp_path
 from odin_model.names import UNIT_EXPONENTS
-from orchestration.interop.external import _child_env, run_libcosim
 from orchestration.config import SYSTEM_DIR
+from orchestration.interop.external import _child_env, run_libcosim
 from orchestration.interop.ssp import _add_connectors
 
 Q = f"{{{OSP_NS}}}"

@@ -81,7 +81,13 @@ def test_any_set_on_the_command_line_exits_0_or_2(tmp_path, fmu_dir, sets):
     args = ["run", "open-loop", "--duration", "0.02", "--quiet", "--out", str(tmp_path / "r")]
     for s in sets:
         args += ["--set", s]
-    assert cli.main(args) in (0, 2)
+    # argparse itself rejects a value that looks like an option ("-=") with SystemExit(2),
+    # the documented usage-error exit of every argparse CLI; anything else must return 0 or 2.
+    try:
+        code = cli.main(args)
+    except SystemExit as e:
+        code = e.code
+    assert code in (0, 2)
 
 
 finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True),

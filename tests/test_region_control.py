@@ -22,7 +22,7 @@ from odin_model.control import (
     region_tracking_control,
     remark1_warning,
 )
-from odin_model.dynamics import C, D, C_a, PlantModel, current_body, g_vec, rk4_step
+from odin_model.dynamics import C, C_a, D, PlantModel, current_body, g_vec, rk4_step
 from odin_model.kinematics import J, J_inv, pose_error
 from odin_model.params import PAPER_ETA0, OdinParameters, ThrusterParameters
 from odin_model.reference import Lawnmower, LawnmowerParameters, reference, region_scale

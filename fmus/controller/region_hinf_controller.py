@@ -65,8 +65,9 @@ class RegionHinfController(RegionControllerSlave):
         return dict(alpha=g.alpha, beta=g.beta, K_fb=[float(k) for k in g.K_v.diagonal()],
                     k_p=g.k_p, kappa_r=g.kappa_r, hinf=True, setpoint=False)
 
-    def advance(self, h: float) -> None:
+    def advance(self, h: float, eta, eta_d, s) -> None:
         # Only e_B (8) is needed for the integral of (9): not the whole law.
-        e_B = region_error(self.get(self.eta), self.get(self.eta_d), self.get(self.region_scale),
-                           self.gains.kappa_r)
-        self.integral = [x + h * e for x, e in zip(self.integral, e_B)]
+        e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
+        i0, i1, i2, i3, i4, i5 = self.integral
+        self.integral = [i0 + h * e0, i1 + h * e1, i2 + h * e2, i3 + h * e3, i4 + h * e4,
+                         i5 + h * e5]

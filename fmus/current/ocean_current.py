@@ -74,9 +74,7 @@ class OceanCurrent(OdinSlave):
 
         self.current_ned = self.add_vector(names.CURRENT_NED, "output")
         self.disturbance = self.add_vector(names.DISTURBANCE, "output")
-        self.add_output(
-            "current_speed", lambda: self.generator.current_speed, "m/s", "ocean current speed V_c"
-        )
+        self.add_output("current_speed", "m/s", "ocean current speed V_c")
         self.generator = None
 
     def current_parameters(self) -> CurrentParameters:
@@ -101,9 +99,9 @@ class OceanCurrent(OdinSlave):
         self.generator.advance_to(t + h)
         return None
 
-    def compute_outputs(self) -> None:
-        self.put(self.current_ned, self.generator.current_ned)
-        self.put(self.disturbance, self.generator.disturbance)
+    def compute_outputs(self) -> list[float]:
+        g = self.generator
+        return [*g.current_ned, *g.disturbance, g.current_speed]
 
     def hidden_state(self) -> dict:
         return self.generator.state()

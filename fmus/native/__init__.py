@@ -1,8 +1,8 @@
-"""A native loader shim for pythonfmu FMUs: a status channel and native hosts.
+"""A native loader shim for pythonfmu FMUs: a status channel, native hosts, a direct path.
 
 pythonfmu's export library (pythonfmu 0.7 for FMI 2.0, pythonfmu3 0.3.4 for FMI 3.0) has
-two limits this package removes by putting a small C library, *the shim*, in front of
-it. :func:`wrap_fmu` rewrites a built FMU so that ``binaries/<platform>/<id>.so`` is the
+two limits this package removes, and a cost per call it cuts, by putting a small C
+library, *the shim*, in front of it. :func:`wrap_fmu` rewrites a built FMU so that ``binaries/<platform>/<id>.so`` is the
 shim and pythonfmu's library sits beside it as ``<id>_pythonfmu.so`` (``<id>`` the
 modelIdentifier):
 
@@ -59,15 +59,42 @@ modelIdentifier):
    destroyed by every call). The shim is linked with ``-z nodelete`` and never
    unloads pythonfmu's library, so a host's ``dlclose`` is harmless.
 
+3. **Direct path** (FMI 2.0). pythonfmu's C++ library costs 1 to 3 us per call on top of
+   the Python it calls (measured, ``benchmarks/fmi_floor.py``): it builds the method name,
+   the argument tuple and a list of the value references anew at every call
+   (``Py_BuildValue`` per reference), and fetches the log queue through a method call. A
+   closed-loop step makes 14 such calls. So for the calls of a step (``fmi2DoStep``,
+   ``fmi2GetReal``, ``fmi2SetReal``, ``fmi2GetInteger``, ``fmi2GetBoolean``) the shim
+   calls the FMU's Python object itself, doing what pythonfmu 0.7 does — take the GIL,
+   call ``do_step(t, h)`` / ``get_real(vrs)`` / ``set_real(vrs, values)`` ..., convert the
+   result (a list of as many values as references, else Error), hand every message the
+   Python side queued (``log_queue``, pythonfmu's ``LogMsg``: status, category, text) to
+   the logger above, release the GIL — with the lists of value references kept between
+   calls (8 per direction; a request repeated is passed the same list) and the bound
+   methods looked up once. ``DoStep`` returns OK, or Discard for False, as cppfmu does,
+   and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` answers from the shim's record of
+   it. A Python exception (the adapter never lets one out) returns Fatal with its text.
+   The object is found at instantiation: before calling pythonfmu's ``fmi2Instantiate``
+   the shim puts an empty list under this thread's ident in ``sys._odin_cosim_claims``;
+   the project's adapter (``OdinSlave.__init__``, odin_model/fmu_support.py) appends
+   itself to it; exactly one object claimed, or the instance keeps pythonfmu's path
+   (any other pythonfmu slave does). ``fmi2Reset`` (which makes a new Python object)
+   claims again; ``fmi2FreeInstance`` releases it. Every other function still goes
+   through pythonfmu. ``ODIN_COSIM_SHIM_DIRECT=0`` switches the direct path off (every
+   call through pythonfmu, as before). The shim's file names none of Python's C API (the
+   names are assembled at run time), so :func:`wrap_fmu` still tells it from pythonfmu's
+   library by ``PyGILState_Ensure``. FMI 3.0 builds keep pythonfmu3's path.
+
 FMI 2.0 is covered completely (the shim exports every ``fmi2`` function; functions
 pythonfmu lacks, the Model Exchange ones, return Error with a message), and so is FMI
 3.0 for pythonfmu3 (``fmi3InstantiateScheduledExecution`` returns NULL with a message:
 pythonfmu3 throws a C++ exception there). The forwarders are generated at build time
 from the FMI headers fmpy ships (``<fmpy>/c-code/fmi2FunctionTypes.h``,
 ``fmi3FunctionTypes.h``), which are only included with ``-I``; the templates
-(``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``) hold the hand-written
-special cases. The shim is compiled with ``gcc -O2 -fPIC -shared`` and linked with
-``-ldl``.
+(``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``, ``shim_fast.h``) hold the
+hand-written special cases, and the forwarders of the direct path call its hooks
+(:attr:`FmiSpec.direct_hooks`, :attr:`FmiSpec.around_hooks`). The shim is compiled with
+``gcc -O2 -fPIC -shared`` and linked with ``-ldl``.
 
 Limits: only Linux x86-64 binaries are wrapped (``binaries/win64`` stays pythonfmu's);
 the ``.pth`` files of the baked site-packages are not processed (they are on
@@ -96,7 +123,7 @@ import sys
 import sysconfig
 import tempfile
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -134,6 +161,11 @@ class FmiSpec:
     platform: str         # binaries/<platform>/
     #: written by hand in the template (the generator makes no forwarder for them)
     hand_written: frozenset[str]
+    #: forwarded function -> hook ``<prefix>_direct_<hook>(self, &status, args...)`` the
+    #: forwarder calls first while the instance is on the direct path (1: it made the call)
+    direct_hooks: dict = field(default_factory=dict)
+    #: forwarded function -> ``<prefix>_before_<hook>(self)`` / ``_after_<hook>(self)``
+    around_hooks: dict = field(default_factory=dict)
 
 
 FMI2 = FmiSpec(
@@ -143,6 +175,10 @@ FMI2 = FmiSpec(
     status_type="fmi2Status", platform="linux64",
     hand_written=frozenset({"fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate",
                             "fmi2FreeInstance", "fmi2SetDebugLogging"}),
+    direct_hooks={"fmi2DoStep": "do_step", "fmi2GetReal": "get_real", "fmi2SetReal": "set_real",
+                  "fmi2GetInteger": "get_integer", "fmi2GetBoolean": "get_boolean",
+                  "fmi2GetRealStatus": "real_status"},
+    around_hooks={"fmi2Reset": "reset"},
 )
 FMI3 = FmiSpec(
     version="3", types_header="fmi3FunctionTypes.h", functions_header="fmi3Functions.h",
@@ -383,15 +419,27 @@ def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> s
         if SELF in args:
             raise NativeBuildError(f"{name}: a parameter is named {SELF}")
         call = ", ".join([f"{SELF}->inner"] + args[1:])
-        forwarders += [
-            f"{f.prototype()}", "{",
-            f"    {P} *{SELF} = ({P} *){args[0]};",
-            f"    if (!{SELF}) return {spec.status_type[:4]}Error;",
-            f'    if (!{p}_fn.{name}) return {p}_unsupported({SELF}, "{name}");',
-            f"    {SELF}->worst = 0;",
-            f"    return {p}_merge({p}_fn.{name}({call}), {SELF});",
-            "}", "",
-        ]
+        body = [f"{f.prototype()}", "{",
+                f"    {P} *{SELF} = ({P} *){args[0]};",
+                f"    if (!{SELF}) return {spec.status_type[:4]}Error;",
+                f'    if (!{p}_fn.{name}) return {p}_unsupported({SELF}, "{name}");',
+                f"    {SELF}->worst = 0;"]
+        hook = spec.direct_hooks.get(name)
+        if hook:
+            body += [f"    if ({SELF}->direct_on) {{",
+                     f"        {spec.status_type} {SELF}_status;",
+                     f"        if ({p}_direct_{hook}({', '.join([SELF, '&' + SELF + '_status'] + args[1:])}))",
+                     f"            return {SELF}_status;",
+                     "    }"]
+        around = spec.around_hooks.get(name)
+        if around:
+            body += [f"    {p}_before_{around}({SELF});",
+                     f"    {spec.status_type} {SELF}_status = {p}_fn.{name}({call});",
+                     f"    {p}_after_{around}({SELF});",
+                     f"    return {p}_merge({SELF}_status, {SELF});"]
+        else:
+            body += [f"    return {p}_merge({p}_fn.{name}({call}), {SELF});"]
+        forwarders += body + ["}", ""]
     lines = (HERE / spec.template).read_text().splitlines()
     if lines.count(GENERATED_MARKER) != 1:
         raise NativeBuildError(f"{spec.template}: expected one line {GENERATED_MARKER}")

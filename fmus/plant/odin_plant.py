@@ -23,7 +23,7 @@ import numpy as np
 
 from odin_model import names
 from odin_model.dynamics import PlantModel
-from odin_model.fmu_support import DefaultExperiment, OdinSlave
+from odin_model.fmu_support import DefaultExperiment, OdinSlave, Slot
 from odin_model.kernels.plant import PlantConstants, ThrusterMap, rk4_step
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
@@ -82,6 +82,7 @@ class OdinPlant(OdinSlave):
 
         self.eta = self.add_vector(names.ETA, "output", start=PAPER_ETA0)
         self.nu = self.add_vector(names.NU, "output")
+        self.state = Slot("state", self.eta.start, self.nu.stop)  # [eta, nu], the RK4 state
         # Direct feedthrough: tau = T sat(thrust), thrust_applied = sat(thrust) (elementwise).
         # tau[i] reads the thrust[j] with T[i, j] != 0; the arms are validated > 0, so
         # the default arms give the sparsity of every allowed T.
@@ -115,6 +116,8 @@ class OdinPlant(OdinSlave):
         self.constants = PlantConstants.from_model(PlantModel.from_params(params, p["restoring"]))
         self.thrusters = ThrusterMap(thruster_matrix(thrusters.d_h, thrusters.d_v),
                                      thrusters.max_thrust)
+        self._applied = (-1, None)  # (input_version, thrusters(thrust)) of applied_thrust
+        self._steps = (None, 0)     # (h, internal_steps(h)) of the last step size
 
     def initialize_state(self) -> None:
         self.put(self.eta, self.get(self.eta0))
@@ -124,11 +127,23 @@ class OdinPlant(OdinSlave):
         """n = max(substeps, ceil(h / max_internal_step)), rounding-safe for h = k * max."""
         return max(self.substeps, math.ceil(h / self.max_internal_step * (1.0 - 1e-12)))
 
+    def applied_thrust(self) -> tuple[list[float], list[float]]:
+        """(sat(thrust), T sat(thrust)) of the present inputs (computed once per input change:
+        the step and the outputs after it use the same)."""
+        version, applied = self._applied
+        if version != self.input_version:
+            applied = self.thrusters(self.get(self.thrust))
+            self._applied = (self.input_version, applied)
+        return applied
+
     def step(self, t: float, h: float) -> str | None:
-        _, tau = self.thrusters(self.get(self.thrust))
+        _, tau = self.applied_thrust()
         vc, dist = self.get(self.current_ned), self.get(self.disturbance)
-        s = self.get(self.eta) + self.get(self.nu)
-        n = self.internal_steps(h)
+        s = self.get(self.state)
+        last_h, n = self._steps
+        if h != last_h:
+            n = self.internal_steps(h)
+            self._steps = (h, n)
         dt, c = h / n, self.constants
         try:
             for _ in range(n):
@@ -138,11 +153,9 @@ class OdinPlant(OdinSlave):
         total = sum(s)
         if total - total != 0.0:
             return f"the state became non-finite ({n} internal steps of {dt:g} s)"
-        self.put(self.eta, s[:6])
-        self.put(self.nu, s[6:])
+        self.put(self.state, s)
         return None
 
-    def compute_outputs(self) -> None:
-        applied, tau = self.thrusters(self.get(self.thrust))
-        self.put(self.thrust_applied, applied)
-        self.put(self.tau, tau)
+    def compute_outputs(self) -> list[float]:
+        applied, tau = self.applied_thrust()
+        return self.get(self.state) + tau + applied  # eta, nu, tau, thrust_applied

@@ -18,7 +18,7 @@ import numpy as np
 
 from odin_model import names
 from odin_model.fmu_support import DefaultExperiment, OdinSlave
-from odin_model.kernels.reference import region_scale, sample
+from odin_model.kernels.reference import Sampler, region_scale
 from odin_model.reference import Lawnmower, LawnmowerParameters
 
 #: Real parameters: (field, unit, description).
@@ -78,8 +78,12 @@ class LawnmowerReference(OdinSlave):
             self.path = Lawnmower.from_params(params)
         except ValueError as exc:
             raise ValueError(f"LawnmowerReference: parameter {exc}") from None
+        self.sample = Sampler(self.path)
         self.params = params
         self.hold = bool(p["hold"])
+        self._held = [*defaults_start(params).tolist(), *[0.0] * 12]  # eta_d, 0, 0 when held
+        # B(t) without variation is constant: computed once
+        self._scale = None if params.scale_amplitude != 0.0 else region_scale(0.0, params)
 
     def initialize_state(self) -> None:
         self.time = self.start_time
@@ -88,17 +92,12 @@ class LawnmowerReference(OdinSlave):
         self.time = t + h
         return None
 
-    def compute_outputs(self) -> None:
+    def compute_outputs(self) -> list[float]:
+        scale = self._scale or region_scale(self.time, self.params)
         if self.hold:
-            self.put(self.eta_d, defaults_start(self.params).tolist())
-            self.put(self.eta_d_dot, [0.0] * 6)
-            self.put(self.eta_d_ddot, [0.0] * 6)
-        else:
-            eta_d, eta_d_dot, eta_d_ddot = sample(self.path, self.time)
-            self.put(self.eta_d, eta_d)
-            self.put(self.eta_d_dot, eta_d_dot)
-            self.put(self.eta_d_ddot, eta_d_ddot)
-        self.put(self.region_scale, region_scale(self.time, self.params))
+            return self._held + scale
+        eta_d, eta_d_dot, eta_d_ddot = self.sample(self.time)
+        return eta_d + eta_d_dot + eta_d_ddot + scale
 
     def hidden_state(self) -> dict:
         return {"time": self.time}

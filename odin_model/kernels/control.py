@@ -176,18 +176,36 @@ class LawResult(NamedTuple):
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, *, alpha: float, beta: float,
-        K_fb: Sequence[float], k_p: float, kappa_r: float, hinf: bool, setpoint: bool,
-        nominal: NominalConstants, damping: bool, restoring: str, off_inside: bool) -> LawResult:
-    """Either law on floats (the matrix forms are :func:`odin_model.control.region_hinf_control`
-    and :func:`~odin_model.control.region_tracking_control`).
+class LawConfig(NamedTuple):
+    """The settings of :func:`law` (fixed for a run: built once from the parameters).
 
     ``hinf``: the region H-infinity law (9)-(11) with ``K_fb`` = diag of K_v = K + I/kappa^2
     and the integral; else the baseline with ``K_fb`` = K, ``beta`` unused, the integral
-    zero, and the -J^T k_p e term. ``restoring`` is ``restoring_compensation`` (full,
-    forces, none); ``off_inside``: tau = 0 while f <= 0 (the paper's text). Written out
-    element by element (list comprehensions cost twice as much here).
+    zero, and the -J^T k_p e term (``setpoint``: on the plain pose error). ``restoring`` is
+    ``restoring_compensation`` (full, forces, none); ``off_inside``: tau = 0 while f <= 0
+    (the paper's text); ``damping``: the nominal damping D^(nu) v_r is compensated.
     """
+
+    alpha: float
+    beta: float
+    K_fb: Sequence[float]
+    k_p: float
+    kappa_r: float
+    hinf: bool
+    setpoint: bool
+    nominal: NominalConstants
+    damping: bool
+    restoring: str
+    off_inside: bool
+
+
+def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, config: LawConfig) -> LawResult:
+    """Either law on floats (the matrix forms are :func:`odin_model.control.region_hinf_control`
+    and :func:`~odin_model.control.region_tracking_control`), with the settings ``config``
+    (:class:`LawConfig`). Written out element by element (list comprehensions cost twice
+    as much here).
+    """
+    alpha, beta, K_fb, k_p, kappa_r, hinf, setpoint, nominal, damping, restoring, off_inside = config
     att = _attitude(eta)
     cphi, sphi, cth, sth, R = att
     reg = region(eta, nu, eta_d, eta_d_dot, s, kappa_r, k_p, setpoint and not hinf, att)
@@ -232,58 +250,49 @@ def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, *, alpha: float, bet
     if reg.inside and off_inside:
         zero = [0.0] * 6
         return LawResult(zero, (zero, zero, zero, zero, zero), reg, rr)
-    c = nominal
+    M, m, mz, zG, I, k, dt, dr1, dr2, wb, zw = nominal
     k0, k1, k2, k3, k4, k5 = K_fb
     r0, r1, r2, r3, r4, r5 = rr
     if hinf:  # -K_v r
-        fb = [-k0 * r0, -k1 * r1, -k2 * r2, -k3 * r3, -k4 * r4, -k5 * r5]
+        f0, f1, f2, f3, f4, f5 = -k0 * r0, -k1 * r1, -k2 * r2, -k3 * r3, -k4 * r4, -k5 * r5
     else:  # -K s - J^T k_p e
         q0, q1, q2, q3, q4, q5 = k_p * e0, k_p * e1, k_p * e2, k_p * e3, k_p * e4, k_p * e5
-        fb = [-k0 * r0 - (R00 * q0 + R10 * q1 + R20 * q2),
-              -k1 * r1 - (R01 * q0 + R11 * q1 + R21 * q2),
-              -k2 * r2 - (R02 * q0 + R12 * q1 + R22 * q2),
-              -k3 * r3 - q3,
-              -k4 * r4 - (sphi * tth * q3 + cphi * q4 + sphi / cth * q5),
-              -k5 * r5 - (cphi * tth * q3 - sphi * q4 + cphi / cth * q5)]
+        f0 = -k0 * r0 - (R00 * q0 + R10 * q1 + R20 * q2)
+        f1 = -k1 * r1 - (R01 * q0 + R11 * q1 + R21 * q2)
+        f2 = -k2 * r2 - (R02 * q0 + R12 * q1 + R22 * q2)
+        f3 = -k3 * r3 - q3
+        f4 = -k4 * r4 - (sphi * tth * q3 + cphi * q4 + sphi / cth * q5)
+        f5 = -k5 * r5 - (cphi * tth * q3 - sphi * q4 + cphi / cth * q5)
     # M^ v_r_dot
-    M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = c.M
-    inertia = [M00 * y0 + M04 * y4, M11 * y1 + M13 * y3, M22 * y2,
-               M31 * y1 + M33 * y3, M40 * y0 + M44 * y4, M55 * y5]
+    M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = M
+    n0, n1, n2 = M00 * y0 + M04 * y4, M11 * y1 + M13 * y3, M22 * y2
+    n3, n4, n5 = M31 * y1 + M33 * y3, M40 * y0 + M44 * y4, M55 * y5
     # C^(nu) v_r = C_RB(nu) v_r + C_A(nu) v_r (A.3)
-    m, mz, zG, I, k = c.m, c.mz, c.z_G, c.inertia, c.k_a
-    coriolis = [
-        mz * r * x3 + m * w * x4 - m * v * x5 + (k * w * x4 - k * v * x5),
-        -m * w * x3 + mz * r * x4 + m * u * x5 + (-k * w * x3 + k * u * x5),
-        m * (v - zG * p) * x3 - m * (u + zG * q) * x4 + (k * v * x3 - k * u * x4),
-        -mz * r * x0 + m * w * x1 - m * (v - zG * p) * x2 + I * r * x4 - I * q * x5
-        + (k * w * x1 - k * v * x2),
-        -m * w * x0 - mz * r * x1 + m * (u + zG * q) * x2 - I * r * x3 + I * p * x5
-        + (-k * w * x0 + k * u * x2),
-        m * v * x0 - m * u * x1 + I * q * x3 - I * p * x4 + (k * v * x0 - k * u * x1),
-    ]
+    c0 = mz * r * x3 + m * w * x4 - m * v * x5 + (k * w * x4 - k * v * x5)
+    c1 = -m * w * x3 + mz * r * x4 + m * u * x5 + (-k * w * x3 + k * u * x5)
+    c2 = m * (v - zG * p) * x3 - m * (u + zG * q) * x4 + (k * v * x3 - k * u * x4)
+    c3 = (-mz * r * x0 + m * w * x1 - m * (v - zG * p) * x2 + I * r * x4 - I * q * x5
+          + (k * w * x1 - k * v * x2))
+    c4 = (-m * w * x0 - mz * r * x1 + m * (u + zG * q) * x2 - I * r * x3 + I * p * x5
+          + (-k * w * x0 + k * u * x2))
+    c5 = m * v * x0 - m * u * x1 + I * q * x3 - I * p * x4 + (k * v * x0 - k * u * x1)
     if damping:  # D^(nu) v_r
-        dt, dr1, dr2 = c.d_t, c.d_r1, c.d_r2
-        damp = [dt * abs(u) * x0, dt * abs(v) * x1, dt * abs(w) * x2, (dr1 * abs(p) + dr2) * x3,
-                (dr1 * abs(q) + dr2) * x4, (dr1 * abs(r) + dr2) * x5]
+        d0, d1, d2 = dt * abs(u) * x0, dt * abs(v) * x1, dt * abs(w) * x2
+        d3, d4, d5 = (dr1 * abs(p) + dr2) * x3, (dr1 * abs(q) + dr2) * x4, (dr1 * abs(r) + dr2) * x5
     else:
-        damp = [0.0] * 6
+        d0 = d1 = d2 = d3 = d4 = d5 = 0.0
     # g^(eta) as compensated
-    if restoring == "none":
-        rest = [0.0] * 6
-    else:
-        wb = c.wb
-        rest = [wb * sth, -wb * cth * sphi, -wb * cth * cphi, 0.0, 0.0, 0.0]
+    g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+    if restoring != "none":
+        g0, g1, g2 = wb * sth, -wb * cth * sphi, -wb * cth * cphi
         if restoring == "full":
-            rest[3] = c.zw * cth * sphi
-            rest[4] = c.zw * sth
-    tau = [fb[0] + inertia[0] + coriolis[0] + damp[0] + rest[0],
-           fb[1] + inertia[1] + coriolis[1] + damp[1] + rest[1],
-           fb[2] + inertia[2] + coriolis[2] + damp[2] + rest[2],
-           fb[3] + inertia[3] + coriolis[3] + damp[3] + rest[3],
-           fb[4] + inertia[4] + coriolis[4] + damp[4] + rest[4],
-           fb[5] + inertia[5] + coriolis[5] + damp[5] + rest[5]]
-    return LawResult(tau, (fb, inertia, coriolis, damp, rest), reg, rr)
+            g3, g4 = zw * cth * sphi, zw * sth
+    tau = [f0 + n0 + c0 + d0 + g0, f1 + n1 + c1 + d1 + g1, f2 + n2 + c2 + d2 + g2,
+           f3 + n3 + c3 + d3 + g3, f4 + n4 + c4 + d4 + g4, f5 + n5 + c5 + d5 + g5]
+    return LawResult(tau, ([f0, f1, f2, f3, f4, f5], [n0, n1, n2, n3, n4, n5],
+                           [c0, c1, c2, c3, c4, c5], [d0, d1, d2, d3, d4, d5],
+                           [g0, g1, g2, g3, g4, g5]), reg, rr)
 
 
-__all__ = ["Allocation", "LawResult", "NominalConstants", "RESTORING_COMPENSATION", "Region",
-           "law", "region", "region_error", "wrap"]
+__all__ = ["Allocation", "LawConfig", "LawResult", "NominalConstants", "RESTORING_COMPENSATION",
+           "Region", "law", "region", "region_error", "wrap"]

@@ -58,8 +58,11 @@ class PlantConstants(NamedTuple):
 _M_PATTERN_ORDER = ((0, 0), (0, 4), (1, 1), (1, 3), (2, 2), (3, 1), (3, 3), (4, 0), (4, 4), (5, 5))
 
 
-def _rates(phi, th, psi, u, v, w, p, q, r, ext, vc, c: PlantConstants) -> tuple:
-    """d/dt [eta, nu] at the attitude and velocity given, with ``ext`` = tau + tau_dist."""
+def _rates(phi, th, psi, u, v, w, p, q, r, x0, x1, x2, x3, x4, x5, vcx, vcy, vcz,
+           c: PlantConstants) -> tuple:
+    """d/dt [eta, nu] at the attitude and velocity given, with ``x`` = tau + tau_dist and
+    ``vc`` the current in NED (scalars: the RK4 stages call this four times a step)."""
+    m, mz, zG, k, dt, dr1, dr2, wb, zw, restoring, Mi = c
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(th), math.sin(th)
     cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -70,13 +73,9 @@ def _rates(phi, th, psi, u, v, w, p, q, r, ext, vc, c: PlantConstants) -> tuple:
     R10, R11, R12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
     R20, R21, R22 = -sth, cth * sphi, cth * cphi
     # nu_r = nu - [J1^T v_c; 0]
-    vcx, vcy, vcz = vc
     ur = u - (R00 * vcx + R10 * vcy + R20 * vcz)
     vr = v - (R01 * vcx + R11 * vcy + R21 * vcz)
     wr = w - (R02 * vcx + R12 * vcy + R22 * vcz)
-    m, mz, zG, k = c.m, c.mz, c.z_G, c.k_a
-    dt, dr1, dr2 = c.d_t, c.d_r1, c.d_r2
-    x0, x1, x2, x3, x4, x5 = ext
     # tau + tau_dist - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r (A.3)
     f0 = x0 - (mz * r * p + m * (w * q - v * r)) - k * (wr * q - vr * r) - dt * abs(ur) * ur
     f1 = x1 - (mz * r * q + m * (u * r - w * p)) - k * (ur * r - wr * p) - dt * abs(vr) * vr
@@ -85,14 +84,13 @@ def _rates(phi, th, psi, u, v, w, p, q, r, ext, vc, c: PlantConstants) -> tuple:
     f3 = x3 - mz * (w * p - u * r) - (dr1 * abs(p) + dr2) * p
     f4 = x4 - mz * (w * q - v * r) - (dr1 * abs(q) + dr2) * q
     f5 = x5 - (dr1 * abs(r) + dr2) * r
-    if c.restoring:  # - g(eta) (A.3)
-        wb, zw = c.wb, c.zw
+    if restoring:  # - g(eta) (A.3)
         f0 -= wb * sth
         f1 += wb * cth * sphi
         f2 += wb * cth * cphi
         f3 -= zw * cth * sphi
         f4 -= zw * sth
-    M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = c.Mi
+    M00, M04, M11, M13, M22, M31, M33, M40, M44, M55 = Mi
     tth = sth / cth
     return (
         R00 * u + R01 * v + R02 * w,
@@ -117,8 +115,8 @@ def derivative(s: Sequence[float], tau: Sequence[float], vc: Sequence[float],
     ``tau`` and ``dist`` are body-frame generalized forces [N, N m], ``vc`` the current
     in NED [m/s]. Raises ``ValueError`` at the Euler-angle singularity (|cos theta| < 1e-6).
     """
-    ext = [a + b for a, b in zip(tau, dist)]
-    return list(_rates(*s[3:], ext, vc, c))
+    x0, x1, x2, x3, x4, x5 = [a + b for a, b in zip(tau, dist)]
+    return list(_rates(*s[3:], x0, x1, x2, x3, x4, x5, *vc, c))
 
 
 def rk4_step(s: Sequence[float], dt: float, tau, vc, dist, c: PlantConstants) -> list[float]:
@@ -127,22 +125,36 @@ def rk4_step(s: Sequence[float], dt: float, tau, vc, dist, c: PlantConstants) ->
     Written out: the positions x, y, z do not enter the rates, so the stages are
     evaluated at the attitude and velocity only.
     """
-    ext = [a + b for a, b in zip(tau, dist)]
-    _, _, _, a3, a4, a5, a6, a7, a8, a9, a10, a11 = s
+    t0, t1, t2, t3, t4, t5 = tau
+    d0, d1, d2, d3, d4, d5 = dist
+    x0, x1, x2, x3, x4, x5 = t0 + d0, t1 + d1, t2 + d2, t3 + d3, t4 + d4, t5 + d5
+    vcx, vcy, vcz = vc
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = s
     h2 = 0.5 * dt
-    k1 = _rates(a3, a4, a5, a6, a7, a8, a9, a10, a11, ext, vc, c)
-    k2 = _rates(a3 + h2 * k1[3], a4 + h2 * k1[4], a5 + h2 * k1[5], a6 + h2 * k1[6],
-                a7 + h2 * k1[7], a8 + h2 * k1[8], a9 + h2 * k1[9], a10 + h2 * k1[10],
-                a11 + h2 * k1[11], ext, vc, c)
-    k3 = _rates(a3 + h2 * k2[3], a4 + h2 * k2[4], a5 + h2 * k2[5], a6 + h2 * k2[6],
-                a7 + h2 * k2[7], a8 + h2 * k2[8], a9 + h2 * k2[9], a10 + h2 * k2[10],
-                a11 + h2 * k2[11], ext, vc, c)
-    k4 = _rates(a3 + dt * k3[3], a4 + dt * k3[4], a5 + dt * k3[5], a6 + dt * k3[6],
-                a7 + dt * k3[7], a8 + dt * k3[8], a9 + dt * k3[9], a10 + dt * k3[10],
-                a11 + dt * k3[11], ext, vc, c)
+    _, _, _, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k1 = _rates(
+        a3, a4, a5, a6, a7, a8, a9, a10, a11, x0, x1, x2, x3, x4, x5, vcx, vcy, vcz, c)
+    _, _, _, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k2 = _rates(
+        a3 + h2 * b3, a4 + h2 * b4, a5 + h2 * b5, a6 + h2 * b6, a7 + h2 * b7, a8 + h2 * b8,
+        a9 + h2 * b9, a10 + h2 * b10, a11 + h2 * b11, x0, x1, x2, x3, x4, x5, vcx, vcy, vcz, c)
+    _, _, _, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k3 = _rates(
+        a3 + h2 * b3, a4 + h2 * b4, a5 + h2 * b5, a6 + h2 * b6, a7 + h2 * b7, a8 + h2 * b8,
+        a9 + h2 * b9, a10 + h2 * b10, a11 + h2 * b11, x0, x1, x2, x3, x4, x5, vcx, vcy, vcz, c)
+    k4 = _rates(
+        a3 + dt * b3, a4 + dt * b4, a5 + dt * b5, a6 + dt * b6, a7 + dt * b7, a8 + dt * b8,
+        a9 + dt * b9, a10 + dt * b10, a11 + dt * b11, x0, x1, x2, x3, x4, x5, vcx, vcy, vcz, c)
     h6 = dt / 6.0
-    return [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+    p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11 = k1
+    q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, q10, q11 = k2
+    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11 = k3
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = k4
+    # s + h/6 (k1 + 2 k2 + 2 k3 + k4), element by element
+    return [a0 + h6 * (p0 + 2.0 * q0 + 2.0 * r0 + s0), a1 + h6 * (p1 + 2.0 * q1 + 2.0 * r1 + s1),
+            a2 + h6 * (p2 + 2.0 * q2 + 2.0 * r2 + s2), a3 + h6 * (p3 + 2.0 * q3 + 2.0 * r3 + s3),
+            a4 + h6 * (p4 + 2.0 * q4 + 2.0 * r4 + s4), a5 + h6 * (p5 + 2.0 * q5 + 2.0 * r5 + s5),
+            a6 + h6 * (p6 + 2.0 * q6 + 2.0 * r6 + s6), a7 + h6 * (p7 + 2.0 * q7 + 2.0 * r7 + s7),
+            a8 + h6 * (p8 + 2.0 * q8 + 2.0 * r8 + s8), a9 + h6 * (p9 + 2.0 * q9 + 2.0 * r9 + s9),
+            a10 + h6 * (p10 + 2.0 * q10 + 2.0 * r10 + s10),
+            a11 + h6 * (p11 + 2.0 * q11 + 2.0 * r11 + s11)]
 
 
 class ThrusterMap:

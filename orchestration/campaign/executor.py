@@ -383,8 +383,10 @@ def start_client(workers: int | None = None, scheduler: str | None = None, *, se
     # whole process group, and the workers must outlive it to report the stopped runs.
     old = _set_signal(signal.SIGINT, signal.SIG_IGN)
     try:
+        # No dashboard; the scheduler's HTTP server (health routes) on a free port, so a
+        # second cluster on the machine does not warn that 8787 is taken.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+                               scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=logging.ERROR)
     finally:
         if old is not None:
             signal.signal(signal.SIGINT, old)

@@ -5,12 +5,31 @@
 * the life cycle (instantiate, initialization with the start time, terminate, free);
 * typed Get/Set by value reference for the cold path (parameters, initial values), through
   fmpy's wrappers, which raise on a status worse than warning;
-* for the step loop, closures over the raw C functions with every argument prepared once
-  (ctypes arrays of value references, pointers into the master's value store), so a call
-  costs one ctypes call: :meth:`~FmuInstance.stepper`, :meth:`~FmuInstance.real_reader`,
+* for the step loop, the raw C functions with every argument prepared once (ctypes arrays
+  of value references, pointers into the master's value store, the ctypes doubles the
+  communication point and step are set in), so a call costs one ctypes call: :meth:`~FmuInstance.stepper`, :meth:`~FmuInstance.real_reader`,
   :meth:`~FmuInstance.real_writer`, :meth:`~FmuInstance.discrete_reader` return the
-  function's status (0 ok, 1 warning, ...);
+  function's status (0 ok, 1 warning, ...). They are taken from a ``ctypes.PyDLL`` handle
+  on the FMU's library, without ``argtypes``, and bound with ``functools.partial``: no
+  argument conversion per call (fmpy's ``argtypes`` cost about 1 us per call, measured) and
+  the GIL is not released around the call (a pythonfmu FMU takes it straight back with
+  ``PyGILState_Ensure``; in a Python host its Python code runs in the caller's thread);
 * FMU states: :meth:`~FmuInstance.save_state` / :meth:`~FmuInstance.restore_state` as bytes.
+
+Two things a run needs of every FMU file are done once, not once per run:
+
+* :func:`read_model_description` parses (and validates, with fmpy) an FMU's model
+  description once per process and file version (path, size, modification time);
+* :func:`unpack` unzips an FMU once per file content into a cache folder kept between
+  runs (``$ODIN_COSIM_UNPACK_CACHE``, default ``$XDG_CACHE_HOME/odin-cosim/unpacked`` or
+  ``~/.cache/odin-cosim/unpacked``; set it empty for a fresh temporary folder per run, the
+  old behaviour), named by the SHA-256 of the FMU file. A folder is unzipped under a
+  temporary name and renamed into place (a killed run leaves no half folder; two runs
+  racing agree on one), the cache is private to the user (mode 0700, refused if another
+  user owns it or others may write it), and it keeps the :data:`UNPACK_CACHE_KEEP` most
+  recently used FMUs (older ones go when they have been unused for a day). The FMUs'
+  Python sources are byte-compiled there when unpacked (``__pycache__``): a fresh folder
+  cost a compilation of every module of every FMU at each run (0.1 to 0.3 s, measured).
 
 Log messages of every instance reach ``on_message(instance, status, category, message)``.
 fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages
@@ -23,7 +42,15 @@ Types are named as in FMI 2.0 (``Real``, ``Integer``, ``Boolean``, ``String``); 
 from __future__ import annotations
 
 import ctypes
+import hashlib
+import os
+import shutil
+import stat
+import tempfile
+import time
 from ctypes import byref
+from functools import partial
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -48,6 +75,116 @@ MessageSink = Callable[[str, int, str, str], None]
 
 def status_label(status: int) -> str:
     return STATUS[status] if 0 <= status < len(STATUS) else f"illegal status {status}"
+
+
+# ------------------------------------------------------------- FMU files, once
+_MODEL_DESCRIPTIONS: dict[tuple, Any] = {}
+
+
+def _file_key(path: str | os.PathLike) -> tuple:
+    real = os.path.realpath(path)
+    st = os.stat(real)
+    return real, st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def read_model_description(path: str | os.PathLike):
+    """fmpy's ``read_model_description`` (validated) of an FMU file, parsed once per process
+    and file version; the object is shared: read it, never change it."""
+    from fmpy import read_model_description as read
+
+    key = _file_key(path)
+    md = _MODEL_DESCRIPTIONS.get(key)
+    if md is None:
+        md = _MODEL_DESCRIPTIONS[key] = read(key[0])
+    return md
+
+
+#: Environment variable naming the folder of unpacked FMUs (empty: unpack per run).
+UNPACK_CACHE_ENV = "ODIN_COSIM_UNPACK_CACHE"
+#: Unpacked FMUs the cache keeps (the most recently used).
+UNPACK_CACHE_KEEP = 32
+_UNUSED_FOR = 86400.0  # s: a folder beyond the KEEP newest goes once unused this long
+
+
+def unpack_cache_dir() -> Path | None:
+    """The cache folder of unpacked FMUs, or None if there is none (module docstring)."""
+    value = os.environ.get(UNPACK_CACHE_ENV)
+    if value is not None:
+        return Path(value).expanduser() if value.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "odin-cosim" / "unpacked"
+
+
+def _private_dir(folder: Path) -> bool:
+    """``folder`` exists (made with mode 0700 if not), is ours, and no one else may write it."""
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = os.stat(folder)
+    except OSError:
+        return False
+    return (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid()
+            and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+
+
+def _sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
+    """(folder, owned): the FMU unzipped. From the cache (``owned`` False: never remove
+    it) or, without a usable cache, a new temporary folder the caller removes."""
+    from fmpy import extract
+
+    cache = unpack_cache_dir()
+    if cache is None or not _private_dir(cache):
+        return str(extract(str(fmu))), True
+    target = cache / _sha256(os.fspath(fmu))[:32]
+    if not target.is_dir():
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=cache))
+        try:
+            extract(str(fmu), tmp)
+            _compile(tmp / "resources")
+            os.rename(tmp, target)
+        except OSError:
+            if not target.is_dir():  # not a lost race: a real failure
+                shutil.rmtree(tmp, ignore_errors=True)
+                return str(extract(str(fmu))), True
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        _prune(cache)
+    try:
+        os.utime(target)  # last use, for _prune
+    except OSError:
+        pass
+    return str(target), False
+
+
+def _compile(folder: Path) -> None:
+    """Byte-compile the Python sources of an unpacked FMU in place (``__pycache__``),
+    whatever ``PYTHONDONTWRITEBYTECODE`` says: the folder is the cache's own."""
+    import compileall
+
+    if folder.is_dir():
+        compileall.compile_dir(str(folder), quiet=2, workers=1)
+
+
+def _prune(cache: Path) -> None:
+    """Drop folders beyond the UNPACK_CACHE_KEEP most recently used that are unused for a
+    day, and temporary folders of unpackings that died (a day old)."""
+    now = time.time()
+    try:
+        entries = [(e.stat().st_mtime, e) for e in os.scandir(cache) if e.is_dir()]
+    except OSError:
+        return
+    done = sorted((x for x in entries if not x[1].name.startswith(".")), key=lambda x: -x[0])
+    stale = [e for m, e in done[UNPACK_CACHE_KEEP:] if now - m > _UNUSED_FOR]
+    stale += [e for m, e in entries if e.name.startswith(".") and now - m > _UNUSED_FOR]
+    for e in stale:
+        shutil.rmtree(e.path, ignore_errors=True)
 
 
 #: componentEnvironment -> the sink of the instance(s) instantiated with those callbacks.
@@ -106,6 +243,19 @@ class FmuInstance:
     def get(self, kind: str, vrs: list[int]) -> list:
         return list(getattr(self.slave, self._getters[kind])(vrs))
 
+    def raw(self, name: str):
+        """The C function ``name`` of the instance's library for the step loop: from a
+        ``PyDLL`` handle (the GIL stays held), no ``argtypes`` (arguments must be ctypes
+        objects), restype int (the status)."""
+        dll = self.slave.dll
+        lib = getattr(self, "_pydll", None)
+        if lib is None:
+            lib = self._pydll = ctypes.PyDLL(dll._name, handle=dll._handle)
+        return getattr(lib, name)
+
+    def _component(self) -> ctypes.c_void_p:
+        return ctypes.c_void_p(self.slave.component)
+
     @property
     def can_save_state(self) -> bool:
         """canGetAndSetFMUstate and canSerializeFMUstate (fmpy's names for both versions)."""
@@ -137,32 +287,39 @@ class Fmi2Instance(FmuInstance):
     def exit_initialization(self) -> None:
         self.slave.exitInitializationMode()
 
-    def stepper(self) -> Callable[[float, float], int]:
-        fn, comp = self.slave.dll.fmi2DoStep, self.slave.component
-        return lambda t, h: fn(comp, t, h, 1)  # noSetFMUStatePriorToCurrentPoint
+    def stepper(self, t_arg: ctypes.c_double, h_arg: ctypes.c_double) -> Callable[[], int]:
+        """fmi2DoStep from ``t_arg.value`` over ``h_arg.value`` (ctypes doubles the caller
+        sets before calling: one pair can serve every instance of a step)."""
+        return partial(self.raw("fmi2DoStep"), self._component(), t_arg, h_arg,
+                       ctypes.c_int(1))  # noSetFMUStatePriorToCurrentPoint
 
     def real_reader(self, vrs: list[int], store, offset: int) -> Callable[[], int]:
         """fmi2GetReal of ``vrs`` straight into ``store[offset:offset + n]`` (a ctypes array)."""
-        fn, comp, n = self.slave.dll.fmi2GetReal, self.slave.component, len(vrs)
+        n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
         target = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
-        return lambda: fn(comp, refs, n, target)
+        return partial(self.raw("fmi2GetReal"), self._component(), refs, ctypes.c_size_t(n), target)
 
     def real_writer(self, vrs: list[int], store, offset: int) -> Callable[[], int]:
         """fmi2SetReal of ``vrs`` straight from ``store[offset:offset + n]``."""
-        fn, comp, n = self.slave.dll.fmi2SetReal, self.slave.component, len(vrs)
+        n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
         source = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
-        return lambda: fn(comp, refs, n, source)
+        return partial(self.raw("fmi2SetReal"), self._component(), refs, ctypes.c_size_t(n), source)
 
-    def discrete_reader(self, kind: str, vrs: list[int]):
-        """(fmi2GetInteger/fmi2GetBoolean of ``vrs`` into a buffer, a numpy view of the buffer)."""
-        name, ctype = {"Integer": ("fmi2GetInteger", ctypes.c_int),
-                       "Boolean": ("fmi2GetBoolean", ctypes.c_int)}[kind]
-        fn, comp, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
+    #: fmi2Integer and fmi2Boolean are both C ints.
+    DISCRETE_CTYPE = {"Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+
+    def discrete_reader(self, kind: str, vrs: list[int], buf=None):
+        """(fmi2GetInteger/fmi2GetBoolean of ``vrs`` into ``buf`` (default a new buffer of
+        :attr:`DISCRETE_CTYPE`), a numpy view of the buffer)."""
+        name = {"Integer": "fmi2GetInteger", "Boolean": "fmi2GetBoolean"}[kind]
+        n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
-        buf = (ctype * n)()
-        return (lambda: fn(comp, refs, n, buf)), np.ctypeslib.as_array(buf)
+        if buf is None:
+            buf = (self.DISCRETE_CTYPE[kind] * n)()
+        return (partial(self.raw(name), self._component(), refs, ctypes.c_size_t(n), buf),
+                np.ctypeslib.as_array(buf))
 
     def save_state(self) -> bytes:
         state = self.slave.getFMUstate()
@@ -215,40 +372,41 @@ class Fmi3Instance(FmuInstance):
     def exit_initialization(self) -> None:
         self.slave.exitInitializationMode()
 
-    def stepper(self) -> Callable[[float, float], int]:
+    def stepper(self, t_arg: ctypes.c_double, h_arg: ctypes.c_double) -> Callable[[], int]:
         from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
-        fn, inst = self.slave.dll.fmi3DoStep, self.slave.component
         flags = [fmi3Boolean() for _ in range(3)]
         last = fmi3Float64()
-        refs = [byref(f) for f in flags] + [byref(last)]
-        true = fmi3Boolean(True)
         self._step_outputs = (flags, last)  # keep them alive
-        return lambda t, h: fn(inst, t, h, true, *refs)
+        return partial(self.raw("fmi3DoStep"), self._component(), t_arg, h_arg,
+                       fmi3Boolean(True), *(byref(f) for f in flags), byref(last))
 
-    def _raw_float64(self, name: str, vrs, store, offset):
+    def _raw_values(self, name: str, vrs, buf):
         from fmpy.fmi3 import fmi3ValueReference
 
-        fn, inst, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
+        n = len(vrs)
         refs = (fmi3ValueReference * n)(*vrs)
-        buf = (ctypes.c_double * n).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
-        return lambda: fn(inst, refs, n, buf, n)
+        size = ctypes.c_size_t(n)
+        return partial(self.raw(name), self._component(), refs, size, buf, size)
+
+    def _float64(self, name: str, vrs, store, offset):
+        buf = (ctypes.c_double * len(vrs)).from_buffer(store, offset * ctypes.sizeof(ctypes.c_double))
+        return self._raw_values(name, vrs, buf)
 
     def real_reader(self, vrs, store, offset):
-        return self._raw_float64("fmi3GetFloat64", vrs, store, offset)
+        return self._float64("fmi3GetFloat64", vrs, store, offset)
 
-    def discrete_reader(self, kind: str, vrs: list[int]):
-        from fmpy.fmi3 import fmi3ValueReference
+    #: fmi3Int32 and fmi3Boolean (a C bool).
+    DISCRETE_CTYPE = {"Integer": ctypes.c_int32, "Boolean": ctypes.c_bool}
 
-        name, ctype = {"Integer": ("fmi3GetInt32", ctypes.c_int32),
-                       "Boolean": ("fmi3GetBoolean", ctypes.c_bool)}[kind]
-        fn, inst, n = getattr(self.slave.dll, name), self.slave.component, len(vrs)
-        refs = (fmi3ValueReference * n)(*vrs)
-        buf = (ctype * n)()
-        return (lambda: fn(inst, refs, n, buf, n)), np.ctypeslib.as_array(buf)
+    def discrete_reader(self, kind: str, vrs: list[int], buf=None):
+        name = {"Integer": "fmi3GetInt32", "Boolean": "fmi3GetBoolean"}[kind]
+        if buf is None:
+            buf = (self.DISCRETE_CTYPE[kind] * len(vrs))()
+        return self._raw_values(name, vrs, buf), np.ctypeslib.as_array(buf)
 
     def real_writer(self, vrs, store, offset):
-        return self._raw_float64("fmi3SetFloat64", vrs, store, offset)
+        return self._float64("fmi3SetFloat64", vrs, store, offset)
 
     def save_state(self) -> bytes:
         state = self.slave.getFMUState()

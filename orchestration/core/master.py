@@ -7,8 +7,12 @@ The algorithm, in full::
              initialization mode, read c's outputs;
              finally set every input from its source (initial value propagation).
     step k:  t_k = t0 + k h
-             gauss-seidel: for c in order: c.doStep(t_k, h); read c; set c's consumers
+             gauss-seidel: for c in order: set c's inputs from the latest values read;
+                                           c.doStep(t_k, h); read c
              jacobi:       for c: c.doStep(t_k, h);  for c: read c;  set every input
+
+(Setting c's inputs just before c steps is setting them right after each source was read:
+between the two, nothing reads c.)
 
 **The order.** Component B comes after component A when a connection A.o -> B.i
 feeds an output of B that depends directly on i (``ModelStructure/Outputs``
@@ -29,9 +33,21 @@ instance's outputs that feed a connection are read, in the order of the inputs t
 feed, into a block of their own, followed by the outputs that are only recorded; so a
 step is one fmi2GetReal per instance straight into the store and one fmi2SetReal per
 (source, destination) pair straight out of it, with nothing allocated, sliced or
-converted in between (:mod:`orchestration.core.fmi`). Outputs that are neither
-connected nor recorded are not read at all. Integer and Boolean outputs (none is
-connected in the shipped systems) take the ordinary path.
+converted in between (:mod:`orchestration.core.fmi`). Where an instance is fed by two
+others, their blocks are placed side by side (the first source's block ending its region,
+the second's starting the next: :meth:`Master._chains`), so its inputs are one SetReal of
+one run of the store (the closed loop: one SetReal each for the plant and the controller,
+11 FMI calls per step instead of 13). Outputs that are neither connected nor recorded are
+not read at all. Integer and Boolean outputs are read the
+same way, one fmi2GetInteger / fmi2GetBoolean per instance and kind straight into a
+ctypes buffer of their own (the recorder copies from those buffers too); connections
+of Integers and Booleans (none in the shipped systems) take the ordinary path.
+
+**The step loop** is one flat list of prepared calls (per instance: the SetReal of its
+inputs, DoStep, the reads), each a ``functools.partial`` of the C function (no Python frame
+in between; the communication point is one ctypes double set once per step) whose status
+is compared with fmi2Warning; nothing is allocated, imported or looked up by name in the
+loop.
 
 **Errors.** A status worse than fmi2Warning fails the call with the instance, the
 function, the time and the FMU's messages; so does a message of status fmi2Error or worse
@@ -48,6 +64,7 @@ canSerializeFMUstate).
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -55,17 +72,23 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from fmpy import extract, read_model_description
 
 from ..errors import MasterError
-from .fmi import FmuInstance, open_instance, status_label
+from .fmi import (
+    FmuInstance,
+    open_instance,
+    read_model_description,
+    status_label,
+    unpack,
+)
 from .system import System, check_connections
 from .validate import SCHEMES, fmi_type_problem
 
 __all__ = ["FmiCallLogger", "LogRecord", "Master", "MasterError", "SCHEMES"]
 
 #: ``logger(instance, function, seconds)``: called after each hot-path FMI call
-#: (doStep, GetReal, SetReal) with the time it took, when given to the master.
+#: (DoStep, GetReal, SetReal, GetInteger, GetBoolean) with the time it took, when given
+#: to the master.
 FmiCallLogger = Callable[[str, str, float], None]
 
 #: Format tag of a master checkpoint (a dict of JSON types and bytes).
@@ -113,8 +136,12 @@ class _Node:
     aux_reads: list = field(default_factory=list)      # (kind, read, buffer view, aux start)
     links: list[_Link] = field(default_factory=list)
     slow: list[_Slow] = field(default_factory=list)
-    do_step: Callable[[float, float], int] | None = None
+    do_step: Callable[[], int] | None = None  # from Master._t_arg over Master._h_arg
     read: Callable[[], int] | None = None
+    #: what the step loop calls after DoStep: (call, instance it addresses, function name)
+    calls: list = field(default_factory=list)
+    #: what sets this instance's Real inputs before it steps (Gauss-Seidel)
+    set_inputs: list = field(default_factory=list)
 
 
 class Master:
@@ -135,10 +162,10 @@ class Master:
     allow_unconnected : bool
         Let unconnected inputs keep their start values instead of failing.
     fmi_call_logger : callable, optional
-        ``logger(instance, function, seconds)``, called after every doStep, GetReal and
-        SetReal of the step loop with its duration (in the spirit of fmpy's
-        ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without it the loop calls
-        the C functions directly, with nothing in between.
+        ``logger(instance, function, seconds)``, called after every DoStep, GetReal,
+        SetReal, GetInteger and GetBoolean of the step loop with its duration (in the
+        spirit of fmpy's ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without it
+        the loop calls the C functions directly, with nothing in between.
     record : list of str, optional
         The outputs ``instance.variable`` to make available in :attr:`values` (and to
         read every step); default every output.
@@ -149,6 +176,10 @@ class Master:
     inputs : InputTable, optional
         An input file (:mod:`orchestration.core.inputs`): its columns drive unconnected Real
         inputs, set at every communication point before the FMUs step.
+    unzip_dirs : dict, optional
+        ``{FMU file: folder}``: FMUs already unzipped by the caller (a campaign's shared,
+        read-only copies), used as they are and never removed. Any other FMU is unzipped by
+        :func:`orchestration.core.fmi.unpack` (once per FMU content, kept between runs).
     """
 
     def __init__(
@@ -163,6 +194,7 @@ class Master:
         record: list[str] | None = None,
         on_message: Callable[[LogRecord], None] | None = None,
         inputs: Any = None,
+        unzip_dirs: dict[str, str] | None = None,
     ):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -184,8 +216,10 @@ class Master:
         self.k = 0
         self._running = False
         self._fmi_call_logger = fmi_call_logger
+        self._unzip_dirs = {os.path.realpath(k): str(v) for k, v in (unzip_dirs or {}).items()}
+        self._owned_dirs: list[str] = []
 
-        self._mds = {name: read_model_description(str(system.fmu_path(name)))
+        self._mds = {name: read_model_description(system.fmu_path(name))
                      for name in system.components}
         self.inputs = inputs
         problems = check_connections(system, self._mds, self.parameters, allow_unconnected=True)
@@ -314,35 +348,49 @@ class Master:
                     (dvr, sinst.variables[con.start_var].valueReference, con.start_var))
             else:
                 slow_links.setdefault((src, dst, kind), []).append((con.start_var, dvr))
+        real_links = {key: sorted(pairs) for key, pairs in sorted(real_links.items())}
+        head, tail, succ = self._chains(real_links)
         self._real_pos: dict[tuple[str, str], int] = {}
         self._aux_pos: dict[tuple[str, str], int] = {}
         offset = n_aux = 0
-        for i, node in enumerate(self._nodes):
+        for i in self._region_order(succ):
+            node = self._nodes[i]
             inst, node.offset = node.inst, offset
-            # one block per outgoing Real connection group, in ascending destination order
-            for (src, dst), pairs in real_links.items():
-                if src != i:
-                    continue
-                pairs = sorted(pairs)
-                link = _Link(src, dst, [d for d, _, _ in pairs], offset + len(node.real_vrs))
+            # the block this region starts with (a merged input block's second half), the
+            # other outgoing Real connection groups (ascending destination order), the
+            # recorded outputs not read yet, the block it ends with (a first half)
+            mine = [(dst, pairs) for (src, dst), pairs in real_links.items() if src == i]
+            first = [b for b in mine if b[0] == head.get(i)]
+            last = [b for b in mine if b[0] == tail.get(i)]
+            middle = [b for b in mine if b[0] not in (head.get(i), tail.get(i))]
+
+            def add_block(dst, pairs):
+                link = _Link(i, dst, [d for d, _, _ in pairs], offset + len(node.real_vrs))
                 for j, (_, svr, svar) in enumerate(pairs):
                     self._real_pos.setdefault((inst.name, svar), link.offset + j)
                 node.real_vrs.extend(svr for _, svr, _ in pairs)
                 node.links.append(link)
-            # then the recorded outputs not read yet, and the sources of discrete connections
+
+            for dst, pairs in first + middle:
+                add_block(dst, pairs)
             feeds = {svar for (src, _, _), pairs in slow_links.items() if src == i
                      for svar, _ in pairs}
             discrete: dict[str, list] = {"Integer": [], "Boolean": []}
+            later = {svar for _, pairs in last for _, _, svar in pairs}
             for v in inst.md.modelVariables:
                 if v.causality != "output" or ((inst.name, v.name) not in recorded
                                                and v.name not in feeds):
                     continue
                 kind = inst.kind(v.name)
-                if kind == "Real" and (inst.name, v.name) not in self._real_pos:
+                if kind == "Real" and (inst.name, v.name) not in self._real_pos \
+                        and v.name not in later:
                     self._real_pos[(inst.name, v.name)] = offset + len(node.real_vrs)
                     node.real_vrs.append(v.valueReference)
                 elif kind in discrete:
                     discrete[kind].append(v)
+            for dst, pairs in last:
+                add_block(dst, pairs)
+            node.links.sort(key=lambda link: link.dst)
             for kind, variables in discrete.items():  # one contiguous aux block per kind
                 if variables:
                     node.aux.append((kind, [v.valueReference for v in variables], n_aux))
@@ -355,23 +403,87 @@ class Master:
             self._nodes[dst].slow.append(_Slow(src, dst, kind, [vr for _, vr in pairs], positions))
         self._has_slow = any(node.slow for node in self._nodes)
         self._store = (ctypes.c_double * max(offset, 1))()
+        # the communication point and step of every DoStep (set once per step)
+        self._t_arg, self._h_arg = ctypes.c_double(self.t0), ctypes.c_double(self.h)
         self._real = np.ctypeslib.as_array(self._store)[:offset]
-        self._aux = np.zeros(n_aux)
+        self._n_aux = n_aux
+        self._aux_blocks: list[tuple[np.ndarray, int]] = []  # (view of a buffer, aux start)
         for node in self._nodes:
             for link in node.links:
                 dst = self._nodes[link.dst].inst
                 link.write = self._timed(dst.name, "SetReal",
                                          dst.real_writer(link.vrs, self._store, link.offset))
+        # per destination, what sets its Real inputs before it steps (Gauss-Seidel): one
+        # SetReal of a merged block where two sources' blocks are adjacent, else one per link
+        for d, node in enumerate(self._nodes):
+            incoming = sorted((link for src in self._nodes for link in src.links if link.dst == d),
+                              key=lambda link: link.offset)
+            if len(incoming) == 2 and incoming[0].offset + len(incoming[0].vrs) == incoming[1].offset:
+                vrs = incoming[0].vrs + incoming[1].vrs
+                node.set_inputs = [(self._timed(node.inst.name, "SetReal", node.inst.real_writer(
+                    vrs, self._store, incoming[0].offset)), node, "SetReal")]
+            else:
+                node.set_inputs = [(link.write, node, "SetReal") for link in incoming]
         # the recorded outputs, in output_names order: positions in [store | aux]
         self._record_select = np.array(
             [self._real_pos[key] if key in self._real_pos else offset + self._aux_pos[key]
              for key in (tuple(n.split(".", 1)) for n in self.output_names)], dtype=int)
 
+    @staticmethod
+    def _chains(real_links: dict) -> tuple[dict, dict, dict]:
+        """Which destinations get one SetReal of two sources' adjacent blocks.
+
+        A destination fed by exactly two instances a and b, whose inputs from a all precede
+        those from b, can be set in one call if a's block to it ends a's region of the store
+        and b's block starts b's, and b's region follows a's. Each region has at most one
+        successor and one predecessor, and one block at each end; candidates are taken in
+        order while they fit (no cycle). Returns (head, tail, succ): region -> the
+        destination whose block starts it / ends it, region -> the region after it.
+        """
+        sources: dict[int, list[int]] = {}
+        for (src, dst) in real_links:
+            sources.setdefault(dst, []).append(src)
+        head: dict[int, int] = {}
+        tail: dict[int, int] = {}
+        succ: dict[int, int] = {}
+        pred: dict[int, int] = {}
+        for dst, srcs in sorted(sources.items()):
+            if len(srcs) != 2:
+                continue
+            a, b = sorted(srcs, key=lambda s: real_links[(s, dst)][0][0])
+            if max(d for d, _, _ in real_links[(a, dst)]) > min(d for d, _, _ in real_links[(b, dst)]):
+                continue  # interleaved references: no single ascending run
+            if a in succ or b in pred or a in tail or b in head or a == b:
+                continue
+            x = b  # no cycle: following b's successors must not lead back to a
+            while x in succ and x != a:
+                x = succ[x]
+            if x == a:
+                continue
+            succ[a], pred[b], tail[a], head[b] = b, a, dst, dst
+        return head, tail, succ
+
+    def _region_order(self, succ: dict) -> list[int]:
+        """Instances in step order, each chain (a -> succ[a] -> ...) kept together."""
+        preds = set(succ.values())
+        order, seen = [], set()
+        for i in range(len(self._nodes)):
+            if i in seen or i in preds:
+                continue
+            while True:
+                order.append(i)
+                seen.add(i)
+                if i not in succ:
+                    break
+                i = succ[i]
+        order += [i for i in range(len(self._nodes)) if i not in seen]  # (cycles: refused above)
+        return order
+
     def setup(self) -> None:
         """Instantiate, parameterize and initialize every FMU; propagate initial values."""
         for name in self.order:
             md = self._mds[name]
-            inst = open_instance(name, md, extract(str(self.system.fmu_path(name))),
+            inst = open_instance(name, md, self._unzipped(self.system.fmu_path(name)),
                                  self._message, logging_on=True)
             self._nodes.append(_Node(inst))
         for node in self._nodes:
@@ -383,12 +495,22 @@ class Master:
         self._set_inputs(self.t0)
         for node in self._nodes:
             inst = node.inst
-            node.do_step = self._timed(inst.name, "DoStep", inst.stepper())
+            node.do_step = self._timed(inst.name, "DoStep", inst.stepper(self._t_arg, self._h_arg))
             if node.real_vrs:
                 node.read = self._timed(inst.name, "GetReal",
                                         inst.real_reader(node.real_vrs, self._store, node.offset))
-            node.aux_reads = [(kind, *inst.discrete_reader(kind, vrs), start)
-                              for kind, vrs, start in node.aux]
+            node.aux_reads = []
+            for kind, vrs, start in node.aux:
+                read, view = inst.discrete_reader(kind, vrs)
+                node.aux_reads.append((kind, self._timed(inst.name, f"Get{kind}", read), view, start))
+                self._aux_blocks.append((view, start))
+            node.calls = ([(node.read, node, "GetReal")] if node.read is not None else []) \
+                + [(read, node, f"Get{kind}") for kind, read, _, _ in node.aux_reads]
+        self._aux_blocks.sort(key=lambda block: block[1])
+        # Gauss-Seidel in one flat list: per instance in order, the SetReal of its inputs
+        # (from the latest values read), DoStep, the reads
+        self._sequence = [entry for node in self._nodes for entry in
+                          [*node.set_inputs, (node.do_step, node, "DoStep"), *node.calls]]
         initialized: set[int] = set()
         for i, node in enumerate(self._nodes):
             for src in sorted(initialized):
@@ -400,6 +522,16 @@ class Master:
         for i in range(len(self._nodes)):
             self._read(i)
         self._running = True
+
+    def _unzipped(self, fmu: Path) -> str:
+        """The folder an FMU runs from: the caller's (``unzip_dirs``) or :func:`unpack`'s."""
+        given = self._unzip_dirs.get(os.path.realpath(fmu))
+        if given is not None:
+            return given
+        folder, owned = unpack(fmu)
+        if owned:
+            self._owned_dirs.append(folder)
+        return folder
 
     def _plan_inputs(self) -> None:
         """Per instance: the driven inputs, a buffer in the store's type, the raw writer."""
@@ -480,10 +612,14 @@ class Master:
             self._read_aux(node)
 
     def _read_aux(self, node: _Node) -> None:
-        aux = self._aux
-        for kind, read, buf, start in node.aux_reads:
+        for kind, read, _, _ in node.aux_reads:
             self._check(read(), node, f"Get{kind}")
-            aux[start:start + len(buf)] = buf
+
+    def _aux_values(self) -> np.ndarray:
+        """The Integer and Boolean outputs read, as floats, in aux order."""
+        if not self._aux_blocks:
+            return np.zeros(self._n_aux)
+        return np.concatenate([view for view, _ in self._aux_blocks]).astype(float)
 
     def _push(self, src: int, only_dst: int | None = None) -> None:
         for link in self._nodes[src].links:
@@ -498,7 +634,8 @@ class Master:
                 continue
             for s in node.slow:
                 if s.src == src:
-                    values = [self._aux[k] for k in s.positions]
+                    aux = self._aux_values()
+                    values = [aux[k] for k in s.positions]
                     values = ([bool(x) for x in values] if s.kind == "Boolean"
                               else [int(x) for x in values])
                     self._call(node, f"Set{s.kind}", node.inst.set, s.kind, s.vrs, values)
@@ -510,27 +647,34 @@ class Master:
     # ------------------------------------------------------------------- steps
     def step(self) -> float:
         """Advance every FMU from t_k to t_k+1 = t0 + (k+1) h; returns t_k+1."""
-        t, h = self.t0 + self.k * self.h, self.h
-        nodes, check = self._nodes, self._check
+        t = self.t0 + self.k * self.h
+        nodes = self._nodes
         if self._input_plan:
             self._set_inputs(t)
-        if self.scheme == "gauss-seidel":
-            for i, node in enumerate(nodes):
-                check(node.do_step(t, h), node, "DoStep")
-                if node.read is not None:
-                    check(node.read(), node, "GetReal")
-                if node.aux_reads:
-                    self._read_aux(node)
-                for link in node.links:
-                    check(link.write(), nodes[link.dst], "SetReal")
-                if self._has_slow:
-                    self._push_slow(i)
-        else:
+        self._t_arg.value = t
+        pending = self._pending_errors  # messages of status Error or worse (self._message)
+        if self.scheme == "jacobi":
             for node in nodes:
-                check(node.do_step(t, h), node, "DoStep")
+                status = node.do_step()
+                if status > 1 or pending:
+                    self._check(status, node, "DoStep")
             for i in range(len(nodes)):
                 self._read(i)
             self._push_all()
+        elif self._has_slow:  # Integer/Boolean connections: per instance, then its slow links
+            for i, node in enumerate(nodes):
+                for call, target, what in [(node.do_step, node, "DoStep"), *node.calls,
+                                           *((link.write, nodes[link.dst], "SetReal")
+                                             for link in node.links)]:
+                    status = call()
+                    if status > 1 or pending:
+                        self._check(status, target, what)
+                self._push_slow(i)
+        else:
+            for call, target, what in self._sequence:
+                status = call()
+                if status > 1 or pending:
+                    self._check(status, target, what)
         self.k += 1
         return self.t0 + self.k * self.h
 
@@ -544,7 +688,7 @@ class Master:
                                   f"(canGetAndSetFMUstate/canSerializeFMUstate false)")
             states[node.inst.name] = self._call(node, "GetFMUstate", node.inst.save_state)
         return {"format": CHECKPOINT_FORMAT, "k": self.k, "t0": self.t0, "h": self.h,
-                "states": states, "real": self._real.tolist(), "aux": self._aux.tolist(),
+                "states": states, "real": self._real.tolist(), "aux": self._aux_values().tolist(),
                 "guids": self.guids()}
 
     def restore(self, cp: dict[str, Any]) -> None:
@@ -560,20 +704,22 @@ class Master:
         for node in self._nodes:
             self._call(node, "SetFMUstate", node.inst.restore_state, cp["states"][node.inst.name])
         self._real[:] = cp["real"]
-        self._aux[:] = cp["aux"]
+        for view, start in self._aux_blocks:
+            view[:] = cp["aux"][start:start + len(view)]
         self.k = int(cp["k"])
 
     # ----------------------------------------------------------------- access
     @property
     def values(self) -> np.ndarray:
         """The recorded outputs now, in :attr:`output_names` order (a new array)."""
-        return np.concatenate([self._real, self._aux])[self._record_select]
+        return np.concatenate([self._real, self._aux_values()])[self._record_select]
 
     def record_layout(self) -> tuple[list[np.ndarray], np.ndarray]:
-        """(sources, select): the live arrays [store, aux] and, for each of
-        :attr:`output_names`, its index in their concatenation. A recorder copies the
-        sources each step (no allocation) and selects the columns when it writes."""
-        return [self._real, self._aux], self._record_select
+        """(sources, select): the live arrays [store, Integer/Boolean buffers...] and, for
+        each of :attr:`output_names`, its index in their concatenation. A recorder copies
+        the sources each step (no allocation; the buffers are cast to float) and selects
+        the columns when it writes."""
+        return [self._real, *(view for view, _ in self._aux_blocks)], self._record_select
 
     def output_types(self) -> list[str]:
         types = {n: {v.name: _kind(v.type) for v in md.modelVariables} for n, md in self._mds.items()}
@@ -584,7 +730,7 @@ class Master:
         if key in self._real_pos:
             return float(self._real[self._real_pos[key]])
         if key in self._aux_pos:
-            return float(self._aux[self._aux_pos[key]])
+            return float(self._aux_values()[self._aux_pos[key]])
         raise KeyError(f"{instance}.{variable} is not read by this master (not recorded or connected)")
 
     @property
@@ -619,8 +765,9 @@ class Master:
             except Exception:
                 pass
             inst.slave = None
-        for node in self._nodes:
-            shutil.rmtree(node.inst.unzip_dir, ignore_errors=True)
+        for folder in self._owned_dirs:  # temporary unzipped folders (not the cache's)
+            shutil.rmtree(folder, ignore_errors=True)
+        self._owned_dirs = []
 
     def __enter__(self) -> "Master":
         return self

@@ -20,7 +20,8 @@ the end the parts are assembled into ``timeseries.parquet`` (one row group per p
 same temporary-name-and-rename) and removed. If that fails (a full disk), the parts stay,
 readable, and :func:`recover` assembles them later; :func:`recover` also repairs a
 ``run.json`` left at "running" by a killed process. Memory stays constant however long the
-run; the row groups are built with pyarrow directly (no pandas, no dictionary encoding).
+run; the row groups are built with pyarrow directly and the parts are read back through
+``pyarrow.parquet.ParquetFile`` (no pandas, no ``pyarrow.dataset``, no dictionary encoding).
 ``run.json`` is replaced atomically (write, sync, rename).
 """
 
@@ -54,7 +55,7 @@ class ResultsError(OdinCosimError, OSError):
 
 
 def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
-    """A column from a numpy slice, without ``pa.array`` (which imports pandas)."""
+    """A column from a contiguous numpy vector, without ``pa.array`` (which imports pandas)."""
     n = len(col)
     if pa.types.is_boolean(kind):
         return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.packbits(col != 0.0, bitorder="little"))])
@@ -153,13 +154,14 @@ class TimeSeriesWriter:
         if self.csv_path is not None and not self.csv_path.exists():
             self.csv_path.write_text(",".join(self.columns) + "\n")
         self._sources = list(sources)
-        self._spans = []
+        self._copies = []  # (slice of a row, live source array)
         start = 1
         for src in self._sources:
-            self._spans.append((start, start + len(src)))
+            self._copies.append((slice(start, start + len(src)), src))
             start += len(src)
         self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
         self._buf = np.empty((block, start))
+        self._block = block
         self._n = 0
         self.rows = 0            # rows appended by this writer
         self.parts = first_part  # parts written so far (the next part's index)
@@ -169,27 +171,28 @@ class TimeSeriesWriter:
 
     def append(self, t: float) -> None:
         """Record one row: the time and the sources' present values."""
-        row = self._buf[self._n]
-        row[0] = t
-        for (a, b), src in zip(self._spans, self._sources):
-            row[a:b] = src
-        self._n += 1
+        buf, n = self._buf, self._n
+        buf[n, 0] = t
+        for columns, src in self._copies:
+            buf[n, columns] = src
+        self._n = n = n + 1
         self.rows += 1
-        if self._n == len(self._buf) or (
-                not self._n & 127 and time.monotonic() - self._last_flush > self.flush_seconds):
+        if n == self._block or (
+                not n & 127 and time.monotonic() - self._last_flush > self.flush_seconds):
             self.flush()
 
     def flush(self) -> None:
         """Write the buffered rows as the next part (a complete parquet file)."""
         if self._n == 0:
             return
-        block = self._buf[: self._n][:, self._select]
-        arrays = [_arrow_column(block[:, j], field.type) for j, field in enumerate(self.schema)]
+        # one copy: the selected columns, each contiguous (a row of the transposed block)
+        columns = self._buf[: self._n].T[self._select]
+        arrays = [_arrow_column(columns[j], field.type) for j, field in enumerate(self.schema)]
         table = pa.Table.from_arrays(arrays, schema=self.schema)
         write_part(self.parts_dir / f"part-{self.parts:05d}.parquet", table)
         if self.csv_path is not None:
             with self.csv_path.open("a") as f:
-                np.savetxt(f, block, delimiter=",", fmt="%.17g")
+                np.savetxt(f, columns.T, delimiter=",", fmt="%.17g")
                 f.flush()
                 os.fsync(f.fileno())
         self.parts += 1
@@ -212,16 +215,29 @@ class TimeSeriesWriter:
 
 
 def write_part(path: Path, table: pa.Table) -> None:
-    """One part: a complete parquet file, via a synced temporary file and a rename."""
+    """One part: a complete parquet file, via a synced temporary file and a rename.
+
+    Neither compressed nor with column statistics: a part lives until the run's end, when
+    :func:`assemble` writes the rows again (with both); snappy gains nothing on the series
+    (2047 KB against 2046 KB for 2048 rows) and the two cost a third of the write
+    (measured)."""
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        pq.write_table(table, tmp, use_dictionary=False)
+        pq.write_table(table, tmp, use_dictionary=False, compression="none",
+                       write_statistics=False)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """One parquet file as a table, through ``ParquetFile`` (``pq.read_table`` goes through
+    ``pyarrow.dataset``, which imports pandas: 0.3 to 0.9 s at the end of every run)."""
+    with pq.ParquetFile(path) as f:
+        return f.read(columns=columns)
 
 
 def part_files(directory: Path) -> list[Path]:
@@ -248,7 +264,7 @@ def assemble(directory: Path, schema: pa.Schema | None = None) -> int:
         writer = None
         try:
             for part in parts:
-                table = pq.read_table(part)
+                table = _read_parquet(part)
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, schema or table.schema, use_dictionary=False)
                 writer.write_table(table)
@@ -352,7 +368,7 @@ def recover(directory: str | Path) -> dict[str, Any]:
             meta["error"] = "the run process ended without finishing (killed?); recovered"
         meta["rows"] = rows
         if rows:
-            t = pq.read_table(directory / TIMESERIES, columns=["time"]).column("time")
+            t = _read_parquet(directory / TIMESERIES, columns=["time"]).column("time")
             meta["end_time"] = float(t[rows - 1].as_py())
             meta["stopped_at"] = f"after {rows} recorded rows, t = {meta['end_time']:g} s"
         meta["recovered"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")

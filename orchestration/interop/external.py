@@ -280,13 +280,22 @@ def _steps(spec) -> int:
 
 
 def _libcosim(spec, wanted: list[Variable], root: ET.Element):
-    from ctypes import POINTER, c_bool, c_char_p, c_double, c_int, c_int64, c_size_t, c_uint32
+    from ctypes import (
+        POINTER,
+        c_bool,
+        c_char_p,
+        c_double,
+        c_int,
+        c_int64,
+        c_size_t,
+        c_uint32,
+    )
 
+    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
 
     step = spec["step"] if spec["step"] is not None else osp_base_step(root)
     if step is None:

@@ -1,0 +1,307 @@
+"""Where one closed-loop step goes: the whole loop, each FMI call, the Python inside the FMUs.
+
+Three measurements of the same scenario (default lawnmower-hinf at its step), in this order:
+
+1. **The loop.** The scenario's master (``build_master`` + ``setup``, the built FMUs of the
+   FMU folder, ``$ODIN_COSIM_FMU_DIR``), warmed up, then ``--steps`` steps: CPU time
+   (``time.process_time``) and wall time per step, the median of ``--repeats`` rounds.
+2. **Each FMI call in the loop**, through the master's ``fmi_call_logger`` hook: the
+   thread's CPU time (``time.thread_time_ns``, immune to other processes) around each
+   call, less the cost of reading that clock (calibrated), per step, by instance and
+   function. What is not inside a call is the master (its loop and checks; the hook's
+   own cost counts there too).
+3. **The Python inside the FMUs**, without the FMI layer: the four slave classes of
+   ``fmus/`` instantiated directly in this process, parameterized as the scenario says,
+   and stepped by a Python Gauss-Seidel loop that makes the calls the master makes (same
+   value references, same order); each entry point (``do_step``, ``get_real``,
+   ``set_real``, ``get_boolean``) timed per call the same way. The difference between 2 and 3 is what
+   one FMI call costs on top of its Python body: ctypes, the loader shim and pythonfmu's
+   C++ (``benchmarks/fmi_floor.py`` measures that floor alone).
+
+Then the kernels alone (the plant's RK4 step and thruster map, the law, the allocation, e_B,
+the reference sample), called on the states of the loop.
+
+    .venv/bin/python benchmarks/step_profile.py [--scenario lawnmower-hinf] [--steps 3000]
+
+All times are medians over the rounds; on a loaded machine compare runs side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import statistics
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def _load_slave_class(script: Path, name: str):
+    spec = importlib.util.spec_from_file_location(f"_profile_{script.stem}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, name)
+
+
+def loop_cpu(scenario, steps: int, repeats: int) -> tuple[float, float]:
+    from orchestration.core.run import build_master
+
+    m = build_master(scenario)
+    m.setup()
+    for _ in range(200):
+        m.step()
+    cpu, wall = [], []
+    for _ in range(repeats):
+        c, w = time.process_time(), time.perf_counter()
+        for _ in range(steps):
+            m.step()
+        cpu.append((time.process_time() - c) / steps * 1e6)
+        wall.append((time.perf_counter() - w) / steps * 1e6)
+    return statistics.median(cpu), statistics.median(wall)
+
+
+CLOCK = time.thread_time_ns
+
+
+def clock_cost() -> float:
+    """Nanoseconds that one ``t = CLOCK(); ...; CLOCK() - t`` adds around a call."""
+    n, out = 20000, []
+    for _ in range(5):
+        c = CLOCK()
+        for _ in range(n):
+            t = CLOCK()
+            CLOCK() - t
+        out.append((CLOCK() - c) / n)
+    return statistics.median(out)
+
+
+def per_call(scenario, steps: int, repeats: int, overhead: float):
+    """(us per step in each (instance, function), us per step of the whole timed loop)."""
+    from orchestration.core.run import build_master
+
+    acc: dict = defaultdict(int)
+    count: dict = defaultdict(int)
+    clock = CLOCK
+
+    def logger(instance, function, ns):
+        acc[(instance, function)] += ns - overhead
+        count[(instance, function)] += 1
+
+    m = build_master(scenario, fmi_call_logger=logger)
+    # the master's hook times with perf_counter (wall); CPU time is robust to load
+    m._timed = _timed_ns(m, clock)
+    m.setup()
+    for _ in range(200):
+        m.step()
+    rounds = []
+    for _ in range(repeats):
+        acc.clear()
+        t = clock()
+        for _ in range(steps):
+            m.step()
+        total = (clock() - t) / steps / 1e3
+        rounds.append((total, {k: v / steps / 1e3 for k, v in acc.items()}))
+    rounds.sort(key=lambda r: r[0])
+    return rounds[len(rounds) // 2][1], rounds[len(rounds) // 2][0]
+
+
+def _timed_ns(master, clock):
+    logger = master._fmi_call_logger
+
+    def timed(instance, function, fn):
+        def call(*args):
+            t = clock()
+            try:
+                return fn(*args)
+            finally:
+                logger(instance, function, clock() - t)
+        return call
+    return timed
+
+
+class PythonLoop:
+    """The scenario's FMUs as Python objects, stepped as the master steps them."""
+
+    def __init__(self, scenario, master):
+        from fmus import FMUS
+
+        self.h, self.t = scenario.step, scenario.start_time
+        self.slaves, self.order = {}, master.order
+        for name in master.order:
+            model = master.model_descriptions[name].modelName
+            cls = _load_slave_class(FMUS[model].script, model)
+            slave = cls(instance_name=name)
+            self.slaves[name] = slave
+            for pname, value in master.parameters[name].items():
+                vr = slave._vr_by_name[pname]
+                kind = slave._kind[vr]
+                getattr(slave, {"real": "set_real", "integer": "set_integer",
+                                "boolean": "set_boolean", "string": "set_string"}[kind])([vr], [value])
+            slave.setup_experiment(self.t)
+            slave.enter_initialization_mode()
+        # the master's transfers, on a list laid out as its value store: per instance in
+        # order, the SetReal(s) of its inputs (a merged block where the master has one),
+        # DoStep, the GetReal into its region, the Boolean reads
+        self.store = [0.0] * len(master._real)
+        self.plan = []
+        for d, node in enumerate(master._nodes):
+            incoming = sorted((link for src in master._nodes for link in src.links if link.dst == d),
+                              key=lambda link: link.offset)
+            if len(incoming) == 2 and incoming[0].offset + len(incoming[0].vrs) == incoming[1].offset:
+                sets = [(incoming[0].vrs + incoming[1].vrs, incoming[0].offset,
+                         incoming[1].offset + len(incoming[1].vrs))]
+            else:
+                sets = [(list(link.vrs), link.offset, link.offset + len(link.vrs)) for link in incoming]
+            bools = [vrs for kind, vrs, _ in node.aux if kind == "Boolean"]
+            self.plan.append((node.inst.name, sets, list(node.real_vrs), node.offset, bools))
+        for name in self.order:  # initialize in order, then once more everything
+            self.slaves[name].exit_initialization_mode()
+        for _ in range(2):
+            for name, sets, reads, at, bools in self.plan:
+                s = self.slaves[name]
+                for vrs, a, b in sets:
+                    s.set_real(vrs, self.store[a:b])
+                self.store[at:at + len(reads)] = s.get_real(reads)
+
+    def run(self, steps: int, acc=None, overhead: float = 0.0):
+        clock = CLOCK
+        slaves, h, store = self.slaves, self.h, self.store
+        for _ in range(steps):
+            t = self.t
+            for name, sets, reads, at, bools in self.plan:
+                s = slaves[name]
+                if acc is None:
+                    for vrs, a, b in sets:
+                        s.set_real(vrs, store[a:b])
+                    s.do_step(t, h)
+                    store[at:at + len(reads)] = s.get_real(reads)
+                    for vrs in bools:
+                        s.get_boolean(vrs)
+                    continue
+                for vrs, a, b in sets:
+                    part = store[a:b]
+                    c = clock()
+                    s.set_real(vrs, part)
+                    acc[(name, "SetReal")] += clock() - c - overhead
+                c = clock()
+                s.do_step(t, h)
+                c1 = clock()
+                values = s.get_real(reads)
+                c2 = clock()
+                store[at:at + len(reads)] = values
+                acc[(name, "DoStep")] += c1 - c - overhead
+                acc[(name, "GetReal")] += c2 - c1 - overhead
+                for vrs in bools:
+                    c = clock()
+                    s.get_boolean(vrs)
+                    acc[(name, "GetBoolean")] += clock() - c - overhead
+            self.t = t + h
+        for s in slaves.values():
+            for msg in getattr(s, "log_queue", [])[:3]:
+                print("  FMU message:", msg)
+            del s.log_queue[:]
+
+
+def python_side(scenario, master, steps: int, repeats: int, overhead: float):
+    loop = PythonLoop(scenario, master)
+    loop.run(200)
+    totals, rounds = [], []
+    for _ in range(repeats):
+        c = time.process_time()
+        loop.run(steps)
+        totals.append((time.process_time() - c) / steps * 1e6)
+        acc = defaultdict(int)
+        loop.run(steps, acc, overhead)
+        rounds.append({k: v / steps / 1e3 for k, v in acc.items()})
+    med = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
+    return statistics.median(totals), med, loop
+
+
+def kernels(loop, n: int, repeats: int):
+    from odin_model.kernels.control import region_error
+    from odin_model.kernels.plant import rk4_step
+    from odin_model.kernels.reference import region_scale, sample
+
+    out = []
+
+    def bench(name, fn):
+        r = []
+        for _ in range(repeats):
+            c = time.process_time()
+            for _ in range(n):
+                fn()
+            r.append((time.process_time() - c) / n * 1e6)
+        out.append((name, statistics.median(r)))
+
+    by_model = {type(s).__name__: s for s in loop.slaves.values()}
+    plant = by_model.get("OdinPlant")
+    ctl = by_model.get("RegionHinfController") or by_model.get("RegionTrackingController")
+    ref = by_model.get("LawnmowerReference")
+    if plant is not None:
+        s = plant.get(plant.eta) + plant.get(plant.nu)
+        thrust = plant.get(plant.thrust)
+        _, tau = plant.thrusters(thrust)
+        vc, dist = plant.get(plant.current_ned), plant.get(plant.disturbance)
+        bench("plant: thruster map", lambda: plant.thrusters(thrust))
+        bench("plant: RK4 step (4 derivatives)", lambda: rk4_step(s, 0.01, tau, vc, dist, plant.constants))
+    if ctl is not None:
+        from odin_model.kernels.control import law
+
+        args = [ctl.get(v) for v in (ctl.eta, ctl.nu, ctl.eta_d, ctl.eta_d_dot, ctl.eta_d_ddot,
+                                     ctl.region_scale)]
+        res = law(*args, ctl.integral, ctl._law_config)
+        bench("controller: law (region, terms, tau)", lambda: law(*args, ctl.integral, ctl._law_config))
+        bench("controller: allocation", lambda: ctl.allocation(res.tau))
+        bench("controller: e_B alone (doStep)",
+              lambda: region_error(args[0], args[2], args[5], ctl.gains.kappa_r))
+    if ref is not None:
+        bench("reference: sample", lambda: sample(ref.path, ref.time))
+        bench("reference: region scale", lambda: region_scale(ref.time, ref.params))
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="lawnmower-hinf")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--repeats", type=int, default=5)
+    args = p.parse_args(argv)
+    from orchestration.core.run import build_master
+    from orchestration.core.scenario import load_scenario
+
+    sc = load_scenario(args.scenario).with_overrides(duration=1e5)
+    cpu, wall = loop_cpu(sc, args.steps, args.repeats)
+    print(f"{args.scenario}, h = {sc.step:g} s; FMUs from {os.environ.get('ODIN_COSIM_FMU_DIR', 'the FMU folder')}")
+    print(f"1. the loop: {cpu:.1f} us CPU per step ({sc.step / (cpu * 1e-6):.0f}x real time), "
+          f"{wall:.1f} us wall")
+    overhead = clock_cost()
+    calls, total = per_call(sc, args.steps, args.repeats, overhead)
+    master = build_master(sc)
+    master.setup()  # for its layout: which values it reads and sets
+    py_total, py_calls, loop = python_side(sc, master, args.steps, args.repeats, overhead)
+    print(f"2. each FMI call (CPU, timed loop {total:.1f} us per step; clock read {overhead:.0f} ns, "
+          f"subtracted) and 3. its Python body alone (in-process loop: {py_total:.1f} us CPU per step)")
+    print(f"   {'instance':12s} {'function':11s} {'FMI call':>9s} {'Python':>8s} {'difference':>11s}")
+    for key in sorted(calls, key=lambda k: -calls[k]):
+        py = py_calls.get(key, float("nan"))
+        print(f"   {key[0]:12s} {key[1]:11s} {calls[key]:8.1f}u {py:7.1f}u {calls[key] - py:10.1f}u")
+    inside = sum(calls.values())
+    py_sum = sum(py_calls.values())
+    print(f"   {'all calls':24s} {inside:8.1f}u {py_sum:7.1f}u {inside - py_sum:10.1f}u  "
+          f"({len(calls)} calls per step)")
+    print(f"   master (outside the calls, incl. the timing hook): {total - inside:.1f} us "
+          f"({100 * (total - inside) / total:.0f} % of the timed loop)")
+    print("4. kernels alone (CPU per call):")
+    for name, us in kernels(loop, 20000, args.repeats):
+        print(f"   {name:40s} {us:6.2f} us")
+    sys.stdout.flush()
+    os._exit(0)  # FMU libraries stay loaded: no teardown (orchestration/procs.py)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,326 @@
+/* The direct path of the native loader shim (fmus/native): the calls of a step, made on
+ * the FMU's Python object by the shim itself instead of by pythonfmu's C++ library.
+ * Included once by the generated translation unit of shim_fmi2.c.in after
+ * shim_common.h; see fmus/native/__init__.py ("Direct path") for the design and the
+ * measurements behind it.
+ *
+ * What pythonfmu 0.7 does per call, and this code does too: take the GIL
+ * (PyGILState_Ensure), call the slave's method with a list of value references (and a
+ * list of values), convert the result, hand every message the Python side queued
+ * (log_queue, pythonfmu's LogMsg objects) to the logger, release the GIL. What it does
+ * not: build the method name, the argument tuple and the list of references anew at
+ * every call, and look up the log queue through a method call. A list of references
+ * already passed is passed again (the adapter recognizes a request it has seen by
+ * comparing lists: the same list is the cheapest comparison).
+ *
+ * The Python C API is reached through dlsym (the shim does not link libpython); every
+ * object pointer is a void pointer here. The functions used are those of the stable
+ * ABI but PyObject_Vectorcall (3.8+). */
+#ifndef ODIN_SHIM_FAST_H
+#define ODIN_SHIM_FAST_H
+
+#include <math.h>
+#include <stdint.h>
+
+typedef void PyObj;
+
+/* The C API functions the direct path calls (resolved once; NULL table: no direct path). */
+typedef struct {
+    int (*GILState_Ensure)(void);
+    void (*GILState_Release)(int);
+    void (*IncRef)(PyObj *);
+    void (*DecRef)(PyObj *);
+    PyObj *(*List_New)(intptr_t);
+    int (*List_SetItem)(PyObj *, intptr_t, PyObj *);
+    PyObj *(*List_GetItem)(PyObj *, intptr_t);
+    intptr_t (*List_Size)(PyObj *);
+    int (*List_SetSlice)(PyObj *, intptr_t, intptr_t, PyObj *);
+    int (*List_Append)(PyObj *, PyObj *);
+    PyObj *(*Long_FromUnsignedLong)(unsigned long);
+    long (*Long_AsLong)(PyObj *);
+    PyObj *(*Float_FromDouble)(double);
+    double (*Float_AsDouble)(PyObj *);
+    PyObj *(*Object_GetAttrString)(PyObj *, const char *);
+    PyObj *(*Object_GetAttr)(PyObj *, PyObj *);
+    int (*Object_IsTrue)(PyObj *);
+    PyObj *(*Object_Str)(PyObj *);
+    PyObj *(*Object_Vectorcall)(PyObj *, PyObj *const *, size_t, PyObj *);
+    const char *(*Unicode_AsUTF8)(PyObj *);
+    PyObj *(*Unicode_InternFromString)(const char *);
+    PyObj *(*Err_Occurred)(void);
+    void (*Err_Fetch)(PyObj **, PyObj **, PyObj **);
+    void (*Err_Clear)(void);
+    PyObj *(*Sys_GetObject)(const char *);
+    int (*Sys_SetObject)(const char *, PyObj *);
+    PyObj *(*Dict_New)(void);
+    int (*Dict_SetItem)(PyObj *, PyObj *, PyObj *);
+    PyObj *(*Dict_GetItem)(PyObj *, PyObj *);
+    int (*Dict_DelItem)(PyObj *, PyObj *);
+    unsigned long (*Thread_get_thread_ident)(void);
+} ShimPy;
+
+static ShimPy shim_py;
+static int shim_py_state = 0; /* 0 not tried, 1 ready, -1 unavailable */
+
+#define SHIM_VECTORCALL_OFFSET ((size_t)1 << (8 * sizeof(size_t) - 1))
+
+/* Resolve the table (once; under shim_lock, after shim_ensure_python). 1 if usable. */
+static int shim_py_resolve(void)
+{
+    if (shim_py_state) return shim_py_state > 0;
+    if (getenv("ODIN_COSIM_SHIM_DIRECT") && strcmp(getenv("ODIN_COSIM_SHIM_DIRECT"), "0") == 0) {
+        shim_py_state = -1; /* switched off: every call goes through pythonfmu */
+        return 0;
+    }
+    struct { void **slot; const char *name; } table[] = {
+        {(void **)&shim_py.GILState_Ensure, "GILState_Ensure"},
+        {(void **)&shim_py.GILState_Release, "GILState_Release"},
+        {(void **)&shim_py.IncRef, "_IncRef"},
+        {(void **)&shim_py.DecRef, "_DecRef"},
+        {(void **)&shim_py.List_New, "List_New"},
+        {(void **)&shim_py.List_SetItem, "List_SetItem"},
+        {(void **)&shim_py.List_GetItem, "List_GetItem"},
+        {(void **)&shim_py.List_Size, "List_Size"},
+        {(void **)&shim_py.List_SetSlice, "List_SetSlice"},
+        {(void **)&shim_py.List_Append, "List_Append"},
+        {(void **)&shim_py.Long_FromUnsignedLong, "Long_FromUnsignedLong"},
+        {(void **)&shim_py.Long_AsLong, "Long_AsLong"},
+        {(void **)&shim_py.Float_FromDouble, "Float_FromDouble"},
+        {(void **)&shim_py.Float_AsDouble, "Float_AsDouble"},
+        {(void **)&shim_py.Object_GetAttrString, "Object_GetAttrString"},
+        {(void **)&shim_py.Object_GetAttr, "Object_GetAttr"},
+        {(void **)&shim_py.Object_IsTrue, "Object_IsTrue"},
+        {(void **)&shim_py.Object_Str, "Object_Str"},
+        {(void **)&shim_py.Object_Vectorcall, "Object_Vectorcall"},
+        {(void **)&shim_py.Unicode_AsUTF8, "Unicode_AsUTF8"},
+        {(void **)&shim_py.Unicode_InternFromString, "Unicode_InternFromString"},
+        {(void **)&shim_py.Err_Occurred, "Err_Occurred"},
+        {(void **)&shim_py.Err_Fetch, "Err_Fetch"},
+        {(void **)&shim_py.Err_Clear, "Err_Clear"},
+        {(void **)&shim_py.Sys_GetObject, "Sys_GetObject"},
+        {(void **)&shim_py.Sys_SetObject, "Sys_SetObject"},
+        {(void **)&shim_py.Dict_New, "Dict_New"},
+        {(void **)&shim_py.Dict_SetItem, "Dict_SetItem"},
+        {(void **)&shim_py.Dict_GetItem, "Dict_GetItem"},
+        {(void **)&shim_py.Dict_DelItem, "Dict_DelItem"},
+        {(void **)&shim_py.Thread_get_thread_ident, "Thread_get_thread_ident"},
+    };
+    for (size_t i = 0; i < sizeof table / sizeof table[0]; i++) {
+        /* the names are spelled without their "Py" here: the shim's file names none of
+         * the C API (fmus/native tells pythonfmu's library from the shim by that) */
+        char name[64];
+        snprintf(name, sizeof name, "Py%s", table[i].name);
+        *table[i].slot = dlsym(RTLD_DEFAULT, name);
+        if (!*table[i].slot) {
+            shim_py_state = -1;
+            return 0;
+        }
+    }
+    shim_py_state = 1;
+    return 1;
+}
+
+/* sys attribute through which the adapter (odin_model/fmu_support.py, OdinSlave.__init__)
+ * offers its object: {thread ident: list}; the slave constructed by this thread during
+ * the inner instantiate appends itself to the list. */
+#define SHIM_CLAIMS "_odin_cosim_claims"
+
+/* Before the inner instantiate (or reset): a fresh claim list for this thread. Returns
+ * it (new reference) or NULL. Takes and releases the GIL. */
+static PyObj *shim_claim_open(void)
+{
+    if (!shim_py_resolve()) return NULL;
+    int g = shim_py.GILState_Ensure();
+    PyObj *claims = shim_py.Sys_GetObject(SHIM_CLAIMS); /* borrowed */
+    if (!claims) {
+        PyObj *d = shim_py.Dict_New();
+        if (d) {
+            shim_py.Sys_SetObject(SHIM_CLAIMS, d);
+            shim_py.DecRef(d);
+        }
+        claims = shim_py.Sys_GetObject(SHIM_CLAIMS);
+    }
+    PyObj *list = NULL, *key = NULL;
+    if (claims && (key = shim_py.Long_FromUnsignedLong(shim_py.Thread_get_thread_ident())) &&
+        (list = shim_py.List_New(0)) && shim_py.Dict_SetItem(claims, key, list) != 0) {
+        shim_py.DecRef(list);
+        list = NULL;
+    }
+    if (key) shim_py.DecRef(key);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.GILState_Release(g);
+    return list;
+}
+
+/* After it: the one object that claimed (new reference), or NULL (none, or several). */
+static PyObj *shim_claim_close(PyObj *list)
+{
+    if (!list) return NULL;
+    int g = shim_py.GILState_Ensure();
+    PyObj *claims = shim_py.Sys_GetObject(SHIM_CLAIMS);
+    PyObj *key = shim_py.Long_FromUnsignedLong(shim_py.Thread_get_thread_ident());
+    if (claims && key) shim_py.Dict_DelItem(claims, key);
+    if (key) shim_py.DecRef(key);
+    PyObj *obj = NULL;
+    if (shim_py.List_Size(list) == 1) {
+        obj = shim_py.List_GetItem(list, 0);
+        shim_py.IncRef(obj);
+    }
+    shim_py.DecRef(list);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.GILState_Release(g);
+    return obj;
+}
+
+/* Lists of value references passed before, per direction, reused while they match. */
+#define SHIM_VR_CACHE 8
+typedef struct {
+    size_t n;
+    unsigned int *vr;
+    PyObj *list;
+} ShimVrList;
+
+/* The Python side of one instance on the direct path. */
+typedef struct {
+    PyObj *obj;                       /* the slave (strong reference) */
+    PyObj *do_step, *get_real, *set_real, *get_integer, *get_boolean; /* bound methods */
+    PyObj *log_queue_name;            /* interned "log_queue" */
+    ShimVrList get[SHIM_VR_CACHE], set[SHIM_VR_CACHE];
+    size_t get_next, set_next;        /* slot replaced next when a cache is full */
+    double last_successful_time;      /* fmi2LastSuccessfulTime (cppfmu's, for this path) */
+} ShimDirect;
+
+static void shim_vr_clear(ShimVrList *c)
+{
+    if (c->list) shim_py.DecRef(c->list);
+    free(c->vr);
+    c->vr = NULL;
+    c->list = NULL;
+    c->n = 0;
+}
+
+/* Drop the Python side (with the GIL held). */
+static void shim_direct_clear(ShimDirect *d)
+{
+    PyObj **refs[] = {&d->obj, &d->do_step, &d->get_real, &d->set_real, &d->get_integer,
+                      &d->get_boolean, &d->log_queue_name};
+    for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
+        if (*refs[i]) shim_py.DecRef(*refs[i]);
+        *refs[i] = NULL;
+    }
+    for (size_t i = 0; i < SHIM_VR_CACHE; i++) {
+        shim_vr_clear(&d->get[i]);
+        shim_vr_clear(&d->set[i]);
+    }
+}
+
+/* Make the direct path of an instance from the claimed object (steals obj). 0 if the
+ * object lacks a method (then obj is released and the instance uses pythonfmu). */
+static int shim_direct_open(ShimDirect *d, PyObj *obj)
+{
+    memset(d, 0, sizeof *d);
+    d->last_successful_time = NAN;
+    if (!obj) return 0;
+    int g = shim_py.GILState_Ensure();
+    d->obj = obj;
+    d->do_step = shim_py.Object_GetAttrString(obj, "do_step");
+    d->get_real = shim_py.Object_GetAttrString(obj, "get_real");
+    d->set_real = shim_py.Object_GetAttrString(obj, "set_real");
+    d->get_integer = shim_py.Object_GetAttrString(obj, "get_integer");
+    d->get_boolean = shim_py.Object_GetAttrString(obj, "get_boolean");
+    d->log_queue_name = shim_py.Unicode_InternFromString("log_queue");
+    int ok = d->do_step && d->get_real && d->set_real && d->get_integer && d->get_boolean &&
+             d->log_queue_name;
+    if (!ok) shim_direct_clear(d);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.GILState_Release(g);
+    return ok;
+}
+
+/* The list of the references vr[0..n) (borrowed from the cache), or NULL. */
+static PyObj *shim_vr_list(ShimVrList *cache, size_t *next, const unsigned int *vr, size_t n)
+{
+    for (size_t i = 0; i < SHIM_VR_CACHE; i++) {
+        ShimVrList *c = &cache[i];
+        if (c->list && c->n == n && (n == 0 || memcmp(c->vr, vr, n * sizeof *vr) == 0))
+            return c->list;
+    }
+    PyObj *list = shim_py.List_New((intptr_t)n);
+    if (!list) return NULL;
+    for (size_t i = 0; i < n; i++) {
+        PyObj *x = shim_py.Long_FromUnsignedLong(vr[i]);
+        if (!x || shim_py.List_SetItem(list, (intptr_t)i, x) != 0) {
+            shim_py.DecRef(list);
+            return NULL;
+        }
+    }
+    unsigned int *copy = n ? (unsigned int *)malloc(n * sizeof *vr) : NULL;
+    if (n && !copy) {
+        shim_py.DecRef(list);
+        return NULL;
+    }
+    ShimVrList *slot = &cache[*next];
+    *next = (*next + 1) % SHIM_VR_CACHE;
+    shim_vr_clear(slot);
+    if (n) memcpy(copy, vr, n * sizeof *vr);
+    slot->vr = copy;
+    slot->n = n;
+    slot->list = list;
+    return list;
+}
+
+/* Call a bound method with 1 or 2 arguments: a new reference, or NULL with an error. */
+static PyObj *shim_call(PyObj *method, PyObj *a, PyObj *b)
+{
+    PyObj *argv[3] = {NULL, a, b};
+    return shim_py.Object_Vectorcall(method, argv + 1, (b ? 2 : 1) | SHIM_VECTORCALL_OFFSET, NULL);
+}
+
+/* The text of the pending Python exception (cleared), into buf. */
+static void shim_exception_text(char *buf, size_t n)
+{
+    PyObj *type = NULL, *value = NULL, *tb = NULL;
+    shim_py.Err_Fetch(&type, &value, &tb);
+    const char *text = NULL;
+    PyObj *s = value ? shim_py.Object_Str(value) : NULL;
+    if (s) text = shim_py.Unicode_AsUTF8(s);
+    snprintf(buf, n, "%s", text ? text : "unknown error");
+    if (s) shim_py.DecRef(s);
+    if (type) shim_py.DecRef(type);
+    if (value) shim_py.DecRef(value);
+    if (tb) shim_py.DecRef(tb);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+}
+
+/* Hand the messages the slave queued to log(status, category, message) and empty the
+ * queue, as pythonfmu's clearLogBuffer does (LogMsg: status, category, msg). */
+typedef void (*ShimLogFn)(void *ctx, int status, const char *category, const char *message);
+
+static void shim_drain_log(ShimDirect *d, ShimLogFn log, void *ctx)
+{
+    PyObj *queue = shim_py.Object_GetAttr(d->obj, d->log_queue_name);
+    if (!queue) {
+        shim_py.Err_Clear();
+        return;
+    }
+    intptr_t n = shim_py.List_Size(queue);
+    for (intptr_t i = 0; i < n; i++) {
+        PyObj *m = shim_py.List_GetItem(queue, i);
+        PyObj *status = m ? shim_py.Object_GetAttrString(m, "status") : NULL;
+        PyObj *category = m ? shim_py.Object_GetAttrString(m, "category") : NULL;
+        PyObj *msg = m ? shim_py.Object_GetAttrString(m, "msg") : NULL;
+        long st = status ? shim_py.Long_AsLong(status) : 4;
+        const char *cat = category ? shim_py.Unicode_AsUTF8(category) : NULL;
+        const char *text = msg ? shim_py.Unicode_AsUTF8(msg) : NULL;
+        if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+        log(ctx, (int)st, cat ? cat : "logAll", text ? text : "(unreadable message)");
+        if (status) shim_py.DecRef(status);
+        if (category) shim_py.DecRef(category);
+        if (msg) shim_py.DecRef(msg);
+    }
+    if (n > 0) shim_py.List_SetSlice(queue, 0, n, NULL);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.DecRef(queue);
+}
+
+#endif /* ODIN_SHIM_FAST_H */
