@@ -45,9 +45,6 @@ from ..procs import hard_exit
 
 #: The whole runs the targets are stated for (docs/performance.md): scenario, its duration.
 WHOLE_RUNS = (("lawnmower-hinf", None), ("station-hinf", None))
-#: Samples libcosim's time-series observer keeps as orchestration/interop/external.py
-#: creates it (unbuffered): a longer run fails there after running.
-LIBCOSIM_SAMPLES = 10000
 #: Steps before the step loop is timed (first calls, caches).
 WARMUP_STEPS = 200
 
@@ -196,17 +193,11 @@ def _median(values):
 
 
 def _tool_run(runner, ssp, scenario, duration: float, errors: list, tool: str):
-    """The tool's table of a run of ``scenario`` (every Real output), or None (reason in
-    ``errors``: libcosim's observer, as orchestration/interop/external.py uses it, keeps
-    10000 samples, so it cannot record a run of more steps)."""
+    """The tool's table of a run of ``scenario`` (every Real output), or None (the reason
+    in ``errors``)."""
     from ..core.system import read_ssd
     from .crosscheck import real_outputs
 
-    steps = round(duration / scenario.step)
-    if tool == "libcosim" and steps + 1 > LIBCOSIM_SAMPLES:
-        errors.append(f"{tool}, {scenario.name} {duration:g} s: its observer keeps "
-                      f"{LIBCOSIM_SAMPLES} samples, the run has {steps + 1} (not run)")
-        return None
     try:
         return runner(ssp, scenario.start_time + duration, scenario.step,
                       variables=real_outputs(read_ssd(ssp)))

@@ -328,12 +328,14 @@ def _libcosim(spec, wanted: list[Variable], root: ET.Element):
     bad = [v.column for v in wanted if v.type not in kinds]
     if bad:
         raise ValueError(f"libcosim's time-series observer records Real and Integer only: {bad}")
-    observer = CosimObserver.create_time_series()  # unbuffered: keeps every sample
+    n = _steps({**spec, "step": step})
+    # libcosim's plain time-series observer keeps the last 10000 samples only; the
+    # buffered one is sized to keep every sample of this run (n steps + the start).
+    observer = CosimObserver.create_time_series(buffer_size=n + 1)
     ex.add_observer(observer)
     for v in wanted:
         observer.start_time_series(index[v.instance], vr[v.instance, v.name], kinds[v.type][0])
     t_run = time.perf_counter()
-    n = _steps({**spec, "step": step})
     if not ex.step(n):
         raise RuntimeError(f"libcosim step failed at t = {ex.status().current_time * 1e-9} s: "
                            f"{get_last_error_message()}")
