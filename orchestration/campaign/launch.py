@@ -17,7 +17,7 @@ of unpacked FMUs where it has one, else a private read-only copy per Dask worker
 in a folder named by the FMU's SHA-256, so a rebuilt FMU gets a folder of its own; the
 modules of a pythonfmu FMU carry a hash of their sources in their names, so a preloaded
 module is exactly the one the run would import. The runs are given these folders
-(``unzip_dirs``) where :func:`orchestration.core.run.run_scenario` accepts them. The git
+(``unzip_dirs``, passed to :func:`orchestration.core.run.run_scenario`). The git
 revision of the code and the FMUs' model descriptions (where the core caches them) are
 computed there too, once, and inherited. Where no fork server
 is possible (not POSIX, a daemonic worker) the run is a new interpreter,

@@ -20,7 +20,6 @@ entry made.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import json
 import os
 import signal
@@ -85,17 +84,6 @@ def run_metrics(run_dir: Path) -> dict:
     return metrics(run_dir)
 
 
-def _run_kwargs(unzip_dirs: dict[str, str] | None) -> dict:
-    """Optional arguments of run_scenario this version of it accepts (shared FMU folders)."""
-    from ..core.run import run_scenario
-
-    params = inspect.signature(run_scenario).parameters
-    kw = {}
-    if unzip_dirs and "unzip_dirs" in params:
-        kw["unzip_dirs"] = unzip_dirs
-    return kw
-
-
 class _Stopped(Exception):
     pass
 
@@ -127,7 +115,7 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
 
     ``launched``: when the task started this process (``wall_time_s`` counts from there);
     ``unzip_dirs``: {FMU file: extracted folder} shared read-only by the campaign's runs,
-    used where :func:`orchestration.core.run.run_scenario` accepts it; ``launch``: the id
+    passed to :func:`orchestration.core.run.run_scenario`; ``launch``: the id
     of this start of the task (in the row: the task tells its process's row from an
     earlier start's).
     """
@@ -165,7 +153,7 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
         scenario = dataclasses.replace(scenario, name=task["run_id"])
         if _EARLY:
             raise _Stopped(_EARLY[0])
-        res = run_scenario(scenario, run_dir, csv=False, progress=False, **_run_kwargs(unzip_dirs))
+        res = run_scenario(scenario, run_dir, csv=False, progress=False, unzip_dirs=unzip_dirs)
         row.update(status=res.status, error=res.error, steps=res.steps, end_time=res.end_time,
                    sim_wall_time_s=res.wall_time)
     except _Stopped as exc:

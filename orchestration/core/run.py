@@ -37,6 +37,7 @@ import numpy as np
 import tomli_w
 
 from ..errors import ConfigError, OdinCosimError, ScenarioError
+from .fmi import read_model_description
 from .master import Master
 from .results import (
     RunLock,
@@ -74,6 +75,7 @@ class RunResult:
     simulated: float = 0.0
 
 
+@functools.lru_cache(maxsize=1)
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for pkg in PACKAGES:
@@ -111,23 +113,24 @@ def _fmu_record(master: Master, name: str, md) -> dict[str, Any]:
 
 
 def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
-                 on_message=None, inputs=None) -> Master:
+                 on_message=None, inputs=None, unzip_dirs: dict[str, str] | None = None) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
 
     ``fmi_call_logger`` and ``on_message`` are passed to the :class:`Master` (timing of the
     FMI calls, the FMUs' messages); with ``record`` the master reads the outputs the
     scenario records (``record`` patterns), else every output; ``inputs`` is an input
-    file (:class:`~orchestration.core.inputs.InputTable`).
+    file (:class:`~orchestration.core.inputs.InputTable`); ``unzip_dirs``: FMUs already
+    unzipped by the caller (:class:`~orchestration.core.master.Master`).
     """
     system = read_ssd(scenario.system)
     try:
-        return _build(scenario, system, fmi_call_logger, record, on_message, inputs)
+        return _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs)
     except BaseException:
         system.close()  # an archive's private folder goes with the failed set-up
         raise
 
 
-def _build(scenario, system, fmi_call_logger, record, on_message, inputs) -> Master:
+def _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs) -> Master:
     unknown = [i for i in scenario.components if i not in system.components]
     if unknown:
         raise ScenarioError(f"{scenario.source}: [components] names unknown instance(s) {unknown}; "
@@ -156,7 +159,7 @@ def _build(scenario, system, fmi_call_logger, record, on_message, inputs) -> Mas
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
                     allow_unconnected=scenario.allow_unconnected_inputs,
                     fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message,
-                    inputs=inputs)
+                    inputs=inputs, unzip_dirs=unzip_dirs)
     if scenario.seed is not None:
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
@@ -166,8 +169,6 @@ def _build(scenario, system, fmi_call_logger, record, on_message, inputs) -> Mas
 
 
 def _variables(system, instance: str) -> set[str]:
-    from fmpy import read_model_description
-
     return {v.name for v in read_model_description(str(system.fmu_path(instance))).modelVariables}
 
 
@@ -220,8 +221,6 @@ def _check_vectors(scenario: Scenario, system) -> None:
 
 def _system_outputs(system) -> list[str]:
     """``instance.variable`` of every output of every component (model description order)."""
-    from fmpy import read_model_description
-
     return [f"{name}.{v.name}" for name in system.components
             for v in read_model_description(str(system.fmu_path(name))).modelVariables
             if v.causality == "output"]
@@ -320,19 +319,22 @@ def _rows_up_to_checkpoint(out_dir: Path, cp: dict[str, Any]) -> None:
 def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                  progress: bool | None = None, fmi_call_logger=None,
                  checkpoint_every: float | None = None, on_message=None,
-                 resume: bool = False, inputs=None) -> RunResult:
+                 resume: bool = False, inputs=None,
+                 unzip_dirs: dict[str, str] | None = None) -> RunResult:
     """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
 
     ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
     ``fmi_call_logger`` and ``on_message``: see :class:`~orchestration.core.master.Master`;
     ``checkpoint_every``: save the FMU states every that many simulated seconds;
     ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`);
-    ``inputs``: an input file driving unconnected inputs (:mod:`orchestration.core.inputs`).
+    ``inputs``: an input file driving unconnected inputs (:mod:`orchestration.core.inputs`);
+    ``unzip_dirs``: ``{FMU file: folder}`` already unzipped (a campaign's shared copies).
     """
     out_dir = Path(out_dir)
     if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
         raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
-    master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs)  # validates
+    master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs,
+                          unzip_dirs=unzip_dirs)  # validates
     try:
         _prepare(out_dir)
         lock = RunLock(out_dir).acquire()
@@ -368,7 +370,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "input_file": None if master.inputs is None else {
                 "file": str(master.inputs.path), "sha256": _sha256(master.inputs.path),
                 "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
-            "versions": _versions(),
+            "versions": dict(_versions()),
             "git_revision": _git_revision(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
