@@ -92,9 +92,8 @@ def per_call(scenario, steps: int, repeats: int, overhead: float):
         acc[(instance, function)] += ns - overhead
         count[(instance, function)] += 1
 
-    m = build_master(scenario, fmi_call_logger=logger)
-    # the master's hook times with perf_counter (wall); CPU time is robust to load
-    m._timed = _timed_ns(m, clock)
+    # the master's hook on the thread's CPU clock (robust to load)
+    m = build_master(scenario, fmi_call_logger=logger, fmi_call_clock=clock)
     m.setup()
     for _ in range(200):
         m.step()
@@ -108,20 +107,6 @@ def per_call(scenario, steps: int, repeats: int, overhead: float):
         rounds.append((total, {k: v / steps / 1e3 for k, v in acc.items()}))
     rounds.sort(key=lambda r: r[0])
     return rounds[len(rounds) // 2][1], rounds[len(rounds) // 2][0]
-
-
-def _timed_ns(master, clock):
-    logger = master._fmi_call_logger
-
-    def timed(instance, function, fn):
-        def call(*args):
-            t = clock()
-            try:
-                return fn(*args)
-            finally:
-                logger(instance, function, clock() - t)
-        return call
-    return timed
 
 
 class PythonLoop:

@@ -34,7 +34,6 @@ parent dies (``PR_SET_PDEATHSIG``; the fork server ends when its Dask worker doe
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import signal
@@ -45,6 +44,7 @@ import time
 from pathlib import Path
 
 from .. import config
+from ..core.files import file_sha256
 from ..core.results import write_json_atomic
 from ..procs import run_and_exit
 from .worker import base_row
@@ -167,11 +167,7 @@ def extract_cached(fmu: str | Path) -> tuple[str, Path]:
         if shared is not None:
             _EXTRACTED[key] = (shared.name, shared)
             return _EXTRACTED[key]
-        h = hashlib.sha256()
-        with open(fmu, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-        sha = h.hexdigest()
+        sha = file_sha256(fmu)
         target = _cache_root() / sha[:24]
         if not target.is_dir():
             tmp = target.with_name(f".{target.name}.tmp")

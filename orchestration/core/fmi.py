@@ -42,7 +42,6 @@ Types are named as in FMI 2.0 (``Real``, ``Integer``, ``Boolean``, ``String``); 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import shutil
 import stat
@@ -64,6 +63,8 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
+
+from .files import file_sha256
 
 #: fmpy's type name of a model variable -> the master's kind.
 TYPE_OF = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
@@ -126,14 +127,6 @@ def _private_dir(folder: Path) -> bool:
             and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
 
 
-def _sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
     """(folder, owned): the FMU unzipped. From the cache (``owned`` False: never remove
     it) or, without a usable cache, a new temporary folder the caller removes."""
@@ -142,7 +135,7 @@ def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
     cache = unpack_cache_dir()
     if cache is None or not _private_dir(cache):
         return str(extract(str(fmu))), True
-    target = cache / _sha256(os.fspath(fmu))[:32]
+    target = cache / file_sha256(fmu)[:32]
     if not target.is_dir():
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=cache))
         try:

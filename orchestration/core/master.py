@@ -166,6 +166,10 @@ class Master:
         SetReal, GetInteger and GetBoolean of the step loop with its duration (in the
         spirit of fmpy's ``fmi_call_logger``; ``odin-cosim bench`` uses it). Without it
         the loop calls the C functions directly, with nothing in between.
+    fmi_call_clock : callable, optional
+        The clock the logger's durations are read from (default ``time.perf_counter``, in
+        seconds); e.g. ``time.thread_time_ns`` for CPU time that other processes do not
+        inflate (the logger then gets nanoseconds).
     record : list of str, optional
         The outputs ``instance.variable`` to make available in :attr:`values` (and to
         read every step); default every output.
@@ -195,6 +199,7 @@ class Master:
         on_message: Callable[[LogRecord], None] | None = None,
         inputs: Any = None,
         unzip_dirs: dict[str, str] | None = None,
+        fmi_call_clock: Callable[[], float] | None = None,
     ):
         if scheme not in SCHEMES:
             raise MasterError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -216,6 +221,7 @@ class Master:
         self.k = 0
         self._running = False
         self._fmi_call_logger = fmi_call_logger
+        self._fmi_call_clock = fmi_call_clock or time.perf_counter
         self._unzip_dirs = {os.path.realpath(k): str(v) for k, v in (unzip_dirs or {}).items()}
         self._owned_dirs: list[str] = []
 
@@ -311,12 +317,13 @@ class Master:
         detail = ("; " + " | ".join(msgs)) if msgs else ""
         return f"{name}: {what} failed at {where}: {reason}{detail}"
 
-    def _timed(self, instance: str, function: str, fn: Callable) -> Callable:
-        """``fn`` itself, or ``fn`` timed for the ``fmi_call_logger`` if there is one."""
+    def timed_call(self, instance: str, function: str, fn: Callable) -> Callable:
+        """``fn`` itself, or ``fn`` timed for the ``fmi_call_logger`` if there is one (on
+        ``fmi_call_clock``): how every call of the step loop is wrapped."""
         logger = self._fmi_call_logger
         if logger is None:
             return fn
-        clock = time.perf_counter
+        clock = self._fmi_call_clock
 
         def timed(*args):
             t = clock()
@@ -411,7 +418,7 @@ class Master:
         for node in self._nodes:
             for link in node.links:
                 dst = self._nodes[link.dst].inst
-                link.write = self._timed(dst.name, "SetReal",
+                link.write = self.timed_call(dst.name, "SetReal",
                                          dst.real_writer(link.vrs, self._store, link.offset))
         # per destination, what sets its Real inputs before it steps (Gauss-Seidel): one
         # SetReal of a merged block where two sources' blocks are adjacent, else one per link
@@ -420,7 +427,7 @@ class Master:
                               key=lambda link: link.offset)
             if len(incoming) == 2 and incoming[0].offset + len(incoming[0].vrs) == incoming[1].offset:
                 vrs = incoming[0].vrs + incoming[1].vrs
-                node.set_inputs = [(self._timed(node.inst.name, "SetReal", node.inst.real_writer(
+                node.set_inputs = [(self.timed_call(node.inst.name, "SetReal", node.inst.real_writer(
                     vrs, self._store, incoming[0].offset)), node, "SetReal")]
             else:
                 node.set_inputs = [(link.write, node, "SetReal") for link in incoming]
@@ -495,14 +502,14 @@ class Master:
         self._set_inputs(self.t0)
         for node in self._nodes:
             inst = node.inst
-            node.do_step = self._timed(inst.name, "DoStep", inst.stepper(self._t_arg, self._h_arg))
+            node.do_step = self.timed_call(inst.name, "DoStep", inst.stepper(self._t_arg, self._h_arg))
             if node.real_vrs:
-                node.read = self._timed(inst.name, "GetReal",
+                node.read = self.timed_call(inst.name, "GetReal",
                                         inst.real_reader(node.real_vrs, self._store, node.offset))
             node.aux_reads = []
             for kind, vrs, start in node.aux:
                 read, view = inst.discrete_reader(kind, vrs)
-                node.aux_reads.append((kind, self._timed(inst.name, f"Get{kind}", read), view, start))
+                node.aux_reads.append((kind, self.timed_call(inst.name, f"Get{kind}", read), view, start))
                 self._aux_blocks.append((view, start))
             node.calls = ([(node.read, node, "GetReal")] if node.read is not None else []) \
                 + [(read, node, f"Get{kind}") for kind, read, _, _ in node.aux_reads]

@@ -19,7 +19,6 @@ from __future__ import annotations
 import base64
 import fnmatch
 import functools
-import hashlib
 import json
 import logging
 import os
@@ -37,6 +36,7 @@ import numpy as np
 import tomli_w
 
 from ..errors import ConfigError, OdinCosimError, ScenarioError
+from .files import file_sha256
 from .fmi import read_model_description
 from .master import Master
 from .results import (
@@ -100,10 +100,6 @@ def _git_revision() -> str | None:
         return None
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def _fmu_record(master: Master, name: str, md) -> dict[str, Any]:
     """run.json's record of one component's FMU: where it came from, how it was found, its
     GUID and SHA-256 (an archive's FMU is named ``x.ssp!resources/X.fmu``, not its temporary copy)."""
@@ -113,10 +109,11 @@ def _fmu_record(master: Master, name: str, md) -> dict[str, Any]:
 
 
 def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
-                 on_message=None, inputs=None, unzip_dirs: dict[str, str] | None = None) -> Master:
+                 on_message=None, inputs=None, unzip_dirs: dict[str, str] | None = None,
+                 fmi_call_clock=None) -> Master:
     """The system of the scenario with its component swaps, seeds and parameters applied.
 
-    ``fmi_call_logger`` and ``on_message`` are passed to the :class:`Master` (timing of the
+    ``fmi_call_logger`` (with ``fmi_call_clock``) and ``on_message`` are passed to the :class:`Master` (timing of the
     FMI calls, the FMUs' messages); with ``record`` the master reads the outputs the
     scenario records (``record`` patterns), else every output; ``inputs`` is an input
     file (:class:`~orchestration.core.inputs.InputTable`); ``unzip_dirs``: FMUs already
@@ -124,13 +121,15 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
     """
     system = read_ssd(scenario.system)
     try:
-        return _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs)
+        return _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs,
+                      fmi_call_clock)
     except BaseException:
         system.close()  # an archive's private folder goes with the failed set-up
         raise
 
 
-def _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs) -> Master:
+def _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs,
+           fmi_call_clock) -> Master:
     unknown = [i for i in scenario.components if i not in system.components]
     if unknown:
         raise ScenarioError(f"{scenario.source}: [components] names unknown instance(s) {unknown}; "
@@ -159,7 +158,7 @@ def _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_
     master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
                     allow_unconnected=scenario.allow_unconnected_inputs,
                     fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message,
-                    inputs=inputs, unzip_dirs=unzip_dirs)
+                    inputs=inputs, unzip_dirs=unzip_dirs, fmi_call_clock=fmi_call_clock)
     if scenario.seed is not None:
         for name, md in master.model_descriptions.items():
             if any(v.name == "seed" for v in md.modelVariables):
@@ -368,7 +367,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "parameters": master.parameters,
             "dropped_parameters": master.dropped_parameters,
             "input_file": None if master.inputs is None else {
-                "file": str(master.inputs.path), "sha256": _sha256(master.inputs.path),
+                "file": str(master.inputs.path), "sha256": file_sha256(master.inputs.path),
                 "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
             "versions": dict(_versions()),
             "git_revision": _git_revision(),

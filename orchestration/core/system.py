@@ -55,7 +55,6 @@ odin-cosim converts no units, so a connector's unit must be its FMU variable's).
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 import re
@@ -70,6 +69,7 @@ from xml.etree import ElementTree as ET
 from .. import config
 from ..errors import SystemFileError
 from .archive import SSD_NAME, ArchiveLimits, Extraction, extract_archive
+from .files import file_sha256
 
 log = logging.getLogger("odin_cosim.system")
 
@@ -412,15 +412,6 @@ def parse_pins(pins: dict[str, Any] | None, components: Iterable[str], where: st
         except SystemFileError as exc:
             raise SystemFileError(f"{where}: pin of component {inst!r}: {exc}") from None
     return out
-
-
-def file_sha256(path: Path) -> str:
-    """SHA-256 of a file (hexadecimal)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def fmu_guid(path: Path, who: str = "FMU") -> str:

@@ -90,18 +90,8 @@ def child_calls(scenario_name: str, duration: float) -> dict:
         calls[0] += 1
 
     sc = load_scenario(scenario_name).with_overrides(duration=duration)
-    master = build_master(sc, fmi_call_logger=logger)
-
-    def timed(instance, function, fn):  # the master's hook, on the CPU clock
-        def call(*args):
-            t = clock()
-            try:
-                return fn(*args)
-            finally:
-                logger(instance, function, clock() - t)
-        return call
-
-    master._timed = timed
+    master = build_master(sc, fmi_call_logger=logger, fmi_call_clock=clock)  # on the CPU clock
+    timed = master.timed_call  # the hook as the loop uses it, to calibrate its cost
     master.setup()
     for _ in range(min(WARMUP_STEPS, sc.n_steps)):
         master.step()
