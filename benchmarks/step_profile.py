@@ -19,7 +19,9 @@ Three measurements of the same scenario (default lawnmower-hinf at its step), in
    C++ (``benchmarks/fmi_floor.py`` measures that floor alone).
 
 Then the kernels alone (the plant's RK4 step and thruster map, the law, the allocation, e_B,
-the reference sample), called on the states of the loop.
+the reference sample), called on the states of the loop; and the kernels of one step in
+sequence (:class:`KernelSequence`), the floor under the FMUs' Python; finally the FMU loop,
+the Python loop and the kernel sequence in interleaved rounds (:func:`interleaved`).
 
     .venv/bin/python benchmarks/step_profile.py [--scenario lawnmower-hinf] [--steps 3000]
 
@@ -210,7 +212,7 @@ def python_side(scenario, master, steps: int, repeats: int, overhead: float):
 def kernels(loop, n: int, repeats: int):
     from odin_model.kernels.control import region_error
     from odin_model.kernels.plant import rk4_step
-    from odin_model.kernels.reference import region_scale, sample
+    from odin_model.kernels.reference import region_scale
 
     out = []
 
@@ -245,9 +247,81 @@ def kernels(loop, n: int, repeats: int):
         bench("controller: e_B alone (doStep)",
               lambda: region_error(args[0], args[2], args[5], ctl.gains.kappa_r))
     if ref is not None:
-        bench("reference: sample", lambda: sample(ref.path, ref.time))
+        bench("reference: sample", lambda: ref.sample(ref.time))  # the FMU's Sampler
         bench("reference: region scale", lambda: region_scale(ref.time, ref.params))
     return out
+
+
+class KernelSequence:
+    """The kernels of one closed-loop step, called one after another as the loop
+    interleaves them (the current's generator, the reference sample and region scale, e_B
+    and the law and the allocation, the thruster map and the RK4 step), on floats, with
+    nothing around them: the floor under the Python of the FMUs, in the cache and branch
+    context of a step (a kernel timed alone in a tight loop runs faster than it does
+    between the others). Works on its own copies of the loop's states."""
+
+    def __init__(self, loop: "PythonLoop"):
+        import copy
+
+        by_model = {type(s).__name__: s for s in loop.slaves.values()}
+        plant, cur = by_model.get("OdinPlant"), by_model.get("OceanCurrent")
+        ctl = by_model.get("RegionHinfController") or by_model.get("RegionTrackingController")
+        ref = by_model.get("LawnmowerReference")
+        self.ok = None not in (plant, cur, ctl, ref)
+        if not self.ok:
+            return
+        self.gen = copy.deepcopy(cur.generator)
+        self.sample, self.params, self.const = ref.sample, ref.params, plant.constants
+        self.thrusters, self.allocate = plant.thrusters, ctl.allocation
+        self.cfg, self.kappa_r = ctl._law_config, ctl.gains.kappa_r
+        self.integral = list(ctl.integral)
+        self.x = plant.get(plant.eta) + plant.get(plant.nu)
+        self.h, self.t = loop.h, ref.time
+
+    def run(self, steps: int) -> float:
+        """CPU us per step over ``steps`` steps."""
+        from odin_model.kernels.control import law, region_error
+        from odin_model.kernels.plant import rk4_step
+        from odin_model.kernels.reference import region_scale
+
+        gen, sample, params, const = self.gen, self.sample, self.params, self.const
+        thrusters, allocate, cfg, kappa_r = self.thrusters, self.allocate, self.cfg, self.kappa_r
+        integral, x, h, t = self.integral, self.x, self.h, self.t
+        c = time.process_time()
+        for _ in range(steps):
+            gen.advance_to(t + h)
+            vc, dist = gen.current_ned, gen.disturbance
+            eta_d, eta_d_dot, eta_d_ddot = sample(t)
+            scale = region_scale(t, params)
+            eta, nu = x[:6], x[6:]
+            e = region_error(eta, eta_d, scale, kappa_r)
+            integral = [a + h * b for a, b in zip(integral, e)]
+            res = law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, scale, integral, cfg)
+            _, tau = thrusters(allocate(res.tau))
+            x = rk4_step(x, h, tau, vc, dist, const)
+            t += h
+        us = (time.process_time() - c) / steps * 1e6
+        self.integral, self.x, self.t = integral, x, t
+        return us
+
+
+def interleaved(master, loop: "PythonLoop", seq: KernelSequence, steps: int, repeats: int) -> dict:
+    """Medians (CPU us per step) of rounds that time, one after another, the FMU loop
+    (Master.step), the in-process Python loop and the kernel sequence: a busy machine
+    slows the three alike, so their differences are what the FMI layer and the adapter
+    cost."""
+    times: dict[str, list[float]] = defaultdict(list)
+    for _ in range(repeats):
+        c = time.process_time()
+        for _ in range(steps):
+            master.step()
+        times["loop"].append((time.process_time() - c) / steps * 1e6)
+        c = time.process_time()
+        loop.run(steps)
+        times["python"].append((time.process_time() - c) / steps * 1e6)
+        if seq.ok:
+            times["kernels"].append(seq.run(steps))
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def main(argv=None) -> int:
@@ -284,6 +358,20 @@ def main(argv=None) -> int:
     print("4. kernels alone (CPU per call):")
     for name, us in kernels(loop, 20000, args.repeats):
         print(f"   {name:40s} {us:6.2f} us")
+    m = build_master(sc)
+    m.setup()
+    for _ in range(200):
+        m.step()
+    seq = KernelSequence(loop)
+    seq.run(200)
+    med = interleaved(m, loop, seq, args.steps, 2 * args.repeats + 1)
+    print(f"5. interleaved rounds (medians of {2 * args.repeats + 1}), CPU us per step:")
+    print(f"   the FMU loop (Master.step)                 {med['loop']:7.1f}")
+    print(f"   the FMUs' Python in one process (no FMI)   {med['python']:7.1f}")
+    if "kernels" in med:
+        print(f"   the kernels of a step, nothing around them {med['kernels']:7.1f}")
+        print(f"   so: FMI layer and master {med['loop'] - med['python']:.1f}, adapter "
+              f"{med['python'] - med['kernels']:.1f}, kernels {med['kernels']:.1f}")
     sys.stdout.flush()
     os._exit(0)  # FMU libraries stay loaded: no teardown (orchestration/procs.py)
 
