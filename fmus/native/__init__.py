@@ -79,7 +79,11 @@ modelIdentifier):
    the project's adapter (``OdinSlave.__init__``, odin_model/fmu_support.py) appends
    itself to it; exactly one object claimed, or the instance keeps pythonfmu's path
    (any other pythonfmu slave does). ``fmi2Reset`` (which makes a new Python object)
-   claims again; ``fmi2FreeInstance`` releases it. Every other function still goes
+   claims again (a reset that fails leaves the instance on pythonfmu's path, which
+   answers for it; after a reset ``fmi2LastSuccessfulTime`` is NaN until a step
+   succeeds); ``fmi2FreeInstance`` releases it. Beyond pythonfmu, a result that does
+   not convert (an Integer outside 32 bits, an item that is not a number) is Error, and
+   a list of value references the Python side changed is never passed again. Every other function still goes
    through pythonfmu. ``ODIN_COSIM_SHIM_DIRECT=0`` switches the direct path off (every
    call through pythonfmu, as before). The shim's file names none of Python's C API (the
    names are assembled at run time), so :func:`wrap_fmu` still tells it from pythonfmu's
@@ -164,7 +168,7 @@ class FmiSpec:
     #: forwarded function -> hook ``<prefix>_direct_<hook>(self, &status, args...)`` the
     #: forwarder calls first while the instance is on the direct path (1: it made the call)
     direct_hooks: dict = field(default_factory=dict)
-    #: forwarded function -> ``<prefix>_before_<hook>(self)`` / ``_after_<hook>(self)``
+    #: forwarded function -> ``<prefix>_before_<hook>(self)`` / ``_after_<hook>(self, status)``
     around_hooks: dict = field(default_factory=dict)
 
 
@@ -405,6 +409,9 @@ def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> s
     table += [f'    {p}_fn.{n} = ({n}TYPE *)dlsym(h, "{n}");' for n in declared]
     table += [f"    {p}_resolved = 1;", "    return 0;", "}", ""]
 
+    unknown = (set(spec.direct_hooks) | set(spec.around_hooks)) - (set(declared) - spec.hand_written)
+    if unknown:  # a misspelt or hand-written name would silently lose its hook
+        raise NativeBuildError(f"hooks for functions that are not forwarded: {sorted(unknown)}")
     forwarders = []
     for name in declared:
         if name in spec.hand_written:
@@ -434,9 +441,9 @@ def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> s
         around = spec.around_hooks.get(name)
         if around:
             body += [f"    {p}_before_{around}({SELF});",
-                     f"    {spec.status_type} {SELF}_status = {p}_fn.{name}({call});",
-                     f"    {p}_after_{around}({SELF});",
-                     f"    return {p}_merge({SELF}_status, {SELF});"]
+                     f"    {spec.status_type} {SELF}_status = {p}_merge({p}_fn.{name}({call}), {SELF});",
+                     f"    {p}_after_{around}({SELF}, {SELF}_status);",
+                     f"    return {SELF}_status;"]
         else:
             body += [f"    return {p}_merge({p}_fn.{name}({call}), {SELF});"]
         forwarders += body + ["}", ""]

@@ -15,7 +15,7 @@
  *
  * The Python C API is reached through dlsym (the shim does not link libpython); every
  * object pointer is a void pointer here. The functions used are those of the stable
- * ABI but PyObject_Vectorcall (3.8+). */
+ * ABI but PyObject_Vectorcall (exported from 3.9). */
 #ifndef ODIN_SHIM_FAST_H
 #define ODIN_SHIM_FAST_H
 
@@ -178,6 +178,8 @@ typedef struct {
     size_t n;
     unsigned int *vr;
     PyObj *list;
+    PyObj **items;  /* the list's items as made (strong references): a list the Python side
+                     * changed is not passed again */
 } ShimVrList;
 
 /* The Python side of one instance on the direct path. */
@@ -193,10 +195,22 @@ typedef struct {
 static void shim_vr_clear(ShimVrList *c)
 {
     if (c->list) shim_py.DecRef(c->list);
+    for (size_t i = 0; c->items && i < c->n; i++) shim_py.DecRef(c->items[i]);
+    free(c->items);
     free(c->vr);
     c->vr = NULL;
     c->list = NULL;
+    c->items = NULL;
     c->n = 0;
+}
+
+/* The cached list still holds exactly the items it was made with. */
+static int shim_vr_intact(const ShimVrList *c)
+{
+    if (shim_py.List_Size(c->list) != (intptr_t)c->n) return 0;
+    for (size_t i = 0; i < c->n; i++)
+        if (shim_py.List_GetItem(c->list, (intptr_t)i) != c->items[i]) return 0;
+    return 1;
 }
 
 /* Drop the Python side (with the GIL held). */
@@ -240,32 +254,48 @@ static int shim_direct_open(ShimDirect *d, PyObj *obj)
 /* The list of the references vr[0..n) (borrowed from the cache), or NULL. */
 static PyObj *shim_vr_list(ShimVrList *cache, size_t *next, const unsigned int *vr, size_t n)
 {
+    ShimVrList *slot = NULL;
     for (size_t i = 0; i < SHIM_VR_CACHE; i++) {
         ShimVrList *c = &cache[i];
-        if (c->list && c->n == n && (n == 0 || memcmp(c->vr, vr, n * sizeof *vr) == 0))
-            return c->list;
+        if (c->list && c->n == n && (n == 0 || memcmp(c->vr, vr, n * sizeof *vr) == 0)) {
+            if (shim_vr_intact(c)) return c->list;
+            slot = c; /* changed by the Python side: made anew in its place */
+            break;
+        }
     }
     PyObj *list = shim_py.List_New((intptr_t)n);
     if (!list) return NULL;
-    for (size_t i = 0; i < n; i++) {
-        PyObj *x = shim_py.Long_FromUnsignedLong(vr[i]);
-        if (!x || shim_py.List_SetItem(list, (intptr_t)i, x) != 0) {
-            shim_py.DecRef(list);
-            return NULL;
-        }
-    }
     unsigned int *copy = n ? (unsigned int *)malloc(n * sizeof *vr) : NULL;
-    if (n && !copy) {
+    PyObj **items = n ? (PyObj **)calloc(n, sizeof *items) : NULL;
+    if (n && (!copy || !items)) {
+        free(copy);
+        free(items);
         shim_py.DecRef(list);
         return NULL;
     }
-    ShimVrList *slot = &cache[*next];
-    *next = (*next + 1) % SHIM_VR_CACHE;
+    for (size_t i = 0; i < n; i++) {
+        PyObj *x = shim_py.Long_FromUnsignedLong(vr[i]);
+        if (!x) {
+            for (size_t j = 0; j < i; j++) shim_py.DecRef(items[j]);
+            free(copy);
+            free(items);
+            shim_py.DecRef(list);
+            return NULL;
+        }
+        shim_py.IncRef(x);  /* one reference for the list (stolen), one for items */
+        items[i] = x;
+        shim_py.List_SetItem(list, (intptr_t)i, x); /* cannot fail: i < n, a new list */
+    }
+    if (!slot) {
+        slot = &cache[*next];
+        *next = (*next + 1) % SHIM_VR_CACHE;
+    }
     shim_vr_clear(slot);
     if (n) memcpy(copy, vr, n * sizeof *vr);
     slot->vr = copy;
     slot->n = n;
     slot->list = list;
+    slot->items = items;
     return list;
 }
 
@@ -306,10 +336,12 @@ static void shim_drain_log(ShimDirect *d, ShimLogFn log, void *ctx)
     intptr_t n = shim_py.List_Size(queue);
     for (intptr_t i = 0; i < n; i++) {
         PyObj *m = shim_py.List_GetItem(queue, i);
-        PyObj *status = m ? shim_py.Object_GetAttrString(m, "status") : NULL;
-        PyObj *category = m ? shim_py.Object_GetAttrString(m, "category") : NULL;
-        PyObj *msg = m ? shim_py.Object_GetAttrString(m, "msg") : NULL;
-        long st = status ? shim_py.Long_AsLong(status) : 4;
+        if (!m) continue;
+        PyObj *status = shim_py.Object_GetAttrString(m, "status");
+        PyObj *category = shim_py.Object_GetAttrString(m, "category");
+        PyObj *msg = shim_py.Object_GetAttrString(m, "msg");
+        long st = status ? shim_py.Long_AsLong(status) : 3;
+        if (st < 0 || st > 4) st = 3; /* not an FMI status: logged as an error */
         const char *cat = category ? shim_py.Unicode_AsUTF8(category) : NULL;
         const char *text = msg ? shim_py.Unicode_AsUTF8(msg) : NULL;
         if (shim_py.Err_Occurred()) shim_py.Err_Clear();
