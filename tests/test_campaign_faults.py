@@ -615,3 +615,38 @@ def test_run_stops_when_its_dask_worker_dies(tmp_path):
     m = metrics(out, pt.run_id)
     assert m["status"] == "interrupted" and m["error"] == "received SIGTERM", m
     assert json.loads((out / "runs" / pt.run_id / "run.json").read_text())["status"] == "interrupted"
+
+
+# ------------------------------------------------------- a folder that shadows a package
+def test_a_campaign_started_beside_a_folder_named_fmus_runs(tmp_path):
+    """Started from a folder holding ``fmus/`` (a common name for a folder of FMUs), every
+    run crashed on ``from fmus import FMUS``: the fork server got the working folder first
+    on sys.path (orchestration/campaign/syspath.py). Expected: every run complete, as from
+    any other folder."""
+    here = tmp_path / "work"
+    (here / "fmus").mkdir(parents=True)
+    (here / "fmus" / "Other.fmu").write_bytes(b"not ours")
+    sweep = here / "sw.toml"
+    sweep.write_text("duration = 0.5\n" + PAIR + "[grid]\nseed = [1]\n")
+    proc = subprocess.run([str(Path(sys.executable).with_name("odin-cosim")), "sweep", str(sweep),
+                           "--out", str(here / "out"), "--workers", "1", "--quiet", "--no-report"],
+                          cwd=here, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    statuses = {json.loads(p.read_text())["status"] for p in (here / "out" / "runs").glob("*/metrics.json")}
+    assert statuses == {"complete"}
+
+
+def test_the_fallback_run_process_imports_from_the_workers_path(tmp_path):
+    """The run process that is not forked starts with ``python -c``; with the worker's
+    sys.path applied first (.syspath) a ``fmus/`` folder in its working folder does not
+    shadow the package: the module found is the project's (the path of fmus/__init__.py)."""
+    from orchestration.campaign import syspath
+
+    (tmp_path / "fmus").mkdir()
+    env = dict(os.environ)
+    syspath.export(env)
+    code = "import orchestration.campaign.syspath, fmus; print(fmus.__file__)"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert Path(proc.stdout.strip()) == ROOT / "fmus" / "__init__.py"

@@ -47,6 +47,7 @@ from .. import config
 from ..core.files import file_sha256
 from ..core.results import write_json_atomic
 from ..procs import run_and_exit
+from . import syspath
 from .worker import base_row
 
 #: Seconds a run has to stop after SIGTERM (timeout, campaign stopped) before SIGKILL.
@@ -63,7 +64,9 @@ def fmu_dir_env() -> dict[str, str]:
 
 #: Modules the fork server imports once (see the module docstring); the last one also
 #: imports the campaign's FMU modules and warms per-process caches.
-FORKSERVER_PRELOAD = ["numpy", "pandas", "pyarrow.parquet", "fmpy", "orchestration.core.run",
+#: The first one gives the fork server this worker's sys.path (:mod:`.syspath`).
+FORKSERVER_PRELOAD = ["orchestration.campaign.syspath", "numpy", "pandas", "pyarrow.parquet", "fmpy",
+                      "orchestration.core.run",
                       "orchestration.campaign.worker", "orchestration.studies.metrics",
                       "orchestration.campaign.preload"]
 
@@ -244,6 +247,7 @@ def _fork_context(unzip: dict[str, str] | None = None):
             return _FORK_CONTEXT
         spec = _preload_spec(unzip or {})
         os.environ[PRELOAD_ENV] = json.dumps(spec)
+        syspath.export()  # read by the fork server when it starts
         _PRELOADED = wanted
         return _FORK_CONTEXT
 
@@ -315,9 +319,13 @@ def _launch(task_path: Path, timeout: float | None, env: dict[str, str], session
     with _LOCK:  # the fork server is not restarted while a process is being started
         ctx = _fork_context(unzip)
         if ctx is None:
-            cmd = [sys.executable, "-m", "orchestration.campaign.worker", str(task_path)]
+            # this worker's sys.path first (.syspath), then the module as ``-m`` runs it
+            cmd = [sys.executable, "-c", "import orchestration.campaign.syspath, runpy; "
+                   "runpy.run_module('orchestration.campaign.worker', run_name='__main__', "
+                   "alter_sys=True)", str(task_path)]
             penv = {**os.environ, **env, "ODIN_COSIM_LAUNCHED": repr(launched),
                     "ODIN_COSIM_UNZIP_DIRS": json.dumps(unzip), "ODIN_COSIM_LAUNCH": launch}
+            syspath.export(penv)
             penv.pop(PRELOAD_ENV, None)
             try:
                 with open(log, "wb") as fh:
