@@ -618,6 +618,7 @@ def test_run_stops_when_its_dask_worker_dies(tmp_path):
 
 
 # ------------------------------------------------------- a folder that shadows a package
+@pytest.mark.slow
 def test_a_campaign_started_beside_a_folder_named_fmus_runs(tmp_path):
     """Started from a folder holding ``fmus/`` (a common name for a folder of FMUs), every
     run crashed on ``from fmus import FMUS``: the fork server got the working folder first
