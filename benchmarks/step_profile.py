@@ -136,14 +136,8 @@ class PythonLoop:
         # DoStep, the GetReal into its region, the Boolean reads
         self.store = [0.0] * len(master._real)
         self.plan = []
-        for d, node in enumerate(master._nodes):
-            incoming = sorted((link for src in master._nodes for link in src.links if link.dst == d),
-                              key=lambda link: link.offset)
-            if len(incoming) == 2 and incoming[0].offset + len(incoming[0].vrs) == incoming[1].offset:
-                sets = [(incoming[0].vrs + incoming[1].vrs, incoming[0].offset,
-                         incoming[1].offset + len(incoming[1].vrs))]
-            else:
-                sets = [(list(link.vrs), link.offset, link.offset + len(link.vrs)) for link in incoming]
+        for node in master._nodes:
+            sets = [(vrs, at, at + len(vrs)) for vrs, at in node.input_runs]  # as the master sets them
             bools = [vrs for kind, vrs, _ in node.aux if kind == "Boolean"]
             self.plan.append((node.inst.name, sets, list(node.real_vrs), node.offset, bools))
         for name in self.order:  # initialize in order, then once more everything

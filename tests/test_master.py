@@ -8,6 +8,8 @@ worst case of the shipped scenario with a margin, stated below.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -82,3 +84,94 @@ def test_paper_scenario_end_to_end_from_the_cli(tmp_path):
     # Measured on this scenario (seed 2013): worst excursion 0.069 m outside the 0.25 m
     # region; asserted with a margin of about 2x.
     assert excursion.max() < 0.15
+
+
+# ------------------------------------------------- Integer and Boolean connections
+#: Two pythonfmu probes: Counter counts its steps (Integer ``count``, Boolean ``odd``,
+#: Real ``half`` = count / 2); Echo's outputs are its three inputs, read when asked.
+PROBES = '''
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+
+D = Fmi2Variability.discrete
+
+
+class Counter(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.count, self.odd, self.half = 0, False, 0.0
+        self.register_variable(Integer("count", causality=Fmi2Causality.output, variability=D))
+        self.register_variable(Boolean("odd", causality=Fmi2Causality.output, variability=D))
+        self.register_variable(Real("half", causality=Fmi2Causality.output))
+
+    def do_step(self, t, h):
+        self.count += 1
+        self.odd, self.half = self.count % 2 == 1, self.count / 2
+        return True
+
+
+class Echo(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.n, self.b, self.r = 0, False, 0.0
+        self.register_variable(Integer("n", causality=Fmi2Causality.input, variability=D, start=0))
+        self.register_variable(Boolean("b", causality=Fmi2Causality.input, variability=D, start=False))
+        self.register_variable(Real("r", causality=Fmi2Causality.input, start=0.0))
+        self.register_variable(Integer("n_seen", causality=Fmi2Causality.output,
+                                       variability=D, getter=lambda: self.n))
+        self.register_variable(Boolean("b_seen", causality=Fmi2Causality.output,
+                                       variability=D, getter=lambda: self.b))
+        self.register_variable(Real("r_seen", causality=Fmi2Causality.output,
+                                    getter=lambda: self.r))
+
+    def do_step(self, t, h):
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def probe_system(tmp_path_factory):
+    """Counter -> Echo over an Integer, a Boolean and a Real connection."""
+    from pythonfmu.builder import FmuBuilder
+
+    from orchestration.core.system import Component, Connection, System
+
+    root = tmp_path_factory.mktemp("probes")
+    fmus = {}
+    for model in ("Counter", "Echo"):
+        script = root / f"{model.lower()}.py"
+        # pythonfmu exports the first slave class of a script: one script per model
+        body = PROBES.split("\n\nclass ")
+        script.write_text(body[0] + "\n\nclass " + next(b for b in body[1:] if b.startswith(model)))
+        fmus[model] = Path(FmuBuilder.build_FMU(script, dest=root))
+    return System(
+        name="probes",
+        components={"counter": Component("counter", str(fmus["Counter"])),
+                    "echo": Component("echo", str(fmus["Echo"]))},
+        connections=[Connection("counter", "count", "echo", "n"),
+                     Connection("counter", "odd", "echo", "b"),
+                     Connection("counter", "half", "echo", "r")],
+        base=root, allow_outside=True)
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_integer_and_boolean_connections_carry_their_values(probe_system, scheme):
+    # Expected from the schemes' definitions (module docstring of the master):
+    # Gauss-Seidel sets Echo's inputs from Counter's outputs of the same step, so after
+    # step k Echo echoes count = k; Jacobi reads every output before it sets any input,
+    # so Echo echoes the previous step's count = k - 1 (and its start value 0 at k = 1
+    # after initialization passed count = 0).
+    from orchestration.core.master import Master
+
+    master = Master(probe_system, 0.1, scheme=scheme)
+    try:
+        master.setup()
+        for k in range(1, 8):
+            master.step()
+            assert master.value("counter", "count") == k
+            lag = 0 if scheme == "gauss-seidel" else 1
+            seen = k - lag
+            assert master.value("echo", "n_seen") == seen
+            assert master.value("echo", "b_seen") == float(seen % 2 == 1)
+            assert master.value("echo", "r_seen") == seen / 2
+    finally:
+        master.close()

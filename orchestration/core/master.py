@@ -35,8 +35,8 @@ step is one fmi2GetReal per instance straight into the store and one fmi2SetReal
 (source, destination) pair straight out of it, with nothing allocated, sliced or
 converted in between (:mod:`orchestration.core.fmi`). Where an instance is fed by two
 others, their blocks are placed side by side (the first source's block ending its region,
-the second's starting the next: :meth:`Master._chains`), so its inputs are one SetReal of
-one run of the store (the closed loop: one SetReal each for the plant and the controller,
+the second's starting the next: :meth:`Master._chains`); an instance's incoming blocks
+that lie side by side are one SetReal of one run of the store (the closed loop: one SetReal each for the plant and the controller,
 11 FMI calls per step instead of 13). Outputs that are neither connected nor recorded are
 not read at all. Integer and Boolean outputs are read the
 same way, one fmi2GetInteger / fmi2GetBoolean per instance and kind straight into a
@@ -140,8 +140,13 @@ class _Node:
     read: Callable[[], int] | None = None
     #: what the step loop calls after DoStep: (call, instance it addresses, function name)
     calls: list = field(default_factory=list)
-    #: what sets this instance's Real inputs before it steps (Gauss-Seidel)
+    #: its Real inputs as contiguous runs of the store: (destination vrs, store offset)
+    input_runs: list = field(default_factory=list)
+    #: what sets this instance's Real inputs before it steps (Gauss-Seidel): one per run
     set_inputs: list = field(default_factory=list)
+    #: a Gauss-Seidel step of this instance with Integer/Boolean links: DoStep, the reads,
+    #: the SetReal of each outgoing link (then the slow links)
+    step_then_push: list = field(default_factory=list)
 
 
 class Master:
@@ -420,17 +425,20 @@ class Master:
                 dst = self._nodes[link.dst].inst
                 link.write = self.timed_call(dst.name, "SetReal",
                                          dst.real_writer(link.vrs, self._store, link.offset))
-        # per destination, what sets its Real inputs before it steps (Gauss-Seidel): one
-        # SetReal of a merged block where two sources' blocks are adjacent, else one per link
+        # per destination, what sets its Real inputs before it steps (Gauss-Seidel): its
+        # incoming blocks joined where they lie side by side in the store, one SetReal each
         for d, node in enumerate(self._nodes):
             incoming = sorted((link for src in self._nodes for link in src.links if link.dst == d),
                               key=lambda link: link.offset)
-            if len(incoming) == 2 and incoming[0].offset + len(incoming[0].vrs) == incoming[1].offset:
-                vrs = incoming[0].vrs + incoming[1].vrs
-                node.set_inputs = [(self.timed_call(node.inst.name, "SetReal", node.inst.real_writer(
-                    vrs, self._store, incoming[0].offset)), node, "SetReal")]
-            else:
-                node.set_inputs = [(link.write, node, "SetReal") for link in incoming]
+            runs: list[tuple[list[int], int]] = []
+            for link in incoming:
+                if runs and runs[-1][1] + len(runs[-1][0]) == link.offset:
+                    runs[-1] = (runs[-1][0] + link.vrs, runs[-1][1])
+                else:
+                    runs.append((list(link.vrs), link.offset))
+            node.input_runs = runs
+            node.set_inputs = [(self.timed_call(node.inst.name, "SetReal", node.inst.real_writer(
+                vrs, self._store, at)), node, "SetReal") for vrs, at in runs]
         # the recorded outputs, in output_names order: positions in [store | aux]
         self._record_select = np.array(
             [self._real_pos[key] if key in self._real_pos else offset + self._aux_pos[key]
@@ -518,6 +526,10 @@ class Master:
         # (from the latest values read), DoStep, the reads
         self._sequence = [entry for node in self._nodes for entry in
                           [*node.set_inputs, (node.do_step, node, "DoStep"), *node.calls]]
+        for node in self._nodes:
+            node.step_then_push = [(node.do_step, node, "DoStep"), *node.calls,
+                                   *((link.write, self._nodes[link.dst], "SetReal")
+                                     for link in node.links)]
         initialized: set[int] = set()
         for i, node in enumerate(self._nodes):
             for src in sorted(initialized):
@@ -636,12 +648,14 @@ class Master:
             self._push_slow(src, only_dst)
 
     def _push_slow(self, src: int, only_dst: int | None = None) -> None:
+        aux = None  # the Integer/Boolean values read, gathered once per call
         for j, node in enumerate(self._nodes):
             if only_dst is not None and j != only_dst:
                 continue
             for s in node.slow:
                 if s.src == src:
-                    aux = self._aux_values()
+                    if aux is None:
+                        aux = self._aux_values()
                     values = [aux[k] for k in s.positions]
                     values = ([bool(x) for x in values] if s.kind == "Boolean"
                               else [int(x) for x in values])
@@ -670,9 +684,7 @@ class Master:
             self._push_all()
         elif self._has_slow:  # Integer/Boolean connections: per instance, then its slow links
             for i, node in enumerate(nodes):
-                for call, target, what in [(node.do_step, node, "DoStep"), *node.calls,
-                                           *((link.write, nodes[link.dst], "SetReal")
-                                             for link in node.links)]:
+                for call, target, what in node.step_then_push:
                     status = call()
                     if status > 1 or pending:
                         self._check(status, target, what)
