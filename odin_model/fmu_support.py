@@ -496,9 +496,11 @@ class OdinSlave(_PySlave):
                 if runs is False:
                     self._reference_error(call, vrs, kind)
                     return [bad_value] * len(vrs)
-                if kind == "real" and isinstance(vrs, list):
-                    single = runs[0] if len(runs) == 1 else (-1, -1)
-                    _remember(self._recent_gets, (list(vrs), single[0], single[1], runs))
+            if kind == "real" and isinstance(vrs, list) and \
+                    not any(entry[0] == vrs for entry in self._recent_gets):
+                # (a plan still in _read_plans but no longer among the recent: back in)
+                single = runs[0] if len(runs) == 1 else (-1, -1)
+                _remember(self._recent_gets, (list(vrs), single[0], single[1], runs))
             if self._nonfinite_outputs:
                 self.fail(f"{call}: output {self._nonfinite_outputs} would not be finite; "
                           f"the values of the last finite evaluation are returned")
