@@ -16,7 +16,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -46,22 +45,9 @@ from orchestration.campaign.plan import plan_resume  # noqa: E402
 from orchestration.campaign.report import make_report  # noqa: E402
 from orchestration.campaign.spec import load_sweep  # noqa: E402
 from orchestration.errors import ConfigError, OdinCosimError, ReportError, SweepError  # noqa: E402
+from tests.sweep_helpers import PAIR, write  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-PAIR = """
-baseline = "setpoint"
-[controllers.setpoint]
-scenario = "station-setpoint"
-[controllers.hinf]
-scenario = "station-hinf"
-"""
-
-
-def write(tmp_path: Path, body: str, name: str = "sw.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(body))
-    return p
 
 
 def summary(out: Path) -> pd.DataFrame:

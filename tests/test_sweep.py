@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -26,22 +25,10 @@ from orchestration.campaign.spec import load_sweep  # noqa: E402
 from orchestration.core.results import read_run  # noqa: E402
 from orchestration.errors import SweepError  # noqa: E402
 from orchestration.studies.metrics import VERTICAL, thruster_norms, tracking_metrics  # noqa: E402
+from tests.sweep_helpers import PAIR, write  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
-PAIR = """
-baseline = "setpoint"
-[controllers.setpoint]
-scenario = "station-setpoint"
-[controllers.hinf]
-scenario = "station-hinf"
-"""
-
-
-def write(tmp_path: Path, body: str, name: str = "sw.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(body))
-    return p
 
 
 # --------------------------------------------------------------------------- expansion
