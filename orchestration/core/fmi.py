@@ -415,9 +415,6 @@ class Fmi3Instance(FmuInstance):
         finally:
             self.slave.freeFMUState(state)
 
-    def terminate(self) -> None:
-        self.slave.terminate()
-
     def free(self) -> None:
         self.slave.fmi3FreeInstance(self.slave.component)
 
