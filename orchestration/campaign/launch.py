@@ -18,7 +18,7 @@ in a folder named by the FMU's SHA-256, so a rebuilt FMU gets a folder of its ow
 modules of a pythonfmu FMU carry a hash of their sources in their names, so a preloaded
 module is exactly the one the run would import. The runs are given these folders
 (``unzip_dirs``, passed to :func:`orchestration.core.run.run_scenario`). The git
-revision of the code and the FMUs' model descriptions (where the core caches them) are
+revision of the code and the FMUs' model descriptions are
 computed there too, once, and inherited. Where no fork server
 is possible (not POSIX, a daemonic worker) the run is a new interpreter,
 ``python -m orchestration.campaign.worker TASK.json``.

@@ -12,9 +12,9 @@ from it (:mod:`.launch`):
   (``PyImport_ImportModule``); the name carries a hash of the FMU's sources, so the
   module found in ``sys.modules`` is the one the FMU would have loaded, minus the
   compilation from source that a freshly extracted FMU costs on every run;
-- per-process caches of the core, where it has them: the git revision (two ``git``
-  subprocesses), the package versions, the FMUs' parsed model descriptions
-  (``orchestration.core.fmi.read_model_description``, if the core caches them).
+- per-process caches of the core: the git revision (two ``git`` subprocesses), the
+  package versions, the FMUs' parsed model descriptions
+  (``orchestration.core.fmi.read_model_description``).
 
 A fork server that fails to import a module is still a fork server (it ignores only
 ImportError): every step here catches everything and reports to stderr at most.
@@ -68,15 +68,11 @@ def _fmu_modules() -> None:
 def _caches() -> None:
     from ..core import fmi, run
 
-    for name in ("_git_revision", "_versions"):
-        fn = getattr(run, name, None)
-        if fn is not None and hasattr(fn, "cache_info"):  # only cached functions are worth it
-            _try(f"cache:{name}", fn)
-    # model descriptions, where the core parses each FMU once per process
-    read = getattr(fmi, "read_model_description", None)
-    if read is not None:
-        for fmu, _res, _module in _spec():
-            _try(f"md:{os.path.basename(fmu)}", lambda fmu=fmu: read(fmu))
+    # the core computes each of these once per process (functools caches)
+    _try("cache:_git_revision", run._git_revision)
+    _try("cache:_versions", run._versions)
+    for fmu, _res, _module in _spec():
+        _try(f"md:{os.path.basename(fmu)}", lambda fmu=fmu: fmi.read_model_description(fmu))
 
 
 def main() -> None:
