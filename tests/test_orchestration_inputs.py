@@ -7,11 +7,7 @@ orchestration/core/scenario.py and orchestration/core/master.py.
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -24,6 +20,7 @@ from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario, parse_set
 from orchestration.core.system import Component, Connection, System, read_ssd, write_ssd
 from orchestration.errors import MasterError, ScenarioError
+from tests.held_run import resume_held, start_held
 
 HOVER = 2.0772774003366976 / 4  # W - B shared by the four vertical thrusters (appendix)
 
@@ -212,20 +209,14 @@ def test_killed_run_keeps_a_readable_parquet(tmp_path):
     # is closed with every row so far, run.json says "interrupted".
     path = write(tmp_path, "long.toml", BASE.replace("duration = 1.0", "duration = 3000.0"))
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "run", str(path), "--quiet",
-                             "--out", str(out)], env=dict(os.environ), stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        meta_path = out / "run.json"  # while running, the rows are in .parts/ (results.py)
-        if meta_path.exists() and list((out / ".parts").glob("part-*.parquet")):
-            break
-        time.sleep(0.2)
-    time.sleep(3.0)  # let it compute a few thousand steps
+    # held after step 3000 (a known state), then SIGTERM and let it go on
+    proc = start_held(3000, ["run", str(path), "--quiet", "--out", str(out)])
     proc.send_signal(signal.SIGTERM)
+    resume_held(proc)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, err
     assert "run interrupted" in err
     meta, df = read_run(out)
     assert meta["status"] == "interrupted" and meta["error"] == "received SIGTERM"
-    assert len(df) == meta["rows"] == meta["steps_completed"] + 1 > 100
+    assert len(df) == meta["rows"] == meta["steps_completed"] + 1 > 3000
     assert df["time"].is_monotonic_increasing

@@ -15,7 +15,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -28,6 +27,7 @@ from orchestration.core.master import Master
 from orchestration.core.results import part_files, read_run, recover
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
+from tests.held_run import resume_held, start_held
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = 2048  # rows per part (TimeSeriesWriter's default block)
@@ -76,30 +76,19 @@ def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path,
     assert len(pd.read_parquet(tmp_path / "run" / "timeseries.parquet")) == 2 * BLOCK
 
 
-def _start_cli_run(args, tmp_path):
-    return subprocess.Popen([sys.executable, "-m", "orchestration.cli", *args], cwd=str(ROOT),
-                            env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-
-
-def _wait_for_parts(out, n=1, timeout=120):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if len(part_files(out)) >= n:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"no {n} parts in {out}")
+def _kill(proc) -> None:
+    """SIGKILL a (possibly stopped) process and reap it."""
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
 
 
 @pytest.mark.slow
 def test_sigkill_then_recover_keeps_the_rows_up_to_the_last_flush(tmp_path, fmu_dir):
     out = tmp_path / "run"
-    proc = _start_cli_run(["run", "open-loop", "--duration", "3000", "--quiet", "--out", str(out)], tmp_path)
-    try:
-        _wait_for_parts(out, 2)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(30)
+    # held after step 5000: 5001 rows, so at least two full blocks of 2048 were flushed
+    proc = start_held(5000, ["run", "open-loop", "--duration", "3000", "--quiet", "--out", str(out)])
+    _kill(proc)
+    assert len(part_files(out)) >= 2
     kept = sum(pq.read_table(p).num_rows for p in part_files(out))
     assert json.loads((out / "run.json").read_text())["status"] == "running"  # what SIGKILL leaves
     assert cli.main(["recover", str(out)]) == 0
@@ -112,16 +101,17 @@ def test_sigkill_then_recover_keeps_the_rows_up_to_the_last_flush(tmp_path, fmu_
 @pytest.mark.slow
 def test_a_second_run_into_a_busy_folder_is_refused_and_mixes_nothing(tmp_path, fmu_dir):
     out = tmp_path / "run"
-    first = _start_cli_run(["run", "open-loop", "--duration", "200", "--quiet", "--out", str(out)], tmp_path)
+    # the first run holds the lock, stopped after step 3000 (a known state, not a race)
+    first = start_held(3000, ["run", "open-loop", "--duration", "200", "--quiet", "--out", str(out)])
     try:
-        _wait_for_parts(out, 1)
         second = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", "station-hinf",
                                  "--quiet", "--out", str(out)], cwd=str(ROOT), capture_output=True,
                                 text=True, timeout=120)
         assert second.returncode == 2
         assert "another run is writing this directory" in second.stderr
     finally:
-        assert first.wait(300) == 0
+        resume_held(first)
+        assert first.wait(300) == 0, first.stderr.read()
     meta, df = read_run(out)
     assert meta["scenario"] == "open-loop" and meta["status"] == "complete"
     assert "open-loop" in (out / "scenario.toml").read_text()
@@ -161,16 +151,11 @@ def test_sigkill_then_resume_from_the_checkpoint_is_identical(tmp_path, fmu_dir)
     full = tmp_path / "full"
     assert cli.main(["run", "lawnmower-hinf", "--duration", "60", "--quiet", "--out", str(full)]) == 0
     out = tmp_path / "killed"
-    proc = _start_cli_run(["run", "lawnmower-hinf", "--duration", "60", "--quiet", "--out", str(out),
-                           "--checkpoint-every", "4"], tmp_path)
-    try:
-        deadline = time.time() + 120
-        while time.time() < deadline and not (out / "checkpoint.json").exists():
-            time.sleep(0.05)
-        time.sleep(0.3)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(30)
+    # held after step 1000 (t = 10 s): checkpoints at 4 and 8 s are written, the last one kept
+    proc = start_held(1000, ["run", "lawnmower-hinf", "--duration", "60", "--quiet", "--out", str(out),
+                             "--checkpoint-every", "4"])
+    _kill(proc)
+    assert json.loads((out / "checkpoint.json").read_text())["k"] == 800
     assert (out / "checkpoint.json").exists()
     assert json.loads((out / "run.json").read_text())["status"] == "running"
     assert cli.main(["resume", str(out), "--quiet"]) == 0
