@@ -42,7 +42,9 @@ T_f dd/dt + d = sqrt(2 T_f) sigma_i w' (w' unit white noise), discretized exactl
 
 whose stationary standard deviation is sigma_i for every T_f and dt; it starts in
 its stationary distribution (d_0 = sigma_i zeta_0). T_f = 0 gives phi = 0: white
-samples sigma_i zeta_j, held over each internal step.
+samples sigma_i zeta_j, held over each internal step. The output is the process times
+a factor, ``disturbance_force_scale`` on X, Y, Z and ``disturbance_moment_scale`` on K, M,
+N (default 1): one realization, its force and moment parts scaled separately.
 
 Between grid times both outputs are held (zero-order hold): the value at time t
 is the sample at the last grid time t_j <= t. A communication step that is not a
@@ -107,6 +109,12 @@ class CurrentParameters:
         Standard deviation sigma_i of each disturbance component [N, N, N, N m, N m, N m], >= 0.
     disturbance_time_constant : float
         Low-pass time constant T_f [s], >= 0 (0: white samples held over dt).
+    disturbance_force_scale, disturbance_moment_scale : float
+        Factors [-], >= 0, on the force part (X, Y, Z) and on the moment part (K, M, N) of
+        the disturbance output. They scale one realization (the random draws do not
+        change), so ``disturbance_moment_scale = 0`` is the same disturbance without what
+        tilts the vehicle: the reading "the attitude is kept constant" as "nothing but
+        forces disturbs it" (docs/paper.md). Default 1 (both parts as drawn).
     """
 
     current_enabled: bool = True
@@ -123,6 +131,8 @@ class CurrentParameters:
     disturbance_enabled: bool = True
     disturbance_std: tuple[float, ...] = (2.0, 2.0, 2.0, 0.5, 0.5, 0.5)
     disturbance_time_constant: float = 1.0
+    disturbance_force_scale: float = 1.0
+    disturbance_moment_scale: float = 1.0
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad parameter."""
@@ -169,6 +179,9 @@ class CurrentParameters:
                 "parameter disturbance_time_constant must be >= 0, got "
                 f"{float(self.disturbance_time_constant)!r}"
             )
+        for name in ("disturbance_force_scale", "disturbance_moment_scale"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"parameter {name} must be >= 0, got {float(getattr(self, name))!r}")
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"parameter seed must be an integer >= 0, got {self.seed!r}")
 
@@ -348,6 +361,9 @@ class OceanGenerator:
         phi_d, s_d = low_pass_coefficients(np.array(self._std), p.disturbance_time_constant, p.dt)
         self.phi_d, self.s_d = float(phi_d), [float(x) for x in s_d]
         self.direction = [float(x) for x in current_direction(p.beta_c, p.alpha_c)]
+        fs, ms = float(p.disturbance_force_scale), float(p.disturbance_moment_scale)
+        #: the factors on the disturbance output, None when both are 1 (nothing to scale)
+        self._scale = None if fs == 1.0 and ms == 1.0 else (fs, fs, fs, ms, ms, ms)
         #: index j of the grid time of the present samples
         self.j = 0
         self.speed = float(p.speed0)
@@ -407,6 +423,8 @@ class OceanGenerator:
         """Generalized disturbance [N, N m], 6 floats (zero when off)."""
         if not self.params.disturbance_enabled:
             return [0.0] * N_DISTURBANCE
+        if self._scale is not None:
+            return [f * d for f, d in zip(self._scale, self.dist)]
         return list(self.dist)
 
     def state(self) -> dict:

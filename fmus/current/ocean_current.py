@@ -44,6 +44,11 @@ REAL_PARAMETERS = (
     ("dt", "s", "internal sampling step of both processes (> 0)"),
     ("disturbance_time_constant", "s",
      "low-pass time constant T_f of the disturbance (>= 0; 0: white samples held over dt)"),
+    ("disturbance_force_scale", "1",
+     "factor on the force part X, Y, Z of the disturbance output (>= 0; the same realization)"),
+    ("disturbance_moment_scale", "1",
+     "factor on the moment part K, M, N of the disturbance output (>= 0; 0: the disturbance "
+     "does not tilt the vehicle)"),
 )
 
 
