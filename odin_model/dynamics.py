@@ -183,18 +183,24 @@ class PlantModel:
         Its inverse (M is constant, so it is inverted once).
     restoring : bool
         If False, g(eta) is switched off (used by the energy tests).
+    attitude_locked : bool
+        If True, the attitude is held: eta_2 and nu_2 = 0 stay as they are and only the
+        translation moves (:func:`plant_derivative`, the constrained model below).
     """
 
     params: OdinParameters
     M: np.ndarray
     M_inv: np.ndarray
     restoring: bool = True
+    attitude_locked: bool = False
 
     @classmethod
-    def from_params(cls, params: OdinParameters, restoring: bool = True) -> "PlantModel":
+    def from_params(cls, params: OdinParameters, restoring: bool = True,
+                    attitude_locked: bool = False) -> "PlantModel":
         params.validate()
         M = mass_matrix(params)
-        return cls(params=params, M=M, M_inv=np.linalg.inv(M), restoring=restoring)
+        return cls(params=params, M=M, M_inv=np.linalg.inv(M), restoring=restoring,
+                   attitude_locked=attitude_locked)
 
 
 def plant_derivative(
@@ -223,6 +229,15 @@ def plant_derivative(
     Returns
     -------
     eta_dot, nu_dot : ndarray, shape (6,)
+
+    Notes
+    -----
+    With ``model.attitude_locked`` the vehicle is constrained to translate: nu_2 = 0 and
+    eta_2 constant (a constrained 3-DOF model, docs/model.md). The constraint moment takes up
+    the moment rows of (A.1), so nu_2_dot = 0 and the force rows read
+    ``M_11 nu_1_dot = [tau + tau_dist - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta)]_1``
+    with M_11 = (m + X_u_dot) I the translational block of M (the coupling M_12 nu_2_dot
+    vanishes with nu_2_dot); ``nu`` must have nu_2 = 0.
     """
     p = model.params
     nu = np.asarray(nu, dtype=float)
@@ -238,6 +253,12 @@ def plant_derivative(
     if tau_dist is not None:
         force = force + tau_dist
     eta_dot = np.concatenate([R @ nu[:3], J2(eta[3], eta[4]) @ nu[3:]])  # eq. (1)
+    if model.attitude_locked:
+        if np.any(nu[3:] != 0.0):
+            raise ValueError(f"an attitude-locked plant has nu_2 = 0, got {nu[3:]!r}")
+        nu_dot = np.zeros(6)
+        nu_dot[:3] = np.linalg.solve(model.M[:3, :3], force[:3])  # the constraint takes the moments
+        return eta_dot, nu_dot
     return eta_dot, model.M_inv @ force
 
 

@@ -5,6 +5,10 @@ A thin adapter over :mod:`odin_model.dynamics` (its float form
 (m/s, NED) and ``disturbance[1..6]`` (N, N m, body); outputs ``eta[1..6]``, ``nu[1..6]``,
 the applied ``tau[1..6]`` and the saturated ``thrust_applied[1..8]``.
 
+With ``attitude_locked`` the attitude is held at ``eta0[4..6]`` and the plant is the
+constrained translational model of :func:`odin_model.dynamics.plant_derivative` (the
+moments of thrust and disturbance are taken up by the constraint; docs/model.md).
+
 Each communication step [t_k, t_k + h] is integrated with n classical RK4 steps of size
 h / n on the grid t_k + j h / n (inputs held constant), n = max(``substeps``,
 ceil(h / ``max_internal_step``)): no internal step is longer than ``max_internal_step``
@@ -24,7 +28,13 @@ import numpy as np
 from odin_model import names
 from odin_model.dynamics import PlantModel
 from odin_model.fmu_support import DefaultExperiment, OdinSlave, Slot
-from odin_model.kernels.plant import PlantConstants, ThrusterMap, rk4_step
+from odin_model.kernels.plant import (
+    LockedConstants,
+    PlantConstants,
+    ThrusterMap,
+    rk4_step,
+    rk4_step_locked,
+)
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
     PAPER_ETA0,
@@ -73,6 +83,12 @@ class OdinPlant(OdinSlave):
         self.add_boolean_parameter(
             "restoring", True, "include the restoring forces g(eta) (switch off for tests)"
         )
+        self.add_boolean_parameter(
+            "attitude_locked", False,
+            "hold roll, pitch and yaw at eta0[4..6] and their rates at 0: a constrained 3-DOF "
+            "translational model (docs/model.md), one reading of the paper's 'attitude kept "
+            "constant'; nu0[4..6] must be 0",
+        )
         self.eta0 = self.add_vector(names.ETA0, "parameter", start=PAPER_ETA0)
         self.nu0 = self.add_vector(names.NU0, "parameter")
 
@@ -113,7 +129,17 @@ class OdinPlant(OdinSlave):
             raise ValueError(f"OdinPlant: parameter max_internal_step must be > 0 s, "
                              f"got {p['max_internal_step']!r}")
         self.substeps, self.max_internal_step = int(p["substeps"]), float(p["max_internal_step"])
-        self.constants = PlantConstants.from_model(PlantModel.from_params(params, p["restoring"]))
+        model = PlantModel.from_params(params, p["restoring"], bool(p["attitude_locked"]))
+        if model.attitude_locked:
+            nu2 = self.get(self.nu0)[3:]
+            if any(x != 0.0 for x in nu2):
+                raise ValueError(f"OdinPlant: parameter nu0[4..6] must be 0 with attitude_locked "
+                                 f"(the attitude is held), got {nu2}")
+            self.constants = LockedConstants.from_model(model, self.get(self.eta0)[3:])
+            self._rk4 = rk4_step_locked
+        else:
+            self.constants = PlantConstants.from_model(model)
+            self._rk4 = rk4_step
         self.thrusters = ThrusterMap(thruster_matrix(thrusters.d_h, thrusters.d_v),
                                      thrusters.max_thrust)
         self._applied = (-1, None)  # (input_version, thrusters(thrust)) of applied_thrust
@@ -144,10 +170,10 @@ class OdinPlant(OdinSlave):
         if h != last_h:
             n = self.internal_steps(h)
             self._steps = (h, n)
-        dt, c = h / n, self.constants
+        dt, c, rk4 = h / n, self.constants, self._rk4
         try:
             for _ in range(n):
-                s = rk4_step(s, dt, tau, vc, dist, c)
+                s = rk4(s, dt, tau, vc, dist, c)
         except ValueError as exc:  # the Euler-angle singularity
             return str(exc)
         total = sum(s)

@@ -157,6 +157,75 @@ def rk4_step(s: Sequence[float], dt: float, tau, vc, dist, c: PlantConstants) ->
             a11 + h6 * (p11 + 2.0 * q11 + 2.0 * r11 + s11)]
 
 
+class LockedConstants(NamedTuple):
+    """The constants of the attitude-locked plant (a :class:`PlantModel` with
+    ``attitude_locked``, at the held attitude eta_2): J1(eta_2) and g(eta_2)'s force rows
+    are constant, so they are computed once."""
+
+    R: tuple           # J1(eta_2), row by row (9 floats)
+    m_t: float         # m + X_u_dot, the translational block of M (diagonal)
+    d_t: float         # -d_t1 >= 0
+    g: tuple           # the force rows of g(eta_2) (0 without restoring forces)
+
+    @classmethod
+    def from_model(cls, model: PlantModel, eta2: Sequence[float]) -> "LockedConstants":
+        from ..dynamics import g_vec
+        from ..kinematics import J1
+
+        p = model.params
+        R = J1(*eta2)
+        g = g_vec([0.0, 0.0, 0.0, *eta2], p)[:3] if model.restoring else (0.0, 0.0, 0.0)
+        return cls(R=tuple(float(x) for x in R.ravel()), m_t=float(model.M[0, 0]),
+                   d_t=float(-p.d_t1), g=tuple(float(x) for x in g))
+
+
+def rk4_step_locked(s: Sequence[float], dt: float, tau, vc, dist, c: LockedConstants) -> list[float]:
+    """One RK4 step of the attitude-locked plant (the state ``s = [eta, nu]``, 12 floats).
+
+    :func:`odin_model.dynamics.plant_derivative` with ``attitude_locked``: eta_2 and
+    nu_2 = 0 stay, and with nu_2 = 0 the force rows of (A.1) lose C_RB(nu) nu and
+    C_A(nu_r) nu_r, so ``(m + X_u_dot) nu_1_dot = tau_1 + tau_dist,1 - D_1 nu_r,1 - g_1``
+    with ``nu_r,1 = nu_1 - J1^T v_c``; ``eta_1_dot = J1 nu_1``. The moment rows of tau and
+    tau_dist are taken up by the constraint.
+    """
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = c.R
+    m_t, d, (g0, g1, g2) = c.m_t, c.d_t, c.g
+    vcx, vcy, vcz = vc
+    # J1^T v_c: the current in the body frame (constant: the attitude is held)
+    cu = R00 * vcx + R10 * vcy + R20 * vcz
+    cv = R01 * vcx + R11 * vcy + R21 * vcz
+    cw = R02 * vcx + R12 * vcy + R22 * vcz
+    x0, x1, x2 = tau[0] + dist[0] - g0, tau[1] + dist[1] - g1, tau[2] + dist[2] - g2
+
+    def acc(u, v, w):
+        ur, vr, wr = u - cu, v - cv, w - cw
+        return ((x0 - d * abs(ur) * ur) / m_t, (x1 - d * abs(vr) * vr) / m_t,
+                (x2 - d * abs(wr) * wr) / m_t)
+
+    u, v, w = s[6], s[7], s[8]
+    h2 = 0.5 * dt
+    a1 = acc(u, v, w)
+    n2 = (u + h2 * a1[0], v + h2 * a1[1], w + h2 * a1[2])
+    a2 = acc(*n2)
+    n3 = (u + h2 * a2[0], v + h2 * a2[1], w + h2 * a2[2])
+    a3 = acc(*n3)
+    n4 = (u + dt * a3[0], v + dt * a3[1], w + dt * a3[2])
+    a4 = acc(*n4)
+    h6 = dt / 6.0
+    # the velocity at the four stages, for eta_1_dot = J1 nu_1
+    su = u + 2.0 * n2[0] + 2.0 * n3[0] + n4[0]
+    sv = v + 2.0 * n2[1] + 2.0 * n3[1] + n4[1]
+    sw = w + 2.0 * n2[2] + 2.0 * n3[2] + n4[2]
+    return [s[0] + h6 * (R00 * su + R01 * sv + R02 * sw),
+            s[1] + h6 * (R10 * su + R11 * sv + R12 * sw),
+            s[2] + h6 * (R20 * su + R21 * sv + R22 * sw),
+            s[3], s[4], s[5],
+            u + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
+            v + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
+            w + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
+            0.0, 0.0, 0.0]
+
+
 class ThrusterMap:
     """sat(thrust) and tau = T sat(thrust): the plant's direct feedthrough, on floats.
 
