@@ -58,7 +58,9 @@ control) with a nominal model instead of the adaptive one::
 
 with K_s = K. In set-point mode the plain pose error delta_eta replaces e_B (and
 delta_eta_dot replaces e_B_dot): point tracking, the paper's Table 1 "set-point
-tracking control". Letting kappa_r -> 0 in (22) does *not* give that: it gives
+tracking control". The region H-infinity law has the same mode (``setpoint_mode``):
+(9)-(12) with delta_eta, its derivative and its integral in place of e_B, e_B_dot and
+int e_B, a point-tracking law that differs from (11) in nothing but the error. Letting kappa_r -> 0 in (22) does *not* give that: it gives
 e_B = |delta_eta|_s^2 2 s delta_eta, an error cubic in delta_eta.
 
 The integral of the region error is state, and state belongs to the caller
@@ -145,6 +147,10 @@ class RegionHinfGains:
         potential P: (9)-(11) use e_B of (8), which does not contain k_p.
     kappa_r : float
         Region tolerance of (22), >= 0 (paper: 0.25).
+    setpoint_mode : bool
+        Use the plain pose error delta_eta in place of e_B (and its derivative in place of
+        e_B_dot, its integral in place of int e_B) in (9)-(12): the same law as point
+        tracking, so a comparison with the region law changes nothing but the error.
     """
 
     alpha: float = 1.0
@@ -153,6 +159,7 @@ class RegionHinfGains:
     kappa: float = 1.0
     k_p: float = 100.0
     kappa_r: float = 0.25
+    setpoint_mode: bool = False
 
     def validate(self) -> None:
         """``ValueError`` naming the first bad gain (non-positive, kappa_r < 0)."""
@@ -369,19 +376,29 @@ def region_hinf_control(
     ControlResult
         ``r`` is the filtered error (10). Inside the region e_B = 0, and tau is
         the law with alpha e_B and beta e_B removed (the integral keeps its value).
+        With ``gains.setpoint_mode`` the error is delta_eta (its integral the caller's
+        ``integral``), e_B is not used, and P = k_p/2 |delta_eta|^2.
     """
     eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral = _as_arrays(
         eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral
     )
     model = nominal_model(nominal)
     reg: RegionState = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
+    e, e_dot, P = _law_error(reg, gains.setpoint_mode, gains.k_p)
     v_r, v_r_dot = _reference_velocity(
-        eta, nu, eta_d_dot, eta_d_ddot, reg.e_B, reg.e_B_dot, integral, gains.alpha, gains.beta
+        eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, integral, gains.alpha, gains.beta
     )
     r = nu - v_r
-    return _result(-gains.K_v @ r, eta, nu, v_r, v_r_dot, reg.f, reg.inside, reg.e_B, r,
-                   potential(reg.f, gains.k_p), model, damping_compensation,
-                   restoring_compensation, inside_region_control)
+    return _result(-gains.K_v @ r, eta, nu, v_r, v_r_dot, reg.f, reg.inside, e, r, P, model,
+                   damping_compensation, restoring_compensation, inside_region_control)
+
+
+def _law_error(reg: RegionState, setpoint_mode: bool, k_p: float):
+    """(e, e_dot, P): e_B, e_B_dot and P (6) of the region, or in set-point mode delta_eta,
+    its derivative and k_p/2 |delta_eta|^2 (point tracking)."""
+    if setpoint_mode:
+        return reg.delta_eta, reg.delta_eta_dot, 0.5 * k_p * float(reg.delta_eta @ reg.delta_eta)
+    return reg.e_B, reg.e_B_dot, potential(reg.f, k_p)
 
 
 def region_tracking_control(
@@ -407,12 +424,7 @@ def region_tracking_control(
     eta, nu, eta_d, eta_d_dot, eta_d_ddot = _as_arrays(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
     model = nominal_model(nominal)
     reg = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
-    if gains.setpoint_mode:
-        e, e_dot = reg.delta_eta, reg.delta_eta_dot
-        P = 0.5 * gains.k_p * float(e @ e)
-    else:
-        e, e_dot = reg.e_B, reg.e_B_dot
-        P = potential(reg.f, gains.k_p)
+    e, e_dot, P = _law_error(reg, gains.setpoint_mode, gains.k_p)
     zero = np.zeros(6)
     v_r, v_r_dot = _reference_velocity(
         eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, zero, gains.alpha, 0.0

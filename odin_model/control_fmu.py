@@ -13,7 +13,7 @@
   :data:`odin_model.control.TAU_TERMS`), ``region_f``, ``inside_region``, ``e_B[1..6]``,
   ``r[1..6]`` and ``potential``; the law is static in the inputs, and each output declares
   exactly the inputs it reads (:func:`output_dependencies`);
-* the shared parameters ``alpha``, ``K[1..6]``, ``k_p``, ``kappa_r``,
+* the shared parameters ``alpha``, ``K[1..6]``, ``k_p``, ``kappa_r``, ``setpoint_mode``,
   ``damping_compensation``, ``restoring_compensation`` (full, forces, none),
   ``inside_region_control`` (law, off), the nominal model ``nominal_*`` (defaults: the
   plant's appendix values exactly), ``d_h``, ``d_v``, ``max_thrust`` and
@@ -184,6 +184,11 @@ class RegionControllerSlave(OdinSlave):
         self.add_parameter(
             "kappa_r", gains.kappa_r, "1",
             "region tolerance kappa_r of eq. (22), >= 0 (paper: 0.25)",
+        )
+        self.add_boolean_parameter(
+            "setpoint_mode", False,
+            "use the plain pose error delta_eta instead of the region error e_B "
+            "(point tracking; the baseline: the paper's set-point tracking control)",
         )
         self.add_boolean_parameter(
             "damping_compensation", True,

@@ -8,6 +8,10 @@ the commanded ``tau[1..6]``, ``region_f``, ``inside_region``, ``e_B[1..6]``, the
 filtered error ``r[1..6]`` (10), ``potential``, the terms of tau (``tau_feedback`` ...,
 odin_model/control_fmu.py) and the state ``e_B_integral[1..6]``.
 
+With ``setpoint_mode`` the law is (9)-(12) on the plain pose error delta_eta (its
+derivative and integral in place of e_B's): set-point tracking that differs from the
+region law in nothing but the error (docs/control.md).
+
 State: the integral of the region error in (9), reset at the end of
 initialization and advanced once per communication step,
 ``integral += h e_B`` with e_B evaluated from the inputs held during the step:
@@ -24,7 +28,7 @@ from __future__ import annotations
 from odin_model.control import RegionHinfGains, remark1_warning
 from odin_model.control_fmu import RegionControllerSlave
 from odin_model.fmu_support import DefaultExperiment
-from odin_model.kernels.control import region_error
+from odin_model.kernels.control import pose_error, region_error
 
 
 class RegionHinfController(RegionControllerSlave):
@@ -53,7 +57,7 @@ class RegionHinfController(RegionControllerSlave):
     def configure_gains(self, p: dict) -> None:
         self.gains = RegionHinfGains(
             alpha=p["alpha"], beta=p["beta"], K=self.parameter_vector(self.K), kappa=p["kappa"],
-            k_p=p["k_p"], kappa_r=p["kappa_r"],
+            k_p=p["k_p"], kappa_r=p["kappa_r"], setpoint_mode=p["setpoint_mode"],
         )
         self.gains.validate()
         message = remark1_warning(p["alpha"], p["beta"])
@@ -63,11 +67,14 @@ class RegionHinfController(RegionControllerSlave):
     def law_arguments(self) -> dict:
         g = self.gains
         return dict(alpha=g.alpha, beta=g.beta, K_fb=[float(k) for k in g.K_v.diagonal()],
-                    k_p=g.k_p, kappa_r=g.kappa_r, hinf=True, setpoint=False)
+                    k_p=g.k_p, kappa_r=g.kappa_r, hinf=True, setpoint=g.setpoint_mode)
 
     def advance(self, h: float, eta, eta_d, s) -> None:
-        # Only e_B (8) is needed for the integral of (9): not the whole law.
-        e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
+        # Only the error (e_B of (8), or delta_eta) is needed for the integral of (9).
+        if self.gains.setpoint_mode:
+            e0, e1, e2, e3, e4, e5 = pose_error(eta, eta_d)
+        else:
+            e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
         i0, i1, i2, i3, i4, i5 = self.integral
         self.integral = [i0 + h * e0, i1 + h * e1, i2 + h * e2, i3 + h * e3, i4 + h * e4,
                          i5 + h * e5]

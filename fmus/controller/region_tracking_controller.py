@@ -30,14 +30,6 @@ class RegionTrackingController(RegionControllerSlave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
     gains_class = RegionTrackingGains
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.add_boolean_parameter(
-            "setpoint_mode", False,
-            "use the plain pose error delta_eta instead of the region error e_B "
-            "(point tracking, the paper's set-point tracking control)",
-        )
-
     def configure_gains(self, p: dict) -> None:
         self.gains = RegionTrackingGains(
             alpha=p["alpha"], K=self.parameter_vector(self.K), k_p=p["k_p"],

@@ -152,6 +152,11 @@ def region(eta, nu, eta_d, eta_d_dot, s, kappa_r: float, k_p: float, setpoint: b
                   0.5 * k_p * (f * f))
 
 
+def pose_error(eta, eta_d) -> list[float]:
+    """delta_eta, angle differences wrapped (the set-point laws' error; 6 floats)."""
+    return list(_pose_error(eta, eta_d))
+
+
 def region_error(eta, eta_d, s, kappa_r: float) -> list[float]:
     """e_B of (8) alone (the integral of the H-infinity law needs only this)."""
     d0, d1, d2, d3, d4, d5 = _pose_error(eta, eta_d)
@@ -181,7 +186,8 @@ class LawConfig(NamedTuple):
 
     ``hinf``: the region H-infinity law (9)-(11) with ``K_fb`` = diag of K_v = K + I/kappa^2
     and the integral; else the baseline with ``K_fb`` = K, ``beta`` unused, the integral
-    zero, and the -J^T k_p e term (``setpoint``: on the plain pose error). ``restoring`` is
+    zero, and the -J^T k_p e term. ``setpoint``: either law on the plain pose error
+    delta_eta instead of e_B (the integral is then that of delta_eta). ``restoring`` is
     ``restoring_compensation`` (full, forces, none); ``off_inside``: tau = 0 while f <= 0
     (the paper's text); ``damping``: the nominal damping D^(nu) v_r is compensated.
     """
@@ -208,7 +214,7 @@ def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, config: LawConfig) -
     alpha, beta, K_fb, k_p, kappa_r, hinf, setpoint, nominal, damping, restoring, off_inside = config
     att = _attitude(eta)
     cphi, sphi, cth, sth, R = att
-    reg = region(eta, nu, eta_d, eta_d_dot, s, kappa_r, k_p, setpoint and not hinf, att)
+    reg = region(eta, nu, eta_d, eta_d_dot, s, kappa_r, k_p, setpoint, att)
     e0, e1, e2, e3, e4, e5 = reg.e
     ed0, ed1, ed2, ed3, ed4, ed5 = reg.e_dot
     u, v, w, p, q, r = nu
@@ -295,4 +301,4 @@ def law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral, config: LawConfig) -
 
 
 __all__ = ["Allocation", "LawConfig", "LawResult", "NominalConstants", "RESTORING_COMPENSATION",
-           "Region", "law", "region", "region_error", "wrap"]
+           "Region", "law", "pose_error", "region", "region_error", "wrap"]
