@@ -72,6 +72,21 @@ def test_plant_derivative_and_rk4_equal_the_matrix_form(model):
         _close(got, np.concatenate([e1, n1]))
 
 
+@pytest.mark.parametrize("restoring", [True, False])
+def test_locked_rk4_equals_the_matrix_form(restoring):
+    model = PlantModel.from_params(OdinParameters(), restoring=restoring, attitude_locked=True)
+    for k in range(N):
+        eta, nu = _state(large=k % 2 == 0)
+        nu[3:] = 0.0  # the locked plant has no rotation
+        tau, dist = RNG.normal(0, 20, 6), RNG.normal(0, 2, 6)
+        vc = RNG.normal(0, 0.2, 3)
+        c = kp.LockedConstants.from_model(model, list(eta[3:]))
+        e1, n1 = rk4_step(eta, nu, 0.01, tau, model, vc, dist)
+        got = kp.rk4_step_locked(list(eta) + list(nu), 0.01, list(tau), list(vc), list(dist), c)
+        _close(got, np.concatenate([e1, n1]))
+        assert got[3:6] == list(eta[3:]) and got[9:] == [0.0, 0.0, 0.0]  # held exactly
+
+
 def test_applied_tau_is_T_times_the_saturated_thrust():
     T = thruster_matrix(0.31, 0.4)
     for _ in range(N):
@@ -104,12 +119,13 @@ OPTIONS = [dict(damping_compensation=d, restoring_compensation=r, inside_region_
 
 
 @pytest.mark.parametrize("opts", OPTIONS, ids=lambda o: "-".join(str(v) for v in o.values()))
-@pytest.mark.parametrize("law", ["hinf", "region", "setpoint"])
+@pytest.mark.parametrize("law", ["hinf", "hinf-setpoint", "region", "setpoint"])
 def test_control_laws_equal_the_matrix_form(law, opts):
     nominal = PlantModel.from_params(OdinParameters(m=125.25, z_G=0.045, d_t1=-198.4))
     consts = kc.NominalConstants.from_model(nominal)
     hinf_gains = ref_control.RegionHinfGains(alpha=1.3, beta=0.4, K=(200, 150, 120, 20, 15, 12),
-                                             kappa=0.7, k_p=50.0, kappa_r=0.25)
+                                             kappa=0.7, k_p=50.0, kappa_r=0.25,
+                                             setpoint_mode=law == "hinf-setpoint")
     track_gains = ref_control.RegionTrackingGains(alpha=1.3, K=(200, 150, 120, 20, 15, 12),
                                                   k_p=50.0, kappa_r=0.25,
                                                   setpoint_mode=law == "setpoint")
@@ -117,10 +133,10 @@ def test_control_laws_equal_the_matrix_form(law, opts):
         s = RNG.uniform(0.5, 2.0, 6)
         inputs = _reference_inputs(inside=k % 2 == 0, scale=s)
         integral = RNG.normal(0, 0.1, 6)
-        if law == "hinf":
+        if law.startswith("hinf"):
             ref = ref_control.region_hinf_control(*inputs, s, integral, hinf_gains, nominal, **opts)
             args = dict(alpha=1.3, beta=0.4, K_fb=list(hinf_gains.K_v.diagonal()), k_p=50.0,
-                        kappa_r=0.25, hinf=True, setpoint=False)
+                        kappa_r=0.25, hinf=True, setpoint=law == "hinf-setpoint")
         else:
             ref = ref_control.region_tracking_control(*inputs, s, track_gains, nominal, **opts)
             args = dict(alpha=1.3, beta=0.0, K_fb=[200, 150, 120, 20, 15, 12], k_p=50.0,
