@@ -58,10 +58,11 @@ control) with a nominal model instead of the adaptive one::
 
 with K_s = K. In set-point mode the plain pose error delta_eta replaces e_B (and
 delta_eta_dot replaces e_B_dot): point tracking, the paper's Table 1 "set-point
-tracking control". The region H-infinity law has the same mode (``setpoint_mode``):
-(9)-(12) with delta_eta, its derivative and its integral in place of e_B, e_B_dot and
-int e_B, a point-tracking law that differs from (11) in nothing but the error. Letting kappa_r -> 0 in (22) does *not* give that: it gives
-e_B = |delta_eta|_s^2 2 s delta_eta, an error cubic in delta_eta.
+tracking control". Letting kappa_r -> 0 in (22) does *not* give point tracking: it
+gives e_B = |delta_eta|_s^2 2 s delta_eta, an error cubic in delta_eta. The region
+H-infinity law has the same mode (``setpoint_mode``): (9)-(12) with delta_eta, its
+derivative and its integral in place of e_B, e_B_dot and int e_B, a point-tracking law
+that differs from (11) in nothing but the error.
 
 The integral of the region error is state, and state belongs to the caller
 (the FMU): ``integral += h * e_B`` once per step, with e_B from the inputs held during
@@ -81,7 +82,7 @@ from .dynamics import C as coriolis
 from .dynamics import D, PlantModel, g_vec
 from .kinematics import J, J_inv, J_inv_dot
 from .params import OdinParameters
-from .region import RegionState, potential, region_state, validate_scale
+from .region import KAPPA_R, RegionState, potential, region_state, validate_scale
 
 #: Default diagonal of K [N s/m x3, N m s x3] (our choice, see docs/control.md).
 DEFAULT_K = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
@@ -158,7 +159,7 @@ class RegionHinfGains:
     K: tuple = DEFAULT_K
     kappa: float = 1.0
     k_p: float = 100.0
-    kappa_r: float = 0.25
+    kappa_r: float = KAPPA_R
     setpoint_mode: bool = False
 
     def validate(self) -> None:
@@ -212,7 +213,7 @@ class RegionTrackingGains:
     alpha: float = 1.0
     K: tuple = DEFAULT_K
     k_p: float = 100.0
-    kappa_r: float = 0.25
+    kappa_r: float = KAPPA_R
     setpoint_mode: bool = False
 
     def validate(self) -> None:

@@ -38,6 +38,9 @@ import numpy as np
 
 from .kinematics import J, pose_error
 
+#: The paper's region tolerance kappa_r of (22) (Section 4: "kappa_r is set to 0.25").
+KAPPA_R = 0.25
+
 
 def validate_scale(s: np.ndarray, name: str = "region_scale") -> np.ndarray:
     """Return ``s`` as a float array; ``ValueError`` naming ``name`` unless all s_i > 0.
@@ -78,6 +81,37 @@ def region_error(eta: np.ndarray, eta_d: np.ndarray, s: np.ndarray, kappa_r: flo
     if f <= 0.0:
         return np.zeros(6)
     return f * region_gradient(eta, eta_d, s)
+
+
+def region_section(delta_eta: np.ndarray, s: np.ndarray, kappa_r: float,
+                   axes: tuple[int, ...]) -> np.ndarray:
+    """Semi-axes of the region (22) along ``axes``, the other errors as they are.
+
+    The region is the ellipsoid sum_i s_i d_i^2 <= kappa_r^2 in the errors d = delta_eta.
+    Holding the errors of every axis not in ``axes``, the errors along ``axes`` that keep
+    the pose inside form an ellipse (or interval) with semi-axes sqrt(rho^2 / s_k),
+    rho^2 = max(0, kappa_r^2 - sum_{i not in axes} s_i d_i^2): the region as it applies
+    at that instant (rho = 0: no error along ``axes`` brings the pose inside). With zero
+    errors elsewhere it is the region's own cut, kappa_r / sqrt(s_k).
+
+    Parameters
+    ----------
+    delta_eta, s : ndarray, shape (6,) or (n, 6)
+        Pose errors (angles wrapped) and the diagonal of B, one row per instant.
+    kappa_r : float
+    axes : tuple of int
+        0-based axes of the section (e.g. (0, 1): the horizontal plane; (2,): depth).
+
+    Returns
+    -------
+    ndarray, shape (len(axes),) or (n, len(axes))
+    """
+    d = np.asarray(delta_eta, dtype=float)
+    s = np.broadcast_to(np.asarray(s, dtype=float), d.shape)
+    others = [i for i in range(d.shape[-1]) if i not in axes]
+    rest = np.sum(s[..., others] * d[..., others] ** 2, axis=-1)
+    rho2 = np.maximum(0.0, kappa_r * kappa_r - rest)
+    return np.sqrt(rho2[..., None] / s[..., list(axes)])
 
 
 class RegionState(NamedTuple):

@@ -75,15 +75,29 @@ def table1_pair(baseline_dir: Path, proposed_dir: Path) -> dict[str, Any]:
             "sampling_proposed": sp}
 
 
+def time_inside(t: np.ndarray, inside: np.ndarray) -> float:
+    """Seconds inside the region: each sample's state held over the interval after it
+    (sample-and-hold, as the FMUs' outputs are)."""
+    return float(np.sum(np.diff(np.asarray(t, dtype=float)) * np.asarray(inside, dtype=bool)[:-1]))
+
+
+def inside_percent(t: np.ndarray, inside: np.ndarray) -> float:
+    """The share of the run's time inside the region, in % (:func:`time_inside`)."""
+    t = np.asarray(t, dtype=float)
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    return 100.0 * time_inside(t, inside) / duration if duration > 0 else math.nan
+
+
 def tracking_metrics(meta: dict, df) -> dict[str, float]:
     """Time inside the region, excursion outside it, thrust energy, position error."""
+    from odin_model.region import KAPPA_R
+
     t = df["time"].to_numpy(dtype=float)
-    dt = np.diff(t)
     duration = float(t[-1] - t[0])
-    kappa_r = float(meta["parameters"]["controller"].get("kappa_r", 0.25))
+    kappa_r = float(meta["parameters"]["controller"].get("kappa_r", KAPPA_R))
     f = df["controller.region_f"].to_numpy(dtype=float)
     inside = df["controller.inside_region"].to_numpy(dtype=bool)
-    t_inside = float(np.sum(dt * inside[:-1]))  # sample-and-hold over each interval
+    t_inside = time_inside(t, inside)
     exc = np.maximum(0.0, np.sqrt(np.maximum(f + kappa_r ** 2, 0.0)) - kappa_r)
     th = df[ALL_THRUST_COLUMNS].to_numpy(dtype=float)
     tv = df[THRUST_COLUMNS].to_numpy(dtype=float)
