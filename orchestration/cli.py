@@ -174,7 +174,7 @@ def cmd_paper(args) -> int:
     from .jobs import paper_job
 
     for key in ("seeds", "sensitivity_seeds", "lawnmower_seeds"):
-        if getattr(args, key) < 2:
+        if getattr(args, key) is not None and getattr(args, key) < 2:
             raise CliError(f"--{key.replace('_', '-')} must be at least 2 (an interval needs two seeds), "
                            f"got {getattr(args, key)}")
     if args.workers is not None and args.workers < 1:
@@ -381,13 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: results/paper)")
     p.add_argument("--duration", type=float, help="override every scenario's duration [s]")
     p.add_argument("--quick", action="store_true",
-                   help="the five paper runs and their report only: no seed, lawnmower or sensitivity campaign")
+                   help="the five paper runs and their report only: no seed, lawnmower or grid campaign")
     from . import jobs
 
     p.add_argument("--seeds", type=int, default=jobs.TABLE1_SEEDS, metavar="N",
                    help="seeds of the Table-1 seed table (default: %(default)s)")
-    p.add_argument("--sensitivity-seeds", type=int, default=jobs.SENSITIVITY_SEEDS, metavar="N",
-                   help="seeds of each sensitivity variant (default: %(default)s)")
+    p.add_argument("--sensitivity-seeds", type=int, default=None, metavar="N",
+                   help="seeds of each variant of the grid (default: the grid file's, "
+                        "orchestration/data/studies/readings.toml)")
     p.add_argument("--lawnmower-seeds", type=int, default=jobs.LAWNMOWER_SEEDS, metavar="N",
                    help="seeds of the lawnmower comparisons (default: %(default)s)")
     p.add_argument("--workers", type=int, metavar="N", help="campaign worker processes (default: one per core)")

@@ -9,9 +9,10 @@
                                 (shipped sweep ``table1-seeds``)
     seeds-lawnmower/            campaign: the lawnmower with all three laws, eq. (11) as
                                 printed and with ``restoring_compensation = "forces"``
-    sensitivity/<variant>/      one campaign per assumption (:mod:`.studies.assumptions`),
-                                both laws over seeds 1..S
-    table1*.csv/md, attribution.*, table1_seeds.csv, sensitivity.csv, summary.md/json, *.png
+    readings/                   campaign: every variant of the grid
+                                (``orchestration/data/studies/readings.toml``,
+                                :mod:`.studies.assumptions`), both laws over seeds 1..S
+    table1*.csv/md, attribution.*, table1_seeds.csv, readings.csv, summary.md/json, *.png
                                 the report (:func:`orchestration.studies.paper.make_report`),
                                 computed only from the folders above
 
@@ -21,7 +22,7 @@ The campaigns run on one Dask cluster (:func:`orchestration.campaign.executor.st
 are still valid (the campaign's resume) and re-runs only the rest.
 
 **What is recorded.** The campaign runs record only the columns the report reads
-(:data:`RECORD`), not every output; the sensitivity and lawnmower campaigns keep every
+(:data:`RECORD`), not every output; the grid and lawnmower campaigns keep every
 :data:`SUBSAMPLE` th communication point (0.1 s), which keeps ``results/paper`` near
 150 MB instead of several GB. The Table-1 2-norm depends on the sample count, the ratio of
 two runs sampled alike does not, to within what docs/paper.md measures. The seed table
@@ -30,6 +31,7 @@ keeps full resolution (0.01 s, Table 1's definition).
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -37,13 +39,14 @@ from typing import Any
 
 from . import config
 from .studies import assumptions
+from .studies.comparison import GRID_FOLDER, grid_labels
 from .studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
 
-#: Seeds of the seed table (1..N) and of each sensitivity variant and the lawnmower study (1..S).
+#: Seeds of the seed table (1..N) and of the lawnmower study (1..S); the grid's per variant
+#: are the grid file's (``seeds``).
 TABLE1_SEEDS = 32
-SENSITIVITY_SEEDS = 8
 LAWNMOWER_SEEDS = 8
-#: Keep every n-th communication point in the sensitivity and lawnmower campaigns.
+#: Keep every n-th communication point in the grid and lawnmower campaigns.
 SUBSAMPLE = 10
 #: Columns the report reads from campaign runs (run.json says what each run recorded).
 RECORD = ["plant.thrust_applied[*]", "plant.eta[*]", "reference.eta_d[*]", "controller.thrust[*]",
@@ -128,12 +131,23 @@ def lawnmower_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
     return _write(folder / "sweep.toml", text)
 
 
-def variant_sweep(folder: Path, v: assumptions.Variant, seeds: int, duration: float | None) -> Path:
-    base, prop = assumptions.STATION
-    ctrls = {"setpoint": (recording_scenario(folder, base, RECORD, SUBSAMPLE), dict(v.both)),
-             "hinf": (recording_scenario(folder, prop, RECORD, SUBSAMPLE), {**v.both, **v.proposed})}
-    text = sweep_text(f"sensitivity-{v.key}", f"{v.assumption} = {v.label}: {v.note}", ctrls, "setpoint",
+def grid_sweep(folder: Path, grid: assumptions.Grid, variants: list[assumptions.Variant], seeds: int,
+               duration: float | None) -> Path:
+    """``folder/sweep.toml``: one campaign of every variant's pair over seeds 1..``seeds``,
+    recording :data:`RECORD` every :data:`SUBSAMPLE` th point, and ``folder/variants.json``
+    (which controllers each variant's pair is). The controllers are labelled by what they run
+    (:func:`.studies.comparison.grid_labels`): runs two variants share are made once. One
+    campaign, not one per variant: the cluster is never idle between variants."""
+    ctrls, pairs = {}, {}
+    for v in variants:
+        labels = grid_labels(v)
+        pairs[v.key] = dict(zip(("baseline", "proposed"), labels))
+        for role, label in zip(("baseline", "proposed"), labels):
+            scenario = getattr(v, f"{role}_scenario")
+            ctrls[label] = (recording_scenario(folder, scenario, RECORD, SUBSAMPLE), v.overrides_of(role))
+    text = sweep_text(grid.name, grid.description, ctrls, grid_labels(variants[0])[0],
                       list(range(1, seeds + 1)), duration)
+    _write(folder / "variants.json", json.dumps(pairs, indent=1) + "\n")
     return _write(folder / "sweep.toml", text)
 
 
@@ -143,15 +157,17 @@ def _say(progress: bool, msg: str) -> None:
 
 
 def paper_job(out: Path | str | None = None, *, duration: float | None = None,
-              seeds: int = TABLE1_SEEDS, sensitivity_seeds: int = SENSITIVITY_SEEDS,
+              seeds: int = TABLE1_SEEDS, sensitivity_seeds: int | None = None,
               lawnmower_seeds: int = LAWNMOWER_SEEDS, variants: list[assumptions.Variant] | None = None,
               workers: int | None = None, progress: bool | None = None, build: bool = True,
               quick: bool = False) -> dict[str, Any]:
     """Build, run the paper scenarios and the campaigns into ``out``, make the report.
 
-    ``quick``: the five paper runs and the report only (no campaigns). ``progress``: one
-    line per stage on stderr unless False; the campaigns' progress bars only where
-    ``progress`` is True, or None and stderr is a terminal.
+    ``quick``: the five paper runs and the report only (no campaigns). ``sensitivity_seeds``:
+    seeds per grid variant (default: the grid file's); ``variants``: a subset of the grid (the
+    tests; the report then covers those). ``progress``: one line per stage on stderr unless
+    False; the campaigns' progress bars (with the time left) only where ``progress`` is True,
+    or None and stderr is a terminal.
     """
     from .studies.paper import default_out_dir, make_report, run_one
 
@@ -172,11 +188,12 @@ def paper_job(out: Path | str | None = None, *, duration: float | None = None,
         from .campaign.executor import run_sweep, start_client
         from .campaign.spec import load_sweep
 
+        grid = assumptions.load_grid()
+        chosen = list(variants) if variants is not None else list(grid.variants)
         jobs = [("seeds", seeds_sweep(out / "seeds", seeds, duration)),
-                ("seeds-lawnmower", lawnmower_sweep(out / "seeds-lawnmower", lawnmower_seeds, duration))]
-        for v in variants if variants is not None else assumptions.variants():
-            jobs.append((f"sensitivity/{v.key}", variant_sweep(out / "sensitivity" / v.key, v,
-                                                                sensitivity_seeds, duration)))
+                ("seeds-lawnmower", lawnmower_sweep(out / "seeds-lawnmower", lawnmower_seeds, duration)),
+                (GRID_FOLDER, grid_sweep(out / GRID_FOLDER, grid, chosen, sensitivity_seeds or grid.seeds,
+                                         duration))]
         client, cluster = start_client(workers)
         try:
             for key, path in jobs:

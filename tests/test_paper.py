@@ -27,15 +27,19 @@ pytestmark = pytest.mark.slow
 DURATION = 12.0
 SEEDS = 3
 VERTICAL_COLS = [f"plant.thrust_applied[{i}]" for i in (5, 6, 7, 8)]
-VARIANTS = ("nominal", "restoring-forces", "inside-off")
+VARIANTS = ("reference/centre", "reference/feedforward-forces", "reference/inside-off", "locked/centre",
+            "forces/baseline-samelaw")
+
+
+def _variants():
+    return [v for v in assumptions.variants() if v.key in VARIANTS]
 
 
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory, fmu_dir):
     out = tmp_path_factory.mktemp("paper")
-    variants = [v for v in assumptions.variants() if v.key in VARIANTS]
     jobs.paper_job(out, duration=DURATION, seeds=SEEDS, sensitivity_seeds=2, lawnmower_seeds=2,
-                   variants=variants, workers=2, progress=False, build=False)
+                   variants=_variants(), workers=2, progress=False, build=False)
     return out
 
 
@@ -105,56 +109,91 @@ def test_table1_recomputed_from_the_saved_series(report_dir):
 
 
 def test_figures_exist_and_plot_the_saved_series(report_dir):
+    # Every line of every figure is the saved series (or CSV column) it names, at the rows it
+    # names; every region band is odin_model.region.region_section recomputed from the series.
+    from odin_model.region import region_section
+
     data = json.loads((report_dir / "figures_data.json").read_text())
     expected = {"fig2", "fig3", "fig4", "fig5", "fig6", "thrust_station", "thrust_lawnmower",
-                "region_f_station", "region_f_lawnmower"}
+                "region_f_station", "region_f_lawnmower", "seeds_ratio", "readings"}
     assert expected <= set(data)
-    series_cache: dict[str, pd.DataFrame] = {}
+    tables: dict[str, pd.DataFrame] = {}
     checked = 0
     for key, fig in data.items():
         png = report_dir / fig["file"]
         assert png.is_file() and png.stat().st_size > 5000
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-        for name, s in fig["series"].items():
-            if not isinstance(s, dict) or "source" not in s:
+        for ln in fig["lines"]:
+            if not ln["columns"] or ln["role"] == "depth_error":
                 continue
-            src = s["source"]
-            if "csv" in src:  # a study figure: its points are those of the CSV
-                table = pd.read_csv(report_dir / src["csv"])
-                for ax, col in zip(("x", "y"), src["columns"]):
-                    np.testing.assert_allclose(s[ax], table[col].to_numpy(), rtol=1e-15)
-                    checked += 1
-                continue
-            df = series_cache.setdefault(src["run"], _series(report_dir / src["run"]))
-            if "radius" in s:  # the region tube: radius kappa_r of that run
-                meta = json.loads((report_dir / src["run"] / "run.json").read_text())
-                assert s["radius"] == meta["parameters"]["controller"]["kappa_r"]
-                continue
-            axes = ["x", "y", "z"][:len(src["columns"])]
-            for ax, col in zip(axes, src["columns"]):
-                want = df[col].to_numpy(dtype=float)[::src["stride"]]
-                np.testing.assert_array_equal(np.asarray(s[ax]), want, err_msg=f"{key}/{name}/{ax}")
+            src = report_dir / ln["source"]
+            if src.suffix == ".csv":
+                df = tables.setdefault(ln["source"], pd.read_csv(src))
+            else:
+                df = tables.setdefault(ln["source"], _series(src))
+            rows = slice(None) if ln["index"] is None else ln["index"]
+            if ln["role"] == "interval":  # one horizontal segment per CSV row: (t_low, t_high)
+                (i,) = ln["index"]
+                assert ln["x"] == pytest.approx([df["t_low"][i], df["t_high"][i]], rel=1e-12)
                 checked += 1
-    assert checked > 30
-    # f(t) against 0, with the inside share (recomputed here) in the legend.
+                continue
+            cols = ln["columns"]
+            axes = ["x", "y", "z"] if len(cols) == 3 else (["x", "y"] if len(cols) == 2 else ["x"])
+            for ax, col in zip(axes, cols):
+                want = df[col].to_numpy(dtype=float)[rows]
+                np.testing.assert_allclose(np.asarray(ln[ax], dtype=float), want, rtol=1e-15,
+                                           err_msg=f"{key}/{ln['role']}/{ax}")
+                checked += 1
+        for ln in fig["lines"]:  # the depth error is z - z_d of the series
+            if ln["role"] == "depth_error":
+                df = _series(report_dir / ln["source"])
+                np.testing.assert_allclose(ln["y"], df["plant.eta[3]"] - df["reference.eta_d[3]"], rtol=1e-15)
+                checked += 1
+        for tube in fig["tubes"]:  # the planar section of the region through the present errors
+            df = _series(report_dir / tube["source"])
+            d = df[[f"plant.eta[{i}]" for i in range(1, 7)]].to_numpy() - \
+                df[[f"reference.eta_d[{i}]" for i in range(1, 7)]].to_numpy()
+            d[:, 3:] = (d[:, 3:] + np.pi) % (2 * np.pi) - np.pi
+            s = df[[f"reference.region_scale[{i}]" for i in range(1, 7)]].to_numpy()
+            rest = np.sum(s[:, 2:] * d[:, 2:] ** 2, axis=1)
+            rho = np.sqrt(np.maximum(0.0, tube["kappa_r"] ** 2 - rest))
+            want = np.column_stack([rho / np.sqrt(s[:, 0]), rho / np.sqrt(s[:, 1])])[tube["index"]]
+            np.testing.assert_allclose(tube["semi_axes"], want, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(region_section(d, s, tube["kappa_r"], (0, 1))[tube["index"]], want,
+                                       rtol=1e-12, atol=1e-15)
+            checked += 1
+    assert checked > 40
+    # Figs. 3 and 5 share their limits, as do Figs. 4 and 6; the planar views are to scale;
+    # every path figure marks the start (row 0) and the end (the last row).
+    assert data["fig3"]["panels"][0]["xlim"] == data["fig5"]["panels"][0]["xlim"]
+    assert data["fig3"]["panels"][0]["zlim"] == data["fig5"]["panels"][0]["zlim"]
+    assert data["fig4"]["panels"][0]["xlim"] == data["fig6"]["panels"][0]["xlim"]
+    assert data["fig4"]["panels"][0]["ylim"] == data["fig6"]["panels"][0]["ylim"]
+    for key in ("fig3", "fig4", "fig5", "fig6"):
+        roles = {ln["role"]: ln for ln in data[key]["lines"]}
+        n = len(_series(report_dir / roles["vehicle"]["source"]))
+        assert roles["start"]["index"] == [0] and roles["end"]["index"] == [n - 1], key
+        assert "z stretched" in data["fig3"]["panels"][0]["title"] or key != "fig3"
+    for key in ("fig2", "fig3", "fig5"):  # NED: z drawn downward
+        assert data[key]["z_down"] is True, key
+    # f(t) against 0, with the inside share (recomputed here) in the legend; the same share
+    # in the titles of Figs. 4 and 6.
     for exp, (base, prop) in experiments.EXPERIMENTS.items():
         fig = data[f"region_f_{exp}"]
-        assert fig["series"]["zero"] == 0.0
         for run in (base, prop):
             df = _series(report_dir / run)
             t = df["time"].to_numpy()
             share = 100 * np.sum(np.diff(t) * df["controller.inside_region"].to_numpy()[:-1]) / (t[-1] - t[0])
-            assert f"inside {share:.1f} %" in fig["series"][run]["label"]
+            assert fig["inside_percent"][run] == pytest.approx(share, rel=1e-12)
+            assert any(f"inside {share:.1f} %" in ln["label"] for ln in fig["lines"])
+    for key, run in (("fig4", "lawnmower-region"), ("fig6", "lawnmower-hinf")):
+        df = _series(report_dir / run)
+        t = df["time"].to_numpy()
+        share = 100 * np.sum(np.diff(t) * df["controller.inside_region"].to_numpy()[:-1]) / (t[-1] - t[0])
+        assert f"inside {share:.1f} % of the time" in data[key]["panels"][0]["title"]
     # Fig. 2 marks the start with an "x" at the vehicle's initial position [1.5, 0, -1.2].
-    start = data["fig2"]["series"]["start"]
+    start = next(ln for ln in data["fig2"]["lines"] if ln["role"] == "start")
     assert [start["x"][0], start["y"][0], start["z"][0]] == pytest.approx([1.5, 0.0, -1.2])
-    # The 3-D views draw NED z downward (z axis inverted, read back from matplotlib) and
-    # mark the start of the vehicle path (docs/design.md: NED, z positive down).
-    for key in ("fig2", "fig3", "fig5"):
-        assert data[key]["series"]["z_down"] is True, key
-    for key in ("fig3", "fig5"):
-        start = data[key]["series"]["start"]
-        assert len(start["x"]) == 1 and start["source"]["columns"][2] == "plant.eta[3]"
 
 
 def test_summary_states_the_comparison_plainly(report_dir):
@@ -262,44 +301,85 @@ def test_seed_table_mean_and_interval_recomputed_from_the_saved_runs(report_dir)
     assert iv["n"] == SEEDS and iv["mean"] == pytest.approx(np.mean(x), rel=1e-12)
     assert iv["t_low"] == pytest.approx(np.mean(x) - half, rel=1e-12)
     assert iv["t_high"] == pytest.approx(np.mean(x) + half, rel=1e-12)
-    assert min(x) <= iv["boot_low"] <= iv["mean"] <= iv["boot_high"] <= max(x)
+    assert iv["median"] == pytest.approx(np.median(x), rel=1e-15)
+    boot = stats.bootstrap((x,), np.mean, confidence_level=0.95, n_resamples=10000, method="BCa",
+                           random_state=np.random.default_rng(20130)).confidence_interval
+    assert (iv["bca_low"], iv["bca_high"]) == pytest.approx((boot.low, boot.high), rel=1e-12)
+    # the paper's single draw among the seeds' single draws
+    assert iv["paper_draw"]["at_or_below"] == int(np.sum(x <= 111.30 / 116.97))
     text = (report_dir / "summary.md").read_text()
     assert f"{np.mean(x):.3f} [{np.mean(x) - half:.3f}, {np.mean(x) + half:.3f}]" in text
 
 
-def test_sensitivity_rows_pair_the_variants_runs(report_dir):
-    # Every variant is a campaign of both laws over the same seeds; its overrides reach the
-    # runs it should (both laws, or the proposed law only); its ratio is recomputed here.
-    with open(report_dir / "sensitivity.csv") as fh:
+def test_grid_rows_pair_the_variants_runs(report_dir):
+    # Every variant of the grid the job ran is a row of readings.csv; its pair of runs is the
+    # one variants.json names; its overrides reach the runs they should; its mean ratio, its
+    # per-thruster ratios and its fingerprint distance are recomputed here from the parquet.
+    from orchestration.studies.fingerprint import PAPER_THRUSTER_RATIOS
+
+    with open(report_dir / "readings.csv") as fh:
         rows = {r["variant"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == set(VARIANTS)
-    for key in VARIANTS:
-        folder = report_dir / "sensitivity" / key
-        summary = pd.read_parquet(folder / "summary.parquet")
-        assert set(summary["status"]) == {"complete"} and sorted(set(summary["seed"])) == [1, 2]
-        ratios = []
+    assert list(rows) == [v.key for v in _variants()]
+    folder = report_dir / "readings"
+    pairs = json.loads((folder / "variants.json").read_text())
+    summary = pd.read_parquet(folder / "summary.parquet")
+    assert set(summary["status"]) == {"complete"} and sorted(set(summary["seed"])) == [1, 2]
+    # runs two variants share are made once: the proposed-only change shares the baseline
+    assert pairs["reference/inside-off"]["baseline"] == pairs["reference/centre"]["baseline"]
+    assert pairs["reference/inside-off"]["proposed"] != pairs["reference/centre"]["proposed"]
+    assert summary["controller"].nunique() == len({x for p in pairs.values() for x in p.values()})
+    for key, pair in pairs.items():
+        ratios, per_thruster, params = [], [], {}
         for seed in (1, 2):
-            totals, params = {}, {}
-            for label in ("setpoint", "hinf"):
+            norms = {}
+            for role, label in pair.items():
                 run_id = summary.loc[(summary["seed"] == seed) & (summary["controller"] == label), "run_id"].item()
                 run = folder / "runs" / run_id
                 meta = json.loads((run / "run.json").read_text())
-                params[label] = meta["parameters"]["controller"]
+                params[role] = meta["parameters"]
                 df = _series(run)
                 assert np.median(np.diff(df["time"])) == pytest.approx(jobs.SUBSAMPLE * 0.01)
-                totals[label] = np.linalg.norm(df[VERTICAL_COLS].to_numpy())
-            ratios.append(totals["hinf"] / totals["setpoint"])
-            if key == "restoring-forces":
-                assert params["setpoint"]["restoring_compensation"] == "forces"
-                assert params["hinf"]["restoring_compensation"] == "forces"
-            if key == "inside-off":
-                assert params["hinf"]["inside_region_control"] == "off"
-                assert params["setpoint"].get("inside_region_control", "law") == "law"
-        assert float(rows[key]["mean_ratio"]) == pytest.approx(np.mean(ratios), rel=1e-12)
-        assert rows[key]["direction"] in ("saves", "costs more", "not decided")
-    # "forces" feeds no restoring moment forward: its restoring share is only heave.
-    assert float(rows["restoring-forces"]["proposed_restoring_share_mean_N2"]) < \
-        float(rows["nominal"]["proposed_restoring_share_mean_N2"])
+                norms[role] = np.linalg.norm(df[VERTICAL_COLS].to_numpy(), axis=0)
+            ratios.append(np.linalg.norm(norms["proposed"]) / np.linalg.norm(norms["baseline"]))
+            per_thruster.append(norms["proposed"] / norms["baseline"])
+        r = rows[key]
+        assert float(r["mean_ratio"]) == pytest.approx(np.mean(ratios), rel=1e-12)
+        assert float(r["median_ratio"]) == pytest.approx(np.median(ratios), rel=1e-12)
+        assert (float(r["min_ratio"]), float(r["max_ratio"])) == pytest.approx((min(ratios), max(ratios)))
+        mean_t = np.mean(per_thruster, axis=0)
+        for i in range(4):
+            assert float(r[f"ratio_T{i + 1}"]) == pytest.approx(mean_t[i], rel=1e-12)
+        dist = max(abs(np.log(a) - np.log(b)) for a, b in zip([*mean_t, np.mean(ratios)],
+                                                                [*PAPER_THRUSTER_RATIOS, 111.30 / 116.97]))
+        assert float(r["fingerprint_distance"]) == pytest.approx(dist, rel=1e-12)
+        assert r["direction"] in ("saves", "costs more", "not decided")
+        assert r["reproduces"] in ("True", "False")
+        assert json.loads(r["overrides"])["baseline"]["scenario"] in ("station-setpoint", "station-hinf-point")
+        if key == "reference/feedforward-forces":
+            assert params["baseline"]["controller"]["restoring_compensation"] == "forces"
+            assert params["proposed"]["controller"]["restoring_compensation"] == "forces"
+        if key == "reference/inside-off":
+            assert params["proposed"]["controller"]["inside_region_control"] == "off"
+            assert params["baseline"]["controller"].get("inside_region_control", "law") == "law"
+        if key == "locked/centre":
+            assert params["baseline"]["plant"]["attitude_locked"] is True
+            assert params["proposed"]["plant"]["attitude_locked"] is True
+        if key == "forces/baseline-samelaw":
+            assert params["baseline"]["controller"]["setpoint_mode"] is True
+            assert params["baseline"]["current"]["disturbance_moment_scale"] == 0.0
+            assert params["proposed"]["current"]["disturbance_moment_scale"] == 0.0
+
+
+def test_attitude_locked_runs_keep_the_attitude(report_dir):
+    # The locked reading's runs under disturbance: roll, pitch, yaw exactly at the reference 0.
+    folder = report_dir / "readings"
+    pair = json.loads((folder / "variants.json").read_text())["locked/centre"]
+    summary = pd.read_parquet(folder / "summary.parquet")
+    for label in pair.values():
+        for run_id in summary.loc[summary["controller"] == label, "run_id"]:
+            df = _series(folder / "runs" / run_id)
+            att = df[[f"plant.eta[{i}]" for i in (4, 5, 6)]].to_numpy()
+            assert (att == 0.0).all() and np.abs(df["plant.eta[1]"] - 1.5).max() > 0.0
 
 
 def test_lawnmower_comparisons_over_seeds(report_dir):
@@ -315,11 +395,14 @@ def test_lawnmower_comparisons_over_seeds(report_dir):
 def test_summary_gives_the_verdict_first(report_dir):
     text = (report_dir / "summary.md").read_text()
     assert text.index("## Verdict") < text.index("## Does the proposed controller")
-    for needle in ("Over 3 seeds", "What decides the direction", "The lawnmower", "Where the difference is",
-                   "Assumptions these numbers rest on"):
+    for needle in ("Over 3 seeds", "Per reading of", "Does any variant reproduce Table 1?",
+                   f"of {len(VARIANTS)} variants tried", "The lawnmower", "Where the difference is",
+                   "Assumptions these numbers rest on", "Every variant of the grid"):
         assert needle in text, needle
-    for name in ("table1_seeds.csv", "attribution.csv", "sensitivity.csv", "lawnmower_seeds.csv",
-                 "seeds_ratio.png", "sensitivity.png"):
+    for v in VARIANTS:  # every variant tried is in the report, none selected
+        assert v.split("/")[0] in text
+    for name in ("table1_seeds.csv", "attribution.csv", "readings.csv", "lawnmower_seeds.csv",
+                 "seeds_ratio.png", "readings.png"):
         assert (report_dir / name).is_file(), name
     # The paper's 0.952 appears only beside the station-keeping comparison (issue 16).
     for line in text.splitlines():
@@ -332,25 +415,6 @@ def test_a_second_job_keeps_the_campaign_runs(report_dir):
     # files, verified runs) and writes the same seed table.
     before = (report_dir / "table1_seeds.csv").read_text()
     res = jobs.paper_job(report_dir, duration=DURATION, seeds=SEEDS, sensitivity_seeds=2, lawnmower_seeds=2,
-                         variants=[v for v in assumptions.variants() if v.key in VARIANTS], workers=1,
-                         progress=False, build=False)
+                         variants=_variants(), workers=1, progress=False, build=False)
     assert (report_dir / "table1_seeds.csv").read_text() == before
-    assert set(res["campaigns"]) == {"seeds", "seeds-lawnmower", *(f"sensitivity/{k}" for k in VARIANTS)}
-
-
-def test_variants_scale_the_scenario_values():
-    # K and the disturbance std come from the station-hinf scenario, the exact values from
-    # the plant's parameters (OdinParameters, ThrusterParameters): not copies of them.
-    from odin_model.params import OdinParameters
-    from orchestration.core.scenario import load_scenario
-
-    params = load_scenario(assumptions.STATION[1]).parameters
-    K = [params["controller"][f"K[{i}]"] for i in range(1, 7)]
-    dist = [params["current"][f"disturbance_std[{i}]"] for i in range(1, 7)]
-    v = {x.key: x for x in assumptions.variants()}
-    assert v["K-double"].both == {"controller.K": [2 * k for k in K]}
-    assert v["disturbance-double"].both == {"current.disturbance_std": [2 * d for d in dist]}
-    assert v["mass-exact"].both == {"controller.nominal_m": OdinParameters().m}
-    assert v["zG-exact"].both == {"controller.nominal_z_G": OdinParameters().z_G}
-    assert v["inside-off"].both == {} and v["inside-off"].proposed
-    assert all(set(x.both) | set(x.proposed) for x in v.values() if x.key != "nominal")
+    assert set(res["campaigns"]) == {"seeds", "seeds-lawnmower", "readings"}

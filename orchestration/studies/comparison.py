@@ -1,4 +1,4 @@
-"""The parts of the paper report that explain the comparison: attribution, seeds, sensitivity.
+"""The parts of the paper report that explain the comparison: attribution, seeds, the grid.
 
 Each function reads saved run or campaign directories under the report folder, writes
 its CSV and returns its numbers and a Markdown section; :mod:`.paper` puts the sections
@@ -12,8 +12,9 @@ into ``summary.md`` and the numbers into ``summary.json``.
   mean ratio with its 95 % intervals, and where the paper run's seed 2013 falls.
 * :func:`lawnmower_report`: the lawnmower comparisons over the seeds of
   ``seeds-lawnmower/`` (``lawnmower_seeds.csv``).
-* :func:`sensitivity_report`: every variant of :mod:`.assumptions` over its seeds
-  (``sensitivity.csv``), each with its interval and which way it decides the ratio.
+* :func:`readings_report`: every variant of the grid (:mod:`.assumptions`) over its seeds
+  (``readings.csv``): its interval, its single draws against the paper's, its per-thruster
+  fingerprint and distance to the paper's, and which way it decides the ratio.
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .assumptions import variants as all_variants
+from ..errors import ReportError
 from .attribution import TERMS, attribute
 from .experiments import BASELINE_LABEL, EXPERIMENT_TITLES, EXPERIMENTS, PAPER_RATIO
+from .fingerprint import PAPER_THRUSTER_RATIOS
 from .seeds import ratio_interval, seed_table, write_seed_table
 from .uncertainty import format_interval, side
 
@@ -141,7 +143,8 @@ def seeds_report(out_dir: Path, paper_pair: dict[str, Any] | None = None) -> dic
             f"range {iv['min']:.3f} to {iv['max']:.3f}; {iv['below_one']} of {iv['n']} seeds below 1.",
             f"- Mean heave part: {iv['baseline_heave_mean_N2']:.0f} N^2 (set-point) vs "
             f"{iv['proposed_heave_mean_N2']:.0f} N^2 (H-inf); roll/pitch part "
-            f"{iv['baseline_roll_pitch_mean_N2']:.0f} vs {iv['proposed_roll_pitch_mean_N2']:.0f} N^2."]
+            f"{iv['baseline_roll_pitch_mean_N2']:.0f} vs {iv['proposed_roll_pitch_mean_N2']:.0f} N^2.",
+            _draw_line(iv), _fingerprint_line(iv["fingerprint"])]
     if paper_pair is not None:
         r = paper_pair["ratio"]
         ratios = sorted(x["ratio"] for x in rows)
@@ -154,6 +157,22 @@ def seeds_report(out_dir: Path, paper_pair: dict[str, Any] | None = None) -> dic
                     f"the paper's {PAPER_RATIO:.3f} is {_where(iv, PAPER_RATIO)}.")
     out["text"] = "\n".join(text + [""])
     return out
+
+
+def _draw_line(iv: dict[str, Any]) -> str:
+    """Where the paper's single draw lies among the seeds' single draws."""
+    d = iv["paper_draw"]
+    return (f"- The paper reports one draw: {d['at_or_below']} of {d['n']} single seeds give a ratio at or "
+            f"below its {PAPER_RATIO:.3f} (percentile {_cell(d['percentile'], 0)}).")
+
+
+def _fingerprint_line(fp: dict[str, Any]) -> str:
+    """The mean per-thruster ratios beside the paper's, and the distance."""
+    ours = " / ".join(_cell(r) for r in fp["thruster_ratios"])
+    paper = " / ".join(f"{r:.3f}" for r in PAPER_THRUSTER_RATIOS)
+    return (f"- Per-thruster ratios T1 / T2 / T3 / T4 (mean over seeds): {ours}; paper {paper}. "
+            f"Fingerprint distance {_cell(fp['distance'])} (per seed: median "
+            f"{_cell(fp['seed_distance_median'])}, smallest {_cell(fp['seed_distance_min'])}).")
 
 
 def _where(iv: dict[str, Any], value: float) -> str:
@@ -181,7 +200,7 @@ def lawnmower_report(out_dir: Path) -> dict[str, Any] | None:
     text = ["## The lawnmower over seeds", "",
             "Campaign `seeds-lawnmower/` (every 10th sample recorded; one row per seed and "
             "comparison in `lawnmower_seeds.csv`):", "",
-            "| comparison | mean ratio [95 % t interval] | bootstrap | seeds below 1 | direction |",
+            "| comparison | mean ratio [95 % t interval] | BCa | seeds below 1 | direction |",
             "|---|---|---|---:|---|"]
     for label, base, prop in LAWNMOWER_PAIRS:
         rows = seed_table(folder, base, prop)
@@ -191,7 +210,7 @@ def lawnmower_report(out_dir: Path) -> dict[str, Any] | None:
         iv = ratio_interval(rows)
         results.append({"comparison": label, "baseline": base, "proposed": prop, "interval": iv})
         text.append(f"| {label} | {iv['mean']:.3f} [{iv['t_low']:.3f}, {iv['t_high']:.3f}] | "
-                    f"[{iv['boot_low']:.3f}, {iv['boot_high']:.3f}] | {iv['below_one']} of {iv['n']} | "
+                    f"[{_cell(iv['bca_low'])}, {_cell(iv['bca_high'])}] | {iv['below_one']} of {iv['n']} | "
                     f"{VERDICT[side(iv, 1.0)]} |")
     from .seeds import SEED_FIELDS
 
@@ -199,30 +218,28 @@ def lawnmower_report(out_dir: Path) -> dict[str, Any] | None:
     return {"comparisons": results, "text": "\n".join(text + [""])}
 
 
-# --------------------------------------------------------------------------- sensitivity
+# --------------------------------------------------------------------------- the grid
 
-SENSITIVITY_FIELDS = ["variant", "assumption", "value", "overrides", "n", "mean_ratio", "t_low", "t_high",
-                      "boot_low", "boot_high", "direction", "vs_paper", "below_one",
-                      "baseline_heave_mean_N2", "baseline_roll_pitch_mean_N2", "proposed_heave_mean_N2",
-                      "proposed_roll_pitch_mean_N2", "proposed_restoring_share_mean_N2",
-                      "proposed_inside_percent_mean", "sample_step_s", "note"]
+#: Columns of ``readings.csv``: one row per variant of the grid (:mod:`.assumptions`).
+READINGS_FIELDS = [
+    "variant", "reading", "factor", "level", "reading_label", "factor_label", "level_label",
+    "overrides", "n", "mean_ratio", "t_low", "t_high", "bca_low", "bca_high", "median_ratio",
+    "min_ratio", "max_ratio", "below_one", "at_or_below_paper", "paper_percentile", "direction",
+    "vs_paper", *(f"ratio_T{i}" for i in range(1, 5)), "fingerprint_distance",
+    "seed_distance_median", "seed_distance_min",
+    *(f"{role}_share_T{i}" for role in ("baseline", "proposed") for i in range(1, 5)),
+    "reproduces", "baseline_heave_mean_N2", "baseline_roll_pitch_mean_N2", "proposed_heave_mean_N2",
+    "proposed_roll_pitch_mean_N2", "proposed_restoring_share_mean_N2", "proposed_inside_percent_mean",
+    "sample_step_s"]
+
+#: The campaign folder of the grid.
+GRID_FOLDER = "readings"
 
 
-def _variant_row(v, rows: list[dict[str, Any]], restoring: float, step: float) -> dict[str, Any]:
-    iv = ratio_interval(rows)
-    return {"variant": v.key, "assumption": v.assumption, "value": v.label, "overrides": v.overrides(),
-            "n": iv["n"], "mean_ratio": iv["mean"], "t_low": iv["t_low"], "t_high": iv["t_high"],
-            "boot_low": iv["boot_low"], "boot_high": iv["boot_high"],
-            "direction": VERDICT[side(iv, 1.0)], "vs_paper": _where(iv, PAPER_RATIO),
-            "below_one": iv["below_one"],
-            "baseline_heave_mean_N2": iv["baseline_heave_mean_N2"],
-            "baseline_roll_pitch_mean_N2": iv["baseline_roll_pitch_mean_N2"],
-            "proposed_heave_mean_N2": iv["proposed_heave_mean_N2"],
-            "proposed_roll_pitch_mean_N2": iv["proposed_roll_pitch_mean_N2"],
-            "proposed_restoring_share_mean_N2": restoring,
-            "proposed_inside_percent_mean": (sum(r["proposed_inside_percent"] for r in rows) / len(rows)
-                                             if rows else math.nan),
-            "sample_step_s": step, "note": v.note}
+def grid_labels(v) -> tuple[str, str]:
+    """The campaign's controller labels of a variant's (baseline, proposed) runs (shared by
+    the variants whose runs are the same: :meth:`.assumptions.Variant.run_label`)."""
+    return v.run_label("baseline"), v.run_label("proposed")
 
 
 def _mean_share(rows: list[dict[str, Any]], term: str, role: str = "proposed") -> float:
@@ -231,57 +248,125 @@ def _mean_share(rows: list[dict[str, Any]], term: str, role: str = "proposed") -
     return sum(shares) / len(shares) if shares else math.nan
 
 
-def sensitivity_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None) -> dict[str, Any] | None:
-    """``sensitivity.csv`` from ``out_dir/sensitivity/<variant>/`` (None if absent).
+def variant_row(v, rows: list[dict[str, Any]], tolerance: float) -> dict[str, Any]:
+    """One ``readings.csv`` row: the variant, its interval, its single draws, its fingerprint."""
+    iv = ratio_interval(rows)
+    fp, draw = iv["fingerprint"], iv["paper_draw"]
+    row = {"variant": v.key, "reading": v.reading, "factor": v.factor or "", "level": v.level or "",
+           "reading_label": v.reading_label, "factor_label": v.factor_label, "level_label": v.level_label,
+           "overrides": v.overrides(), "n": iv["n"], "mean_ratio": iv["mean"], "t_low": iv["t_low"],
+           "t_high": iv["t_high"], "bca_low": iv["bca_low"], "bca_high": iv["bca_high"],
+           "median_ratio": iv["median"], "min_ratio": iv["min"], "max_ratio": iv["max"],
+           "below_one": iv["below_one"], "at_or_below_paper": draw["at_or_below"],
+           "paper_percentile": draw["percentile"], "direction": VERDICT[side(iv, 1.0)],
+           "vs_paper": _where(iv, PAPER_RATIO),
+           **{f"ratio_T{i}": r for i, r in enumerate(fp["thruster_ratios"], start=1)},
+           "fingerprint_distance": fp["distance"], "seed_distance_median": fp["seed_distance_median"],
+           "seed_distance_min": fp["seed_distance_min"],
+           **{f"{role}_share_T{i}": x for role in ("baseline", "proposed")
+              for i, x in enumerate(fp[f"{role}_shares"], start=1)},
+           "reproduces": bool(side(iv, PAPER_RATIO) == "contains" and fp["distance"] <= tolerance),
+           "proposed_restoring_share_mean_N2": _mean_share(rows, "restoring"),
+           "proposed_inside_percent_mean": (sum(r["proposed_inside_percent"] for r in rows) / len(rows)
+                                            if rows else math.nan),
+           "sample_step_s": rows[0]["sample_step_s"] if rows else math.nan}
+    for part in ("heave", "roll_pitch"):
+        for role in ("baseline", "proposed"):
+            row[f"{role}_{part}_mean_N2"] = iv[f"{role}_{part}_mean_N2"]
+    return row
 
-    Every variant, the nominal one included, runs over the same seeds and the same
-    (coarser) sampling. ``sampling_check``: the nominal variant's ratio per seed against
-    the seed table's (full resolution) for the seeds both have, the largest difference.
+
+def _ran_variants(path: Path) -> dict[str, dict[str, str]]:
+    """The campaign's ``variants.json``: variant key -> {"baseline": label, "proposed": label}."""
+    import json
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ReportError(f"{path}: cannot read the campaign's variants ({exc})") from None
+    if not isinstance(data, dict) or not all(isinstance(p, dict) and set(p) == {"baseline", "proposed"}
+                                             for p in data.values()):
+        raise ReportError(f"{path}: expected {{variant: {{baseline: label, proposed: label}}}}")
+    return data
+
+
+def _cell(x: float, digits: int = 3) -> str:
+    return f"{x:.{digits}f}" if isinstance(x, float) and math.isfinite(x) else "-"
+
+
+def readings_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None = None,
+                    grid=None) -> dict[str, Any] | None:
+    """``readings.csv`` from the grid's campaign ``out_dir/readings/`` (None if absent).
+
+    Every variant the campaign ran (its ``variants.json``, written by the job) gets a row, in
+    the grid's order; a variant whose runs are missing is an error, not a gap (the report
+    shows every variant tried), and so is one the grid file (:func:`.assumptions.load_grid`)
+    no longer has or whose runs it would label differently (the file changed since).
+    ``sampling_check``: the first variant's ratio per seed against the seed table's (full
+    resolution) for the seeds both have, the largest difference.
     """
-    root = Path(out_dir) / "sensitivity"
-    if not root.is_dir():
+    from dataclasses import replace
+
+    from .assumptions import load_grid
+
+    folder = Path(out_dir) / GRID_FOLDER
+    if not (folder / "summary.parquet").is_file():
         return None
-    table, nominal_rows = [], None
-    common: set[int] | None = None
-    for v in all_variants():
-        folder = root / v.key
-        if not (folder / "summary.parquet").is_file():
-            continue
-        rows = seed_table(folder, "setpoint", "hinf")
-        if v.key == "nominal":
-            nominal_rows = rows
-        common = {r["seed"] for r in rows} if common is None else common & {r["seed"] for r in rows}
-        step = rows[0]["sample_step_s"] if rows else math.nan
-        table.append(_variant_row(v, rows, _mean_share(rows, "restoring"), step))
-    if not table:
-        return None
+    grid = grid or load_grid()
+    ran = _ran_variants(folder / "variants.json")
+    by_key = {v.key: v for v in grid.variants}
+    for key, pair in ran.items():
+        v = by_key.get(key)
+        if v is None or dict(zip(("baseline", "proposed"), grid_labels(v))) != pair:
+            raise ReportError(f"{folder / 'variants.json'}: variant {key!r} is not the grid file's "
+                              f"({grid.source}); the grid changed since the campaign ran: re-run "
+                              "'odin-cosim paper'")
+    grid = replace(grid, variants=tuple(v for v in grid.variants if v.key in ran))
+    table, by_variant = [], {}
+    for v in grid.variants:
+        base, prop = grid_labels(v)
+        rows = seed_table(folder, base, prop)
+        by_variant[v.key] = rows
+        table.append(variant_row(v, rows, grid.fingerprint_tolerance))
+    seeds = sorted({r["seed"] for rows in by_variant.values() for r in rows})
     check = None
-    if nominal_rows and seeds_rows:
+    centre = by_variant.get(grid.variants[0].key)
+    if centre and seeds_rows:
         full = {r["seed"]: r["ratio"] for r in seeds_rows}
-        diffs = [abs(r["ratio"] - full[r["seed"]]) for r in nominal_rows if r["seed"] in full]
+        diffs = [abs(r["ratio"] - full[r["seed"]]) for r in centre if r["seed"] in full]
         if diffs:
             check = {"seeds": len(diffs), "max_abs_diff": max(diffs),
-                     "step_s": nominal_rows[0]["sample_step_s"], "full_step_s": seeds_rows[0]["sample_step_s"]}
-    _write_csv(Path(out_dir) / "sensitivity.csv", table, SENSITIVITY_FIELDS)
-    text = ["## Which assumptions decide the direction", "",
-            f"Each variant changes one of our assumptions in both laws (docs/paper.md) and runs the "
-            f"station-keeping pair over the same seeds ({len(common or ())} each, campaigns "
-            "`sensitivity/<variant>/`, every 10th sample; `sensitivity.csv`). Direction: where both "
-            "95 % intervals of the mean ratio lie (saves: below 1; costs more: above 1)."
+                     "step_s": centre[0]["sample_step_s"], "full_step_s": seeds_rows[0]["sample_step_s"]}
+    _write_csv(Path(out_dir) / "readings.csv", table, READINGS_FIELDS)
+    paper_ratios = " / ".join(f"{r:.3f}" for r in PAPER_THRUSTER_RATIOS)
+    text = ["## Every variant of the grid", "",
+            f"The grid `{grid.source.name}` ({len(grid.variants)} variants, fixed before it ran: "
+            f"{len(grid.readings)} readings of \"its attitude is kept constant\", each with the factors "
+            f"changed one at a time) runs the station-keeping pair over seeds "
+            f"{min(seeds) if seeds else '-'}..{max(seeds) if seeds else '-'} per variant (campaign "
+            f"`{GRID_FOLDER}/`, every 10th sample; one row per variant in `readings.csv`). Columns: the "
+            "mean ratio H-inf / baseline with its 95 % t interval; the single seeds' range and how many "
+            f"of them are at or below the paper's {PAPER_RATIO:.3f}; the mean per-thruster ratios (paper: "
+            f"{paper_ratios}); the fingerprint distance (largest |ln r - ln r_paper| over the four "
+            f"thrusters and the total); \"reproduces\": the t interval contains {PAPER_RATIO:.3f} and the "
+            f"distance is at most {grid.fingerprint_tolerance:g} (the criterion the grid file fixed)."
             + ("" if check is None else
-               f" Sampling: the nominal ratios at {check['step_s']:g} s sampling differ from the seed "
+               f" Sampling: the reference centre's ratios at {check['step_s']:g} s differ from the seed "
                f"table's at {check['full_step_s']:g} s by at most {check['max_abs_diff']:.4f} "
-               f"({check['seeds']} seeds)."), "",
-            "| assumption | value | mean ratio [95 % t] | bootstrap | direction | paper's 0.952 | "
-            "H-inf heave / roll-pitch [N^2] | set-point heave / roll-pitch [N^2] | restoring share, H-inf [N^2] |",
-            "|---|---|---|---|---|---|---|---|---:|"]
-    for r in table:
-        share = "-" if not math.isfinite(r["proposed_restoring_share_mean_N2"]) else \
-            f"{r['proposed_restoring_share_mean_N2']:.0f}"
-        text.append(f"| {r['assumption']} | {r['value']} | {r['mean_ratio']:.3f} [{r['t_low']:.3f}, "
-                    f"{r['t_high']:.3f}] | [{r['boot_low']:.3f}, {r['boot_high']:.3f}] | {r['direction']} | "
-                    f"{r['vs_paper']} | {r['proposed_heave_mean_N2']:.0f} / "
-                    f"{r['proposed_roll_pitch_mean_N2']:.0f} | {r['baseline_heave_mean_N2']:.0f} / "
-                    f"{r['baseline_roll_pitch_mean_N2']:.0f} | {share} |")
-    return {"rows": table, "seeds": sorted(common or ()), "sampling_check": check,
-            "text": "\n".join(text + [""])}
+               f"({check['seeds']} seeds)."), ""]
+    for reading, label in grid.readings.items():
+        text += [f"### Reading `{reading}`: {label}", "",
+                 "| variant | mean ratio [95 % t] | single seeds (<= 0.952) | T1 / T2 / T3 / T4 | "
+                 "distance | direction | reproduces |", "|---|---|---|---|---:|---|---|"]
+        for r in table:
+            if r["reading"] != reading:
+                continue
+            what = "centre" if not r["factor"] else f"{r['factor_label'].split(' (')[0]}: {r['level_label']}"
+            ratios = " / ".join(_cell(r[f"ratio_T{i}"]) for i in range(1, 5))
+            text.append(f"| {what} | {_cell(r['mean_ratio'])} [{_cell(r['t_low'])}, {_cell(r['t_high'])}] | "
+                        f"{_cell(r['min_ratio'])} to {_cell(r['max_ratio'])} ({r['at_or_below_paper']} of "
+                        f"{r['n']}) | {ratios} | {_cell(r['fingerprint_distance'])} | {r['direction']} | "
+                        f"{'yes' if r['reproduces'] else 'no'} |")
+        text.append("")
+    return {"rows": table, "seeds": seeds, "sampling_check": check, "grid": grid,
+            "by_variant": by_variant, "text": "\n".join(text)}

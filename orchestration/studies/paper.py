@@ -7,8 +7,10 @@ recompute every number and every plotted array from the time series:
 * ``table1.csv`` / ``table1.md``: Table 1 for each comparison of :data:`.experiments.EXPERIMENTS`
   (the paper's numbers beside the station-keeping one, the only one the paper gives);
 * ``attribution.csv``: where the thrust goes (:mod:`.comparison`, :mod:`.attribution`);
-* ``table1_seeds.csv``, ``lawnmower_seeds.csv``, ``sensitivity.csv``: the seed and
-  assumption studies, each with 95 % intervals (:mod:`.comparison`, :mod:`.uncertainty`);
+* ``table1_seeds.csv``, ``lawnmower_seeds.csv``, ``readings.csv``: the seed, lawnmower and
+  grid studies (the grid: every variant of ``orchestration/data/studies/readings.toml``), each
+  with 95 % intervals, single draws and fingerprints (:mod:`.comparison`, :mod:`.uncertainty`,
+  :mod:`.fingerprint`);
 * the figures (:mod:`.figures`) and ``summary.md`` / ``summary.json``: the verdict first.
 
 Table 1 of the paper gives, per vertical thruster, the 2-norm of its sampled force
@@ -33,7 +35,7 @@ from .comparison import (
     attribution_report,
     lawnmower_report,
     seeds_report,
-    sensitivity_report,
+    readings_report,
 )
 from .experiments import (
     BASELINE_LABEL,
@@ -161,65 +163,120 @@ def shared_gains(runs: dict[str, tuple[dict, Any]]) -> dict[str, Any]:
     return {"shared": shared, "specific": specific}
 
 
-def _verdict(tables: dict[str, Any], seeds: dict | None, sens: dict | None,
+def _iv(row: dict[str, Any]) -> str:
+    """``1.126 [1.044, 1.208]`` of a grid row."""
+    return f"{row['mean_ratio']:.3f} [{row['t_low']:.3f}, {row['t_high']:.3f}]"
+
+
+def reading_verdicts(grid_rows: list[dict[str, Any]], readings: dict[str, str]) -> list[dict[str, Any]]:
+    """Per reading: its centre's row, the same-law baseline's row (if the grid has it), and its
+    variants grouped by direction (saves / costs more / not decided)."""
+    out = []
+    for reading, label in readings.items():
+        mine = [r for r in grid_rows if r["reading"] == reading]
+        if not mine:
+            continue
+        centre = next((r for r in mine if not r["factor"]), None)
+        samelaw = next((r for r in mine if r["factor"] == "baseline"), None)
+        groups: dict[str, list[dict]] = {"saves": [], "costs more": [], "not decided": []}
+        for r in mine:
+            groups[r["direction"]].append(r)
+        out.append({"reading": reading, "label": label, "centre": centre, "samelaw": samelaw,
+                    "groups": groups, "n_variants": len(mine),
+                    "reproduces": [r["variant"] for r in mine if r["reproduces"]]})
+    return out
+
+
+def _variant_name(r: dict[str, Any]) -> str:
+    return "its centre" if not r["factor"] else f"{r['factor_label'].split(' (')[0]} = {r['level_label']}"
+
+
+def _verdict(tables: dict[str, Any], seeds: dict | None, grid: dict | None,
              lawn: dict | None) -> list[str]:
-    """The answer first: the direction of Table 1, how sure, and what decides it (from the numbers)."""
+    """The answer first, computed from the numbers: Table 1 on seed 2013 and over seeds, then
+    per reading of the paper's conditions (from the grid), the lawnmower, the assumptions."""
     t = tables.get(PAPER_TABLE1_EXPERIMENT)
     lines = ["## Verdict", ""]
     if t is None:
         return []
     r = t["ratio"]
     word = "less" if r < 1 else "more"
-    lines.append(f"- **Table 1 (station keeping, seed 2013)**: the region H-infinity law uses "
-                 f"{abs(100 * (1 - r)):.1f} % {word} total vertical thrust than set-point tracking "
+    lines.append(f"- **Table 1 (station keeping, seed 2013, our scenario)**: the region H-infinity law "
+                 f"uses {abs(100 * (1 - r)):.1f} % {word} total vertical thrust than set-point tracking "
                  f"(Total input, a 2-norm of the sampled forces: {t['proposed']['total']:.2f} N vs "
                  f"{t['baseline']['total']:.2f} N, ratio {r:.3f}); the paper: 4.8 % less "
                  f"({PAPER_RATIO:.3f}).")
     if seeds is not None:
         iv = seeds["interval"]
         d = side(iv, 1.0)
-        how = {"above": "more thrust, decided at the 5 % level (both intervals above 1)",
-               "below": "less thrust, decided at the 5 % level (both intervals below 1)",
-               "contains": "no decided direction (an interval contains 1)"}[d]
-        lines.append(f"- **Over {iv['n']} seeds**: mean ratio {format_interval(iv)}: {how}; the paper's "
-                     f"{PAPER_RATIO:.3f} is {'inside' if side(iv, PAPER_RATIO) == 'contains' else 'outside'} "
-                     "the interval. One seed does not decide Table 1 (the seed-to-seed spread is "
-                     f"{iv['std']:.2f}), the mean over seeds does.")
+        how = {"above": "more thrust (the 95 % t interval lies above 1)",
+               "below": "less thrust (the 95 % t interval lies below 1)",
+               "contains": "no decided direction (the 95 % t interval contains 1)"}[d]
+        draw = iv["paper_draw"]
+        lines.append(f"- **Over {iv['n']} seeds, our scenario**: mean ratio {format_interval(iv)}: {how}. "
+                     f"The paper reports one draw: {draw['at_or_below']} of {draw['n']} single seeds give "
+                     f"a ratio at or below its {PAPER_RATIO:.3f}. Per-thruster fingerprint distance "
+                     f"{iv['fingerprint']['distance']:.3f}.")
+    if grid is not None:
+        rows, g = grid["rows"], grid["grid"]
+        n_rep = sum(1 for x in rows if x["reproduces"])
+        lines.append(f"- **Per reading of \"its attitude is kept constant\"** ({len(rows)} variants tried, "
+                     f"{len(grid['seeds'])} seeds each, `readings.csv`; every variant is listed below the "
+                     "verdict):")
+        for rv in reading_verdicts(rows, g.readings):
+            c, parts = rv["centre"], []
+            if c is not None:
+                parts.append(f"eq. (11) as printed against conventional set-point tracking: ratio {_iv(c)}, "
+                             f"**{c['direction']}**; single seeds {c['min_ratio']:.3f} to {c['max_ratio']:.3f} "
+                             f"({c['at_or_below_paper']} of {c['n']} at or below {PAPER_RATIO:.3f}); "
+                             f"fingerprint distance {c['fingerprint_distance']:.3f}")
+            if rv["samelaw"] is not None:
+                sl = rv["samelaw"]
+                parts.append(f"against the same law on the point error (region against point, all else "
+                             f"equal): {_iv(sl)}, **{sl['direction']}**, distance "
+                             f"{sl['fingerprint_distance']:.3f}")
+            groups = rv["groups"]
+            counts = (f"of its {rv['n_variants']} variant(s) {len(groups['saves'])} save, "
+                      f"{len(groups['costs more'])} cost more, {len(groups['not decided'])} are not decided")
+            if groups["saves"]:
+                counts += " (saving: " + "; ".join(f"{_variant_name(x)} {_iv(x)}" for x in groups["saves"]) + ")"
+            parts.append(counts)
+            lines.append(f"  - `{rv['reading']}` ({rv['label']}): " + "; ".join(parts) + ".")
+        reps = [x for x in rows if x["reproduces"]]
+        lines.append(f"- **Does any variant reproduce Table 1?** {n_rep} of {len(rows)} variants tried meet "
+                     f"the grid's criterion (the t interval contains {PAPER_RATIO:.3f} and the fingerprint "
+                     f"distance is at most {g.fingerprint_tolerance:g})"
+                     + (": " + "; ".join(f"`{x['variant']}` {_iv(x)}, distance {x['fingerprint_distance']:.3f}"
+                                         for x in reps) if reps else "") + ". The closest fingerprint: "
+                     + ", ".join(f"`{x['variant']}` {x['fingerprint_distance']:.3f}" for x in
+                                 sorted(rows, key=lambda x: x["fingerprint_distance"])[:3]) + ".")
     ta = tables.get(PAPER_TABLE1_EXPERIMENT, {})
     if ta.get("attribution"):
         b, p = ta["attribution"]
-        lines.append(f"- **Where the difference is** (seed 2013, `attribution.csv`): the heave part goes "
-                     f"from {b['heave_N2']:.0f} to {p['heave_N2']:.0f} N^2 ({_pct(p['heave_N2'], b['heave_N2'])}), "
-                     f"the roll/pitch part from {b['roll_pitch_N2']:.0f} to {p['roll_pitch_N2']:.0f} N^2 "
+        lines.append(f"- **Where the difference is** (seed 2013, our scenario, `attribution.csv`): the heave "
+                     f"part goes from {b['heave_N2']:.0f} to {p['heave_N2']:.0f} N^2 "
+                     f"({_pct(p['heave_N2'], b['heave_N2'])}), the roll/pitch part from "
+                     f"{b['roll_pitch_N2']:.0f} to {p['roll_pitch_N2']:.0f} N^2 "
                      f"({_pct(p['roll_pitch_N2'], b['roll_pitch_N2'])})"
                      + (f"; the restoring term g^(eta) of eq. (11) carries {p['term_restoring_N2']:.0f} N^2 of "
                         f"the H-infinity squared total {p['total_sq_N2']:.0f} N^2 (the feedback term "
                         f"{p['term_feedback_N2']:+.0f}; set-point: restoring {b['term_restoring_N2']:.0f} of "
                         f"{b['total_sq_N2']:.0f})" if "term_restoring_N2" in p else "")
                      + ". Inside the region e_B = 0, so nothing in eq. (11) holds the attitude, while "
-                     "g^(eta) keeps feeding forward the nominal restoring moment z^_G W^ sin(theta), which "
-                     "cancels most of ODIN's own pendulum stiffness z_G W: the vehicle tilts slowly and "
-                     "the feed-forward pays for holding the tilt, at 1/(2 d_v^2) = 5.2 N^2 per (N m)^2.")
-    if sens is not None:
-        groups: dict[str, list[str]] = {"saves": [], "costs more": [], "not decided": []}
-        for row in sens["rows"]:
-            what = ("our scenario as it is (eq. 11 as printed)" if row["variant"] == "nominal"
-                    else f"{row['assumption']} = {row['value']}")
-            groups[row["direction"]].append(f"{what} ({row['mean_ratio']:.3f} [{row['t_low']:.3f}, "
-                                            f"{row['t_high']:.3f}])")
-        lines.append(f"- **What decides the direction** ({len(sens['seeds'])} seeds per variant, "
-                     "`sensitivity.csv`): the region H-infinity law **saves** thrust under "
-                     + ("; ".join(groups["saves"]) or "no variant") + ". It **costs more** under "
-                     + ("; ".join(groups["costs more"]) or "no variant") + ". **Not decided**: "
-                     + ("; ".join(groups["not decided"]) or "none") + ".")
+                     "g^(eta) keeps feeding forward the nominal restoring moment z^_G W^ sin(theta) against "
+                     "the tilt that the disturbance's moments cause; the feed-forward pays for holding the "
+                     "tilt, at 1/(2 d_v^2) = 5.2 N^2 per (N m)^2. The readings above vary what tilts the "
+                     "vehicle.")
     if lawn is not None:
         parts = [f"{c['comparison']}: {c['interval']['mean']:.3f} [{c['interval']['t_low']:.3f}, "
                  f"{c['interval']['t_high']:.3f}]" for c in lawn["comparisons"]]
-        lines.append("- **The lawnmower** (mean ratio, 95 % t interval): " + "; ".join(parts) + ".")
+        lines.append("- **The lawnmower** (our scenario; mean ratio, 95 % t interval): " + "; ".join(parts) + ".")
     lines += ["", "Assumptions these numbers rest on: our plant (the paper's appendix model, "
-              "docs/model.md), our thruster layout (d_v = 0.31 m), our environment and model error "
-              "(docs/paper.md), eq. (11) as printed unless a variant says otherwise, the same gains "
-              "for both laws, independent seeds (the intervals treat them as exchangeable draws).", ""]
+              "docs/model.md), our thruster layout (d_v = 0.31 m), our environment, gains and model error "
+              "(docs/paper.md) except where a variant changes one of them, the same gains for both laws, "
+              "independent seeds (the intervals treat them as exchangeable draws). Not varied: the thruster "
+              "layout, the gains, the disturbance's spectrum and force level, the step size and the "
+              "coupling scheme.", ""]
     return lines
 
 
@@ -232,14 +289,14 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
     """``summary.md`` / ``summary.json``: the verdict, the comparisons, their explanation."""
     out_dir = Path(out_dir)
     sections = sections or {}
-    seeds, sens, lawn, att = (sections.get(k) for k in ("seeds", "sensitivity", "lawnmower", "attribution"))
+    seeds, grid, lawn, att = (sections.get(k) for k in ("seeds", "readings", "lawnmower", "attribution"))
     lines = ["# Paper reproduction: summary", "",
              "Every number below is computed from the saved run and campaign directories in this "
              "folder (`orchestration.studies.paper.make_report`). Region: f = sum s_i (eta_i - eta_d,i)^2 "
              "- kappa_r^2 (eq. 22), inside when f <= 0 (from `controller.region_f` / "
              "`controller.inside_region`); excursion outside = max(0, sqrt(f + kappa_r^2) - kappa_r); "
              "thrust energy = integral of the sum over all 8 applied thruster forces squared (trapezoid).", ""]
-    lines += _verdict(tables, seeds, sens, lawn)
+    lines += _verdict(tables, seeds, grid, lawn)
     lines += ["## Does the proposed controller use less total vertical thrust? (seed 2013)", ""]
     for exp, t in tables.items():
         b, p = t["baseline"]["total"], t["proposed"]["total"]
@@ -266,7 +323,7 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
               + ". beta and kappa (the H-infinity terms) exist only in the proposed law; "
               "`setpoint_mode` selects set-point tracking (plain error) vs region tracking in the "
               "baseline controller. No gain was tuned for this comparison.", ""]
-    for sec in (att, seeds, lawn, sens):
+    for sec in (att, seeds, lawn, grid):
         if sec is not None:
             lines += [sec["text"], ""]
     lines += ["## Tracking metrics (seed 2013)", "",
@@ -287,22 +344,23 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
                          f"{m['rms_position_error_m']:.4f} |")
     lines += ["", "RMS excursion is over all samples (zero while inside). Table 1 with the "
               "per-thruster values: `table1.md`; figures: `fig*.png`, `thrust_*.png`, `region_f_*.png`, "
-              "`seeds_ratio.png`, `sensitivity.png` (their data: `figures_data.json`).", ""]
+              "`seeds_ratio.png`, `readings.png` (their data: `figures_data.json`).", ""]
     text = "\n".join(lines)
     (out_dir / "summary.md").write_text(text)
     numbers = {"tables": tables, "metrics": metrics, "gains": g,
                "seeds": None if seeds is None else {k: v for k, v in seeds.items() if k not in ("text", "rows")},
                "lawnmower": None if lawn is None else lawn["comparisons"],
-               "sensitivity": None if sens is None else sens["rows"],
+               "readings": None if grid is None else grid["rows"],
                "attribution": None if att is None else att["rows"]}
     (out_dir / "summary.json").write_text(json.dumps(numbers, indent=1, default=str))
     return text
 
 
 def make_report(out_dir: Path | None = None) -> dict[str, Any]:
-    """Table 1, attribution, seed and sensitivity studies, figures and summary, computed only
+    """Table 1, attribution, seed, lawnmower and grid studies, figures and summary, computed only
     from the run directories ``out_dir/<scenario>/`` and the campaign folders beside them
-    (those of the studies that did not run are left out)."""
+    (those of the studies that did not run are left out; the grid's: the variants its
+    campaign ran)."""
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir()
     runs = {name: read_complete_run(out_dir / name) for name in PAPER_SCENARIOS}
     tables = table1(out_dir)
@@ -315,11 +373,11 @@ def make_report(out_dir: Path | None = None) -> dict[str, Any]:
         tables[exp]["attribution"] = pair
     seeds = seeds_report(out_dir, tables.get(PAPER_TABLE1_EXPERIMENT))
     lawn = lawnmower_report(out_dir)
-    sens = sensitivity_report(out_dir, seeds["rows"] if seeds else None)
-    figures = make_figures(out_dir, runs)
-    figures.update(make_study_figures(out_dir, seeds, sens, PAPER_RATIO))
+    grid_sec = readings_report(out_dir, seeds["rows"] if seeds else None)
+    figures = make_figures(out_dir, PAPER_SCENARIOS)
+    figures.update(make_study_figures(out_dir, seeds, grid_sec, PAPER_RATIO))
     (out_dir / "figures_data.json").write_text(json.dumps(figures))
-    sections = {"attribution": att, "seeds": seeds, "lawnmower": lawn, "sensitivity": sens}
+    sections = {"attribution": att, "seeds": seeds, "lawnmower": lawn, "readings": grid_sec}
     summary = write_summary(out_dir, tables, runs, sections)
     return {"tables": tables, "rows": rows, "figures": figures, "summary": summary, **sections}
 

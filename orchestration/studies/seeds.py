@@ -6,8 +6,10 @@ per run: ``run_id``, ``controller``, ``seed``, ``status``) and each run's direct
 them). :func:`seed_table` pairs the runs of two controllers by seed and recomputes, from
 each run's saved series, the Table-1 total (:func:`.metrics.thruster_norms`) and its exact
 split into heave and roll/pitch parts (:func:`.attribution.attribute`); it does not trust
-the campaign's own metrics. :func:`ratio_interval` gives the mean ratio over the seeds
-with its 95 % t and bootstrap intervals (:mod:`.uncertainty`).
+the campaign's own metrics; each row carries the per-thruster fingerprint of its pair
+(:mod:`.fingerprint`). :func:`ratio_interval` gives the mean ratio over the seeds with its
+95 % t and BCa intervals, where the paper's single draw lies among the seeds' single draws
+(:mod:`.uncertainty`), and the fingerprint over the seeds.
 """
 
 from __future__ import annotations
@@ -20,13 +22,15 @@ from typing import Any
 import numpy as np
 
 from ..errors import ReportError
+from . import fingerprint
 from .attribution import attribute
+from .experiments import PAPER_RATIO
 from .metrics import read_complete_run, thruster_norms, tracking_metrics
-from .uncertainty import mean_interval
+from .uncertainty import mean_interval, single_draws
 
 #: Columns of a seed table (``table1_seeds.csv``): per seed, both runs and their ratio.
 SEED_FIELDS = ["seed", "baseline", "proposed", "baseline_total_N", "proposed_total_N", "ratio",
-               "baseline_heave_N2", "baseline_roll_pitch_N2", "proposed_heave_N2",
+               *(f"ratio_T{i}" for i in range(1, 5)), "fingerprint_distance", "baseline_heave_N2", "baseline_roll_pitch_N2", "proposed_heave_N2",
                "proposed_roll_pitch_N2", "baseline_inside_percent", "proposed_inside_percent",
                "baseline_run", "proposed_run"]
 
@@ -74,7 +78,7 @@ def run_numbers(run_dir: Path) -> dict[str, Any]:
     tm = tracking_metrics(meta, df)
     t = df["time"].to_numpy(dtype=float)
     step = float(np.median(np.diff(t))) if len(t) > 1 else math.nan  # the recorded sampling
-    return {"seed": meta.get("seed"), "total": tn["total"], "attribution": att,
+    return {"seed": meta.get("seed"), "total": tn["total"], "norms": tn["norms"], "attribution": att,
             "inside_percent": tm["inside_percent"], "parameters": meta.get("parameters", {}),
             "sample_step": step}
 
@@ -94,10 +98,13 @@ def seed_table(campaign: Path, baseline: str, proposed: str) -> list[dict[str, A
     rows = []
     for seed in sorted(set(runs[baseline]) & set(runs[proposed])):
         b, p = run_numbers(runs[baseline][seed]), run_numbers(runs[proposed][seed])
+        fp = fingerprint.of_pair(b["norms"], p["norms"])
         rows.append({
             "seed": seed, "baseline": baseline, "proposed": proposed,
             "baseline_total_N": b["total"], "proposed_total_N": p["total"],
             "ratio": p["total"] / b["total"] if b["total"] else math.nan,
+            **{f"ratio_T{i}": r for i, r in enumerate(fp["thruster_ratios"], start=1)},
+            "fingerprint_distance": fp["distance"], "fingerprint": fp,
             "baseline_heave_N2": b["attribution"]["parts"]["heave"],
             "baseline_roll_pitch_N2": b["attribution"]["parts"]["roll_pitch"],
             "proposed_heave_N2": p["attribution"]["parts"]["heave"],
@@ -112,10 +119,13 @@ def seed_table(campaign: Path, baseline: str, proposed: str) -> list[dict[str, A
 
 
 def ratio_interval(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean ratio over the seeds with its intervals, and where seed-by-seed the ratio lies."""
+    """Mean ratio over the seeds with its intervals (and the median, the range); how many seeds
+    lie below 1; where the paper's single draw lies among the seeds' (``paper_draw``,
+    :func:`.uncertainty.single_draws`); the fingerprint over the seeds; the mean parts."""
     iv = mean_interval(r["ratio"] for r in rows)
     iv["below_one"] = sum(1 for r in rows if r["ratio"] < 1.0)
-    iv["median"] = float(sorted(r["ratio"] for r in rows)[len(rows) // 2]) if rows else math.nan
+    iv["paper_draw"] = single_draws((r["ratio"] for r in rows), PAPER_RATIO)
+    iv["fingerprint"] = fingerprint.over_seeds(r["fingerprint"] for r in rows)
     for part in ("heave", "roll_pitch"):
         for role in ("baseline", "proposed"):
             vals = [r[f"{role}_{part}_N2"] for r in rows]
