@@ -190,7 +190,7 @@ def test_figures_exist_and_plot_the_saved_series(report_dir):
         df = _series(report_dir / run)
         t = df["time"].to_numpy()
         share = 100 * np.sum(np.diff(t) * df["controller.inside_region"].to_numpy()[:-1]) / (t[-1] - t[0])
-        assert f"inside {share:.1f} % of the time" in data[key]["panels"][0]["title"]
+        assert f"inside the region {share:.1f} % of the time" in data[key]["panels"][0]["title"]
     # Fig. 2 marks the start with an "x" at the vehicle's initial position [1.5, 0, -1.2].
     start = next(ln for ln in data["fig2"]["lines"] if ln["role"] == "start")
     assert [start["x"][0], start["y"][0], start["z"][0]] == pytest.approx([1.5, 0.0, -1.2])

@@ -109,3 +109,12 @@ def test_a_bad_grid_file_is_named_with_its_key(tmp_path, text, says):
     with pytest.raises(ReportError, match=str(path).replace(".", r"\.") + ".*") as err:
         assumptions.load_grid(path)
     assert says in str(err.value)
+
+
+def test_share_distance_is_zero_for_the_papers_split_and_measures_an_even_one():
+    paper_b, paper_p = fingerprint.PAPER_SHARES["baseline"], fingerprint.PAPER_SHARES["proposed"]
+    assert fingerprint.share_distance(paper_b, paper_p) == 0.0
+    # an even split (0.25 each) is farthest from the paper's thruster 2 share (71.38^2 / 116.97^2)
+    even = [0.25] * 4
+    assert fingerprint.share_distance(even, even) == pytest.approx(
+        max(abs(0.25 - 71.38 ** 2 / 116.97 ** 2), abs(0.25 - 66.80 ** 2 / 111.30 ** 2)), abs=1e-4)

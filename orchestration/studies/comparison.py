@@ -27,7 +27,7 @@ from typing import Any
 from ..errors import ReportError
 from .attribution import TERMS, attribute
 from .experiments import BASELINE_LABEL, EXPERIMENT_TITLES, EXPERIMENTS, PAPER_RATIO
-from .fingerprint import PAPER_THRUSTER_RATIOS
+from .fingerprint import PAPER_SHARES, PAPER_THRUSTER_RATIOS
 from .seeds import ratio_interval, seed_table, write_seed_table
 from .uncertainty import format_interval, side
 
@@ -170,9 +170,13 @@ def _fingerprint_line(fp: dict[str, Any]) -> str:
     """The mean per-thruster ratios beside the paper's, and the distance."""
     ours = " / ".join(_cell(r) for r in fp["thruster_ratios"])
     paper = " / ".join(f"{r:.3f}" for r in PAPER_THRUSTER_RATIOS)
+    split = " / ".join(_cell(x) for x in fp["baseline_shares"])
+    paper_split = " / ".join(f"{x:.3f}" for x in PAPER_SHARES["baseline"])
     return (f"- Per-thruster ratios T1 / T2 / T3 / T4 (mean over seeds): {ours}; paper {paper}. "
             f"Fingerprint distance {_cell(fp['distance'])} (per seed: median "
-            f"{_cell(fp['seed_distance_median'])}, smallest {_cell(fp['seed_distance_min'])}).")
+            f"{_cell(fp['seed_distance_median'])}, smallest {_cell(fp['seed_distance_min'])}). The "
+            f"set-point law's split of the squared total between the thrusters: {split}; paper "
+            f"{paper_split} (largest difference of any share, either law: {_cell(fp['share_distance'])}).")
 
 
 def _where(iv: dict[str, Any], value: float) -> str:
@@ -226,7 +230,7 @@ READINGS_FIELDS = [
     "overrides", "n", "mean_ratio", "t_low", "t_high", "bca_low", "bca_high", "median_ratio",
     "min_ratio", "max_ratio", "below_one", "at_or_below_paper", "paper_percentile", "direction",
     "vs_paper", *(f"ratio_T{i}" for i in range(1, 5)), "fingerprint_distance",
-    "seed_distance_median", "seed_distance_min",
+    "seed_distance_median", "seed_distance_min", "share_distance",
     *(f"{role}_share_T{i}" for role in ("baseline", "proposed") for i in range(1, 5)),
     "reproduces", "baseline_heave_mean_N2", "baseline_roll_pitch_mean_N2", "proposed_heave_mean_N2",
     "proposed_roll_pitch_mean_N2", "proposed_restoring_share_mean_N2", "proposed_inside_percent_mean",
@@ -262,7 +266,7 @@ def variant_row(v, rows: list[dict[str, Any]], tolerance: float) -> dict[str, An
            "vs_paper": _where(iv, PAPER_RATIO),
            **{f"ratio_T{i}": r for i, r in enumerate(fp["thruster_ratios"], start=1)},
            "fingerprint_distance": fp["distance"], "seed_distance_median": fp["seed_distance_median"],
-           "seed_distance_min": fp["seed_distance_min"],
+           "seed_distance_min": fp["seed_distance_min"], "share_distance": fp["share_distance"],
            **{f"{role}_share_T{i}": x for role in ("baseline", "proposed")
               for i, x in enumerate(fp[f"{role}_shares"], start=1)},
            "reproduces": bool(side(iv, PAPER_RATIO) == "contains" and fp["distance"] <= tolerance),
@@ -348,7 +352,10 @@ def readings_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None = Non
             "mean ratio H-inf / baseline with its 95 % t interval; the single seeds' range and how many "
             f"of them are at or below the paper's {PAPER_RATIO:.3f}; the mean per-thruster ratios (paper: "
             f"{paper_ratios}); the fingerprint distance (largest |ln r - ln r_paper| over the four "
-            f"thrusters and the total); \"reproduces\": the t interval contains {PAPER_RATIO:.3f} and the "
+            f"thrusters and the total); the share distance (the largest difference between a thruster's "
+            f"share of the squared total and the paper's, either law; the paper's set-point shares are "
+            + " / ".join(f"{x:.3f}" for x in PAPER_SHARES["baseline"]) + "; not part of the criterion); "
+            f"\"reproduces\": the t interval contains {PAPER_RATIO:.3f} and the "
             f"distance is at most {grid.fingerprint_tolerance:g} (the criterion the grid file fixed)."
             + ("" if check is None else
                f" Sampling: the reference centre's ratios at {check['step_s']:g} s differ from the seed "
@@ -357,7 +364,7 @@ def readings_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None = Non
     for reading, label in grid.readings.items():
         text += [f"### Reading `{reading}`: {label}", "",
                  "| variant | mean ratio [95 % t] | single seeds (<= 0.952) | T1 / T2 / T3 / T4 | "
-                 "distance | direction | reproduces |", "|---|---|---|---|---:|---|---|"]
+                 "distance | share distance | direction | reproduces |", "|---|---|---|---|---:|---:|---|---|"]
         for r in table:
             if r["reading"] != reading:
                 continue
@@ -365,7 +372,8 @@ def readings_report(out_dir: Path, seeds_rows: list[dict[str, Any]] | None = Non
             ratios = " / ".join(_cell(r[f"ratio_T{i}"]) for i in range(1, 5))
             text.append(f"| {what} | {_cell(r['mean_ratio'])} [{_cell(r['t_low'])}, {_cell(r['t_high'])}] | "
                         f"{_cell(r['min_ratio'])} to {_cell(r['max_ratio'])} ({r['at_or_below_paper']} of "
-                        f"{r['n']}) | {ratios} | {_cell(r['fingerprint_distance'])} | {r['direction']} | "
+                        f"{r['n']}) | {ratios} | {_cell(r['fingerprint_distance'])} | "
+                        f"{_cell(r['share_distance'])} | {r['direction']} | "
                         f"{'yes' if r['reproduces'] else 'no'} |")
         text.append("")
     return {"rows": table, "seeds": seeds, "sampling_check": check, "grid": grid,

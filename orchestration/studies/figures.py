@@ -153,8 +153,8 @@ def _fig_3d(out_dir: Path, key: str, number: str, r: RunData, title: str, limits
     ax.set_box_aspect((x1 - x0, y1 - y0, (z1 - z0) * exaggeration))
     ax.set_xlabel("x (north) [m]"); ax.set_ylabel("y (east) [m]")
     ax.set_zlabel(f"z (down) [m], drawn x{exaggeration:g}")
-    ax.set_title(f"{number}: {title}\n(rings: the region's horizontal section as it applies; x and y "
-                 f"to scale, z stretched x{exaggeration:g})", fontsize=9)
+    ax.set_title(f"{number}: {title}\nrings: the region's horizontal section as it applies;\n"
+                 f"x and y to scale, z stretched x{exaggeration:g}", fontsize=9)
     ax.legend(fontsize=8, loc="upper left")
     half = region_section(d, s, kappa, (2,))[:, 0]
     inside = _inside_percent(r)
@@ -205,8 +205,8 @@ def _fig_planar(out_dir: Path, key: str, number: str, r: RunData, title: str, li
     ax.set_xlim(x0, x1); ax.set_ylim(y0, y1)
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (north) [m]"); ax.set_ylabel("y (east) [m]")
-    ax.set_title(f"{number}: planar view, {title}\n(band: the region's horizontal section through the "
-                 f"present depth and attitude errors; inside {inside:.1f} % of the time)", fontsize=9)
+    ax.set_title(f"{number}: planar view, {title}\nband: the region's horizontal section through the "
+                 f"present depth\nand attitude errors; inside the region {inside:.1f} % of the time", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     res = cv.save(out_dir / f"{key}_planar_{r.label}.png", key, [r])
     return result_json(res, out_dir, f"Planar view: {title}", kappa_r=kappa, inside_percent=inside)

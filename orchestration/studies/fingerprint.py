@@ -41,6 +41,15 @@ def shares(norms: Sequence[float]) -> list[float]:
 PAPER_SHARES = {"baseline": shares(PAPER_BASELINE), "proposed": shares(PAPER_PROPOSED)}
 
 
+def share_distance(baseline_shares: Sequence[float], proposed_shares: Sequence[float]) -> float:
+    """max |share - share_paper| over the four thrusters and both laws: how far the split of
+    the thrust between the thrusters is from the paper's (0.149 / 0.372 / 0.150 / 0.328 for
+    its set-point law: thrusters 2 and 4, our 6 and 8, carry more). Reported beside the
+    ratio distance; the grid's "reproduces" criterion does not use it."""
+    pairs = [*zip(baseline_shares, PAPER_SHARES["baseline"]), *zip(proposed_shares, PAPER_SHARES["proposed"])]
+    return max(abs(a - b) for a, b in pairs)
+
+
 def distance(thruster_ratios: Sequence[float], total_ratio: float) -> float:
     """max |ln r - ln r_paper| over the four thruster ratios and the total ratio (inf if any
     ratio is not positive)."""
@@ -56,28 +65,29 @@ def of_pair(baseline_norms: Sequence[float], proposed_norms: Sequence[float]) ->
     b, p = np.asarray(baseline_norms, float), np.asarray(proposed_norms, float)
     ratios = (p / b).tolist()
     total = float(np.linalg.norm(p) / np.linalg.norm(b))
-    return {"thruster_ratios": ratios, "total_ratio": total,
-            "baseline_shares": shares(b), "proposed_shares": shares(p),
-            "distance": distance(ratios, total)}
+    bs, ps = shares(b), shares(p)
+    return {"thruster_ratios": ratios, "total_ratio": total, "baseline_shares": bs, "proposed_shares": ps,
+            "distance": distance(ratios, total), "share_distance": share_distance(bs, ps)}
 
 
 def over_seeds(pairs: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """The fingerprint over seeds from per-seed :func:`of_pair` results: the mean of each
-    per-thruster ratio, of the total ratio and of the shares, the distance of those means, and
-    the per-seed distances (median, smallest)."""
+    per-thruster ratio, of the total ratio and of the shares, the distances of those means,
+    and the per-seed ratio distances (median, smallest)."""
     pairs = list(pairs)
     if not pairs:
         nan4 = [math.nan] * 4
         return {"thruster_ratios": nan4, "total_ratio": math.nan, "baseline_shares": nan4,
-                "proposed_shares": nan4, "distance": math.nan, "seed_distance_median": math.nan,
-                "seed_distance_min": math.nan, "n": 0}
+                "proposed_shares": nan4, "distance": math.nan, "share_distance": math.nan,
+                "seed_distance_median": math.nan, "seed_distance_min": math.nan, "n": 0}
 
     def mean(key):
         return np.mean([q[key] for q in pairs], axis=0).tolist()
 
     ratios, total = mean("thruster_ratios"), float(np.mean([q["total_ratio"] for q in pairs]))
     seed_d = [q["distance"] for q in pairs]
-    return {"thruster_ratios": ratios, "total_ratio": total, "baseline_shares": mean("baseline_shares"),
-            "proposed_shares": mean("proposed_shares"), "distance": distance(ratios, total),
+    bs, ps = mean("baseline_shares"), mean("proposed_shares")
+    return {"thruster_ratios": ratios, "total_ratio": total, "baseline_shares": bs,
+            "proposed_shares": ps, "distance": distance(ratios, total), "share_distance": share_distance(bs, ps),
             "seed_distance_median": float(np.median(seed_d)), "seed_distance_min": float(np.min(seed_d)),
             "n": len(pairs)}

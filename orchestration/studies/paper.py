@@ -51,6 +51,7 @@ from .experiments import (
     PROPOSED_LABEL,
 )
 from .figures import make_figures, make_study_figures
+from .fingerprint import PAPER_SHARES
 from .metrics import VERTICAL, read_complete_run, table1_pair, tracking_metrics
 from .uncertainty import format_interval, side
 
@@ -249,7 +250,12 @@ def _verdict(tables: dict[str, Any], seeds: dict | None, grid: dict | None,
                      + (": " + "; ".join(f"`{x['variant']}` {_iv(x)}, distance {x['fingerprint_distance']:.3f}"
                                          for x in reps) if reps else "") + ". The closest fingerprint: "
                      + ", ".join(f"`{x['variant']}` {x['fingerprint_distance']:.3f}" for x in
-                                 sorted(rows, key=lambda x: x["fingerprint_distance"])[:3]) + ".")
+                                 sorted(rows, key=lambda x: x["fingerprint_distance"])[:3])
+                     + ". The split between the thrusters: the paper's set-point law puts "
+                     + " / ".join(f"{x:.3f}" for x in PAPER_SHARES["baseline"])
+                     + " of the squared total on its thrusters 1-4; the smallest share distance of any "
+                     f"variant is {min(x['share_distance'] for x in rows):.3f} "
+                     f"(`{min(rows, key=lambda x: x['share_distance'])['variant']}`).")
     ta = tables.get(PAPER_TABLE1_EXPERIMENT, {})
     if ta.get("attribution"):
         b, p = ta["attribution"]
