@@ -56,8 +56,8 @@ def _import(label: str, *modules: str) -> None:
 
 def main(argv: list[str]) -> int:
     _import("import orchestration.cli (config, fmus registry)", "orchestration.cli")
-    _import("import freshness, system (lxml)", "orchestration.core.freshness",
-            "orchestration.core.system")
+    _import("import freshness, ssp", "orchestration.core.freshness",
+            "orchestration.core.ssp")
     _import("import inputs (numpy)", "orchestration.core.inputs")
     _import("import run, master, results (fmpy, pyarrow)", "orchestration.core.run")
     import fmpy

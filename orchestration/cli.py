@@ -44,7 +44,7 @@ def _is_system(path: Path) -> bool:
 
 def cmd_validate(args) -> int:
     from .core.checks import check_fmu
-    from .core.ssd_check import validate_ssd
+    from .core.ssp.schema import validate_ssd
 
     failed = 0
     for path in _fmu_files(args):
@@ -106,7 +106,7 @@ def _scenario(args):
 def _fresh_fmus(scenario) -> None:
     """Rebuild the missing or stale FMUs of the FMU folder the scenario uses (saying so)."""
     from .core.freshness import ensure_fresh
-    from .core.system import read_ssd
+    from .core.ssp import read_ssd
 
     system = read_ssd(scenario.system)
     for inst, source in scenario.components.items():

@@ -29,7 +29,7 @@ import pandas as pd
 import pytest
 
 from orchestration.core.scenario import load_scenario
-from orchestration.core.system import read_ssd
+from orchestration.core.ssp import read_ssd
 from orchestration.interop.crosscheck import crosscheck
 from orchestration.interop.external import run_ecos
 from orchestration.interop.ssp import export_ssp, run_ssp, swap_source

@@ -133,7 +133,7 @@ def probe_system(tmp_path_factory):
     """Counter -> Echo over an Integer, a Boolean and a Real connection."""
     from pythonfmu.builder import FmuBuilder
 
-    from orchestration.core.system import Component, Connection, System
+    from orchestration.core.ssp import Component, Connection, System
 
     root = tmp_path_factory.mktemp("probes")
     fmus = {}

@@ -18,7 +18,7 @@ from orchestration.core.master import Master
 from orchestration.core.results import read_run
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario, parse_set
-from orchestration.core.system import Component, Connection, System, read_ssd, write_ssd
+from orchestration.core.ssp import Component, Connection, System, read_ssd, write_ssd
 from orchestration.errors import MasterError, ScenarioError
 from tests.held_run import resume_held, start_held
 

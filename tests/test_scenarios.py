@@ -225,7 +225,7 @@ def test_a_stale_fmu_that_cannot_be_rebuilt_is_refused(own_fmu_dir, monkeypatch,
 def test_fmus_outside_the_fmu_folder_are_left_alone(tmp_path, fmu_dir, monkeypatch):
     from fmus import build
     from orchestration.core.freshness import ensure_fresh
-    from orchestration.core.system import read_ssd
+    from orchestration.core.ssp import read_ssd
 
     monkeypatch.setattr(build, "sources_sha256", lambda script, v="2": "0" * 64)
     monkeypatch.setenv("ODIN_COSIM_FMU_DIR", str(tmp_path / "elsewhere"))

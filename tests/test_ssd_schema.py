@@ -1,7 +1,7 @@
 """System files against the SSP 1.0 XML schema, and what fmpy's own SSP runner makes of ours.
 
 Expected values: the normative SSP 1.0 XSD files (XML Schema 1.0) that fmpy ships in
-``fmpy/ssp/schema/``, validated with lxml (:mod:`orchestration.core.ssd_check`); the
+``fmpy/ssp/schema/``, validated with lxml (:mod:`orchestration.core.ssp.schema`); the
 units and exponents of the FMUs' model descriptions (``odin_model.names.UNIT_EXPONENTS``);
 our master's Jacobi run of the same archive (``run_ssp``) for fmpy.ssp.
 """
@@ -22,8 +22,8 @@ from fmpy import read_model_description
 from odin_model.names import UNIT_EXPONENTS
 from orchestration import config
 from orchestration.core.scenario import list_scenarios, load_scenario
-from orchestration.core.ssd_check import schema_dir, schema_problems, validate_ssd
-from orchestration.core.system import (
+from orchestration.core.ssp.schema import schema_dir, schema_problems, validate_ssd
+from orchestration.core.ssp import (
     NS,
     Component,
     Connection,
@@ -203,7 +203,7 @@ if mode in ("initialized", "initialized+parameters"):
 if mode == "initialized+parameters":
     # fmpy applies only the parameter_set argument, never the SSD's bindings; Booleans
     # as numbers (its set_value takes value != 0.0).
-    from orchestration.core.system import read_ssd
+    from orchestration.core.ssp import read_ssd
     with read_ssd(archive) as system:
         kw["parameter_set"] = ParameterSet(name="p", parameters=[
             Parameter(name=f"{c}.{p}", value=float(v) if isinstance(v, bool) else v)

@@ -41,7 +41,7 @@ from pathlib import Path
 import pytest
 
 from orchestration import config
-from orchestration.core.archive import (
+from orchestration.core.ssp.archive import (
     DEFAULT_MAX_BYTES,
     MAX_BYTES_ENV,
     ArchiveLimits,
@@ -49,7 +49,8 @@ from orchestration.core.archive import (
 )
 from orchestration.core.master import Master
 from orchestration.core.scenario import load_scenario
-from orchestration.core.system import file_sha256, fmu_guid, read_ssd
+from orchestration.core.files import file_sha256
+from orchestration.core.ssp import fmu_guid, read_ssd
 from orchestration.errors import OdinCosimError, SystemFileError
 from orchestration.interop.ssp import export_ssp, run_ssp
 
@@ -134,7 +135,7 @@ import json, os, sys, time
 from pathlib import Path
 from orchestration.procs import hard_exit
 try:
-    from orchestration.core.system import read_ssd
+    from orchestration.core.ssp import read_ssd
     from orchestration.interop.ssp import run_ssp
     archive, barrier, n = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
     (barrier / str(os.getpid())).touch()

@@ -182,7 +182,7 @@ def _mark_pending(out: Path, p: Point, reason: str) -> None:
 def campaign_fmus(points: list[Point]) -> list[str]:
     """Every FMU the campaign's runs load: absolute paths where found here, else the
     file names (a worker looks for them in its own FMU folder)."""
-    from ..core.system import read_ssd
+    from ..core.ssp import read_ssd
     from ..errors import OdinCosimError
 
     seen, out = set(), []

@@ -172,7 +172,7 @@ def check_parameters(sweep: Sweep, points: list[Point]) -> None:
     modelDescription.xml, no library loaded), and every swapped instance exists. Skipped for
     FMUs not found here (a remote cluster may have its own); a bad *value* is the run's own
     failure, recorded in the summary."""
-    from ..core.system import read_ssd
+    from ..core.ssp import read_ssd
 
     mds: dict[str, Any] = {}
     seen = set()

@@ -55,7 +55,7 @@ def _in_fmu_folder(path: Path) -> bool:
 def ensure_fresh(system, rebuild: bool = True) -> list[str]:
     """Rebuild the missing or stale project FMUs a system uses from the FMU folder.
 
-    ``system`` is a :class:`~orchestration.core.system.System` (component swaps applied).
+    ``system`` is a :class:`~orchestration.core.ssp.model.System` (component swaps applied).
     Returns one message per FMU built. Raises ConfigError where a rebuild is not possible.
     """
     from fmus.build import BuildError, build_fmu, read_build_record

@@ -81,7 +81,8 @@ from .fmi import (
     status_label,
     unpack,
 )
-from .system import System, check_connections
+from .check import check_connections
+from .ssp import System
 from .validate import SCHEMES, fmi_type_problem
 
 __all__ = ["FmiCallLogger", "LogRecord", "Master", "MasterError", "SCHEMES"]
@@ -150,7 +151,7 @@ class _Node:
 
 
 class Master:
-    """Run a :class:`~orchestration.core.system.System` on a fixed communication grid.
+    """Run a :class:`~orchestration.core.ssp.model.System` on a fixed communication grid.
 
     Parameters
     ----------

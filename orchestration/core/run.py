@@ -48,7 +48,7 @@ from .results import (
     write_json_atomic,
 )
 from .scenario import Scenario
-from .system import read_ssd
+from .ssp import read_ssd
 
 PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "scipy", "pandas", "pyarrow")
 log = logging.getLogger("odin_cosim")

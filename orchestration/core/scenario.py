@@ -36,11 +36,11 @@ resolved scenario is what runs and what ``scenario.toml`` of a run directory hol
 **Pins.** ``[pins]`` makes a run refuse (before any FMU code loads) a component whose
 FMU file has another SHA-256 or GUID; the message names the instance, the expected and
 the found value. Pins merge like ``components``; a system file may pin too
-(orchestration/core/system.py).
+(orchestration/core/ssp/model.py).
 
 Unknown keys, wrong types and impossible values raise :class:`ScenarioError`
 naming the file and the key. Parameter names are checked against the FMUs when
-the master sets up (orchestration/core/system.py: check_connections); so are the
+the run is checked (orchestration/core/check.py); so are the
 lengths of vectors given as lists (all elements, or an explicit index) and the range of
 Integers. A component swapped in (``[components]``, ``--component``) drops the
 parameters its FMU does not have, with one warning naming them.

@@ -185,7 +185,7 @@ def _median(values):
 def _tool_run(runner, ssp, scenario, duration: float, errors: list, tool: str):
     """The tool's table of a run of ``scenario`` (every Real output), or None (the reason
     in ``errors``)."""
-    from ..core.system import read_ssd
+    from ..core.ssp import read_ssd
     from .crosscheck import real_outputs
 
     try:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..core.system import read_ssd
+from ..core.ssp import read_ssd
 from .external import TOOLS
 from .ssp import export_ssp, run_ssp
 

@@ -26,14 +26,15 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pandas as pd
 
-from ..core.archive import SSD_NAME, extract_archive
-from ..core.system import (
+from ..core.files import file_sha256
+from ..core.ssp import (
     NS,
+    SSD_NAME,
     Component,
     FmuPin,
     System,
     connectors_of,
-    file_sha256,
+    extract_archive,
     fmu_guid,
     read_ssd,
     set_connectors,

@@ -1,4 +1,4 @@
-"""Checks of system files (``.ssd``, SSP folders, ``.ssp``): the SSP 1.0 schema and ours.
+"""Schema checks of system files (``.ssd``, SSP folders, ``.ssp``): the SSP 1.0 XSD and ours.
 
 :func:`validate_ssd` returns a list of problems (empty: fine), in the style of
 ``fmpy.validation.validate_fmu`` and :func:`orchestration.core.checks.check_fmu`:
@@ -11,10 +11,10 @@
 2. **What the schema cannot say** and the other tools need: every connected variable is
    a declared connector of its component, of the right kind (libcosim and Ecos resolve
    connections through connectors); every connector unit is defined in ``ssd:Units``.
-3. **Ours**: the file reads (:func:`orchestration.core.system.read_ssd`: supported
+3. **Ours**: the file reads (:func:`.reader.read_ssd`: supported
    elements, sources inside the file's folder or archive, pins); with ``fmus=True``
    every component's FMU is found, matches its pin, and fits the wiring and the
-   connectors (:func:`orchestration.core.system.check_connections`; unconnected inputs
+   connectors (:func:`orchestration.core.check.check_connections`; unconnected inputs
    are allowed, as a scenario may set them).
 """
 
@@ -25,16 +25,11 @@ import functools
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, OdinCosimError, SystemFileError
+from ...errors import ConfigError, OdinCosimError, SystemFileError
+from ..check import check_connections
 from .archive import SSD_NAME, ArchiveLimits, extract_archive
-from .system import (
-    NS,
-    System,
-    check_connections,
-    read_extracted,
-    read_ssd,
-    ssd_file_of,
-)
+from .model import NS, System
+from .reader import read_extracted, read_ssd, ssd_file_of
 
 SSD_XSD = "SystemStructureDescription.xsd"
 SSV_XSD = "SystemStructureParameterValues.xsd"
@@ -147,7 +142,7 @@ def validate_ssd(path: str | Path, *, fmus: bool = True, allow_outside: bool = F
     """Every problem of a system file (module docstring); an empty list if there is none.
 
     ``fmus=False`` leaves out the checks that need the FMUs; ``allow_outside``, ``limits``
-    and ``pins`` are those of :func:`orchestration.core.system.read_ssd`.
+    and ``pins`` are those of :func:`.reader.read_ssd`.
     """
     path = Path(path)
     if not path.exists():

@@ -22,8 +22,8 @@ returns an :class:`Extraction` that owns it:
 
 The folder is removed by :meth:`Extraction.close` (idempotent), when the extraction is
 garbage collected, or at the exit of the interpreter; a process that leaves through
-``os._exit`` (:mod:`orchestration.procs`) must have closed it first (the master's
-``close`` does, through :meth:`orchestration.core.system.System.close`).
+``os._exit`` (:mod:`orchestration.procs`) must have closed it first (a run closes the
+system its FMUs came from: :meth:`orchestration.core.ssp.model.System.close`).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from ..errors import ConfigError, SystemFileError
+from ...errors import ConfigError, SystemFileError
 
 SSD_NAME = "SystemStructure.ssd"
 #: Default limit of the uncompressed size of all members of an archive [bytes].
