@@ -114,17 +114,17 @@ def per_call(scenario, steps: int, repeats: int, overhead: float):
 class PythonLoop:
     """The scenario's FMUs as Python objects, stepped as the master steps them."""
 
-    def __init__(self, scenario, master):
+    def __init__(self, scenario, plan):
         from fmus import FMUS
 
         self.h, self.t = scenario.step, scenario.start_time
-        self.slaves, self.order = {}, master.order
-        for name in master.order:
-            model = master.model_descriptions[name].modelName
+        self.slaves, self.order = {}, list(plan.order)
+        for name in plan.order:
+            model = plan.instance(name).model.modelName
             cls = _load_slave_class(FMUS[model].script, model)
             slave = cls(instance_name=name)
             self.slaves[name] = slave
-            for pname, value in master.parameters[name].items():
+            for pname, value in plan.parameters[name].items():
                 vr = slave._vr_by_name[pname]
                 kind = slave._kind[vr]
                 getattr(slave, {"real": "set_real", "integer": "set_integer",
@@ -134,12 +134,13 @@ class PythonLoop:
         # the master's transfers, on a list laid out as its value store: per instance in
         # order, the SetReal(s) of its inputs (a merged block where the master has one),
         # DoStep, the GetReal into its region, the Boolean reads
-        self.store = [0.0] * len(master._real)
+        store = plan.layout  # the master's value store, as its plan lays it out
+        self.store = [0.0] * store.store_size
         self.plan = []
-        for node in master._nodes:
-            sets = [(vrs, at, at + len(vrs)) for vrs, at in node.input_runs]  # as the master sets them
-            bools = [vrs for kind, vrs, _ in node.aux if kind == "Boolean"]
-            self.plan.append((node.inst.name, sets, list(node.real_vrs), node.offset, bools))
+        for region in store.regions:
+            sets = [(list(vrs), at, at + len(vrs)) for vrs, at in region.input_runs]  # as the master sets them
+            bools = [list(vrs) for kind, vrs, _ in region.aux if kind == "Boolean"]
+            self.plan.append((region.name, sets, list(region.real_vrs), region.offset, bools))
         for name in self.order:  # initialize in order, then once more everything
             self.slaves[name].exit_initialization_mode()
         for _ in range(2):
@@ -188,8 +189,8 @@ class PythonLoop:
             del s.log_queue[:]
 
 
-def python_side(scenario, master, steps: int, repeats: int, overhead: float):
-    loop = PythonLoop(scenario, master)
+def python_side(scenario, plan, steps: int, repeats: int, overhead: float):
+    loop = PythonLoop(scenario, plan)
     loop.run(200)
     totals, rounds = [], []
     for _ in range(repeats):
@@ -324,6 +325,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
+    from orchestration.core.plan import plan_scenario
     from orchestration.core.run import build_master
     from orchestration.core.scenario import load_scenario
 
@@ -334,9 +336,8 @@ def main(argv=None) -> int:
           f"{wall:.1f} us wall")
     overhead = clock_cost()
     calls, total = per_call(sc, args.steps, args.repeats, overhead)
-    master = build_master(sc)
-    master.setup()  # for its layout: which values it reads and sets
-    py_total, py_calls, loop = python_side(sc, master, args.steps, args.repeats, overhead)
+    plan = plan_scenario(sc)  # which values the master reads and sets
+    py_total, py_calls, loop = python_side(sc, plan, args.steps, args.repeats, overhead)
     print(f"2. each FMI call (CPU, timed loop {total:.1f} us per step; clock read {overhead:.0f} ns, "
           f"subtracted) and 3. its Python body alone (in-process loop: {py_total:.1f} us CPU per step)")
     print(f"   {'instance':12s} {'function':11s} {'FMI call':>9s} {'Python':>8s} {'difference':>11s}")

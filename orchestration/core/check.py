@@ -1,16 +1,252 @@
 """Checks of a run's set-up against the FMUs' model descriptions: one module.
 
-Every check that needs to know what the FMUs are (their variables, causalities, types,
-units) is here, each returning a list of problems that name the instance and variable.
+The second stage of **read → check → plan → run** (:mod:`.plan`). :func:`check_setup`
+takes the :class:`~orchestration.core.read.Setup` that :mod:`.read` made and refuses it
+before any FMU is loaded, naming the file, key and variable of every problem:
+
+* the coupling scheme and a step that is finite and > 0;
+* the scenario's names: instances of ``[components]``, ``[pins]`` and ``[parameters]``
+  the system does not have, vectors given with the wrong number of values, record
+  patterns that match no output;
+* every value set (system file, scenario, ``--set``): a variable the FMU has, may be set,
+  of its type (32-bit Integers);
+* the input file's columns: unconnected Real inputs;
+* the wiring (:func:`check_connections`, :func:`check_connectors`): instances, variables,
+  causalities, types, units, inputs connected twice or not at all.
+
+The parameters that a swapped-in FMU does not have are dropped with one warning
+(:func:`swap_drops`): they belong to the FMU the scenario was written for.
+Problems of the values given are a :class:`~orchestration.errors.ScenarioError` (a
+:class:`~orchestration.errors.MasterError` for values a caller passed in code); problems
+of the wiring are a MasterError naming the system file.
 """
 
 from __future__ import annotations
 
+import fnmatch
+import math
+from pathlib import Path
 from typing import Any
 
+from ..errors import MasterError, ScenarioError
+from .fmi import TYPE_OF
 from .ssp.model import SSP_TYPE_OF, Connection, System, units_of, variable_unit
+from .validate import SCHEMES, fmi_type_problem
+
+__all__ = ["check_connections", "check_connectors", "check_setup", "input_file_problems",
+           "record_selection", "swap_drops"]
 
 
+
+def _kind(fmpy_type: str) -> str:
+    return TYPE_OF.get(fmpy_type, fmpy_type)
+
+
+def _variables(md: Any) -> dict[str, Any]:
+    return {v.name: v for v in md.modelVariables}
+
+
+def _grid_problems(setup) -> list[str]:
+    problems = []
+    if setup.scheme not in SCHEMES:
+        problems.append(f"scheme must be one of {SCHEMES}, got {setup.scheme!r}")
+    if not (isinstance(setup.step, (int, float)) and math.isfinite(setup.step) and setup.step > 0):
+        problems.append(f"step must be finite and > 0, got {setup.step!r}")
+    return problems
+
+
+# ----------------------------------------------------------------------------- values
+def _origin(setup, inst: str, var: str) -> str:
+    return setup.origins.get(inst, {}).get(var, setup.where)
+
+
+def _fmu_name(setup, inst: str) -> str:
+    return Path(setup.system.components[inst].source).name
+
+
+def swap_drops(setup) -> dict[str, list[str]]:
+    """{instance: [variable, ...]}: values set for a swapped-in component whose FMU does not
+    have the variable (in the order they were given)."""
+    dropped = {}
+    for inst in setup.swapped:
+        have = _variables(setup.models[inst]) if inst in setup.models else {}
+        gone = [p for p in setup.parameters.get(inst, {}) if p not in have]
+        if gone:
+            dropped[inst] = gone
+    return dropped
+
+
+def _compact(names: list[str]) -> list[str]:
+    """``K[1] .. K[6]`` -> ``K[1..6]`` for messages."""
+    out, vectors = [], {}
+    for n in names:
+        base, _, idx = n.partition("[")
+        if idx.endswith("]") and idx[:-1].isdigit():
+            vectors.setdefault(base, []).append(int(idx[:-1]))
+            if len(vectors[base]) == 1:
+                out.append(base)
+        else:
+            out.append(n)
+    return [f"{n}[{min(vectors[n])}..{max(vectors[n])}]" if n in vectors else n for n in out]
+
+
+def _value_problems(setup, inst: str, values: dict[str, Any], origin, driven_by: dict,
+                    file_driven: dict) -> list[str]:
+    """The values set for one instance: the variable exists, may be set, has the value's
+    type, and the value takes effect."""
+    problems = []
+    variables = _variables(setup.models[inst])
+    for pname, value in values.items():
+        where = origin(pname)
+        prefix = f"{where}: " if where else ""
+        v = variables.get(pname)
+        if v is None:
+            problems.append(f"{prefix}component {inst}: FMU has no variable {pname!r} to set")
+            continue
+        if v.causality not in ("parameter", "input") and v.initial != "exact":
+            problems.append(f"{prefix}component {inst}: {pname!r} has causality "
+                            f"{v.causality!r}; cannot be set")
+            continue
+        problem = fmi_type_problem(_kind(v.type), value)
+        if problem:
+            problems.append(f"{prefix}parameter {inst}.{pname} is {v.type}: {problem}")
+    return problems
+
+
+def input_file_problems(inputs, models: dict[str, Any],
+                        connections: list[Connection]) -> tuple[list[str], set]:
+    """(problems, driven): input-file columns that are not unconnected Real inputs, and the
+    (instance, variable) pairs the file drives."""
+    problems: list[str] = []
+    driven: set[tuple[str, str]] = set()
+    if inputs is None:
+        return problems, driven
+    connected = {(c.end, c.end_var) for c in connections}
+    for col in inputs.columns:
+        inst, _, var = col.partition(".")
+        v = _variables(models[inst]).get(var) if inst in models else None
+        where = f"input file {inputs.path}: column {col}"
+        if v is None:
+            problems.append(f"{where}: no such variable")
+        elif v.causality != "input" or _kind(v.type) != "Real":
+            problems.append(f"{where}: not a Real input (causality {v.causality}, {v.type})")
+        elif (inst, var) in connected:
+            problems.append(f"{where}: the input is connected; an input file drives "
+                            f"unconnected inputs only")
+        else:
+            driven.add((inst, var))
+    return problems, driven
+
+
+def _outputs(setup) -> list[str]:
+    """``instance.variable`` of every output of every component (system, then
+    model-description order)."""
+    return [f"{name}.{v.name}" for name in setup.system.components
+            for v in setup.models[name].modelVariables if v.causality == "output"]
+
+
+def record_selection(setup) -> list[str] | None:
+    """The outputs the set-up records (None: every output); ScenarioError for a record
+    pattern that matches no output, MasterError for a name that is not an output."""
+    if setup.record is not None:
+        names = _outputs(setup)
+        unknown = sorted(set(setup.record) - set(names))
+        if unknown:
+            raise MasterError(f"cannot record {unknown}: not outputs of the system")
+        return list(setup.record)
+    if not setup.record_patterns:
+        return None
+    names = _outputs(setup)
+    keep: set[int] = set()
+    for pat in setup.record_patterns:
+        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat.replace("[", "[[]"))]
+        if not hits:
+            raise ScenarioError(f"{setup.where}: record pattern {pat!r} matches no output")
+        keep.update(hits)
+    return [names[i] for i in sorted(keep)]
+
+
+# ----------------------------------------------------------------------------- the set-up
+def check_setup(setup) -> list[str]:
+    """Refuse ``setup`` if it has a problem (module docstring); else return the warnings
+    (the parameters a swap drops), one line each."""
+    scenario = setup.given_by == "scenario"
+    system = setup.system
+    instances = list(system.components)
+    grid = _grid_problems(setup)
+    if grid:
+        if scenario:
+            raise ScenarioError(f"{setup.where}: " + "; ".join(grid))
+        raise MasterError(grid[0])
+    # names of instances
+    unknown = setup.unknown
+    system_name = Path(setup.system_file).name
+    if "components" in unknown:
+        raise ScenarioError(f"{setup.where}: [components] (or --component) names unknown "
+                            f"instance(s) {list(unknown['components'])}; instances of "
+                            f"{system_name}: {instances}")
+    if "pins" in unknown:
+        raise ScenarioError(f"{setup.where}: [pins] names unknown instance(s) "
+                            f"{list(unknown['pins'])}; instances: {instances}")
+    ghosts = [i for i in setup.parameters if i not in system.components]
+    if ghosts:
+        if scenario:
+            raise ScenarioError(f"{setup.where}: parameters for unknown instance(s) {ghosts}; "
+                                f"instances: {instances}")
+        raise MasterError(f"parameters for unknown instance {ghosts[0]!r}; instances: {instances}")
+    # vectors given as lists: all their elements
+    for inst, lengths in setup.vectors.items():
+        if inst not in setup.models:
+            continue
+        have = _variables(setup.models[inst])
+        for name, n in lengths.items():
+            size = sum(1 for v in have if v.startswith(f"{name}[") and v.endswith("]")
+                       and v[len(name) + 1:-1].isdigit())
+            if size and n != size:
+                raise ScenarioError(
+                    f"{_origin(setup, inst, f'{name}[1]')}: {inst}.{name}: {n} value(s) given, "
+                    f"but {_fmu_name(setup, inst)} has {name}[1..{size}]; give all {size}, or "
+                    f"set one element as {inst}.{name}[i]")
+    # values: the scenario's (or caller's), then the system file's
+    given: list[str] = []
+    dropped = swap_drops(setup)
+    warnings = []
+    for inst, gone in dropped.items():
+        warnings.append(f"{setup.name}: {inst} ({_fmu_name(setup, inst)}) has no "
+                        f"parameter(s) {', '.join(_compact(gone))}: dropped")
+    connected = {(c.end, c.end_var): c for c in system.connections}
+    file_problems, file_driven = input_file_problems(setup.inputs, setup.models, system.connections)
+    file_columns = {key: f"{setup.inputs.path} (column {key[0]}.{key[1]})" for key in file_driven}
+    for inst, values in setup.parameters.items():
+        mine = {k: v for k, v in values.items() if k not in dropped.get(inst, ())}
+        origin = ((lambda p, inst=inst: _origin(setup, inst, p)) if scenario
+                  else (lambda p: ""))
+        given += _value_problems(setup, inst, mine, origin, connected, file_columns)
+    given += file_problems
+    wiring = []
+    for inst, comp in system.components.items():
+        if comp.parameters:
+            wiring += _value_problems(setup, inst, comp.parameters, lambda p: "", connected,
+                                      file_columns)
+    if scenario and given:
+        raise ScenarioError("; ".join(given))
+    if not scenario:
+        wiring = given + wiring
+    record_selection(setup)
+    wiring += check_connections(system, dict(setup.models), {}, allow_unconnected=True)
+    if not setup.allow_unconnected:
+        fed = set(connected) | file_driven
+        for inst, md in setup.models.items():
+            for v in md.modelVariables:
+                if v.causality == "input" and (inst, v.name) not in fed:
+                    wiring.append(f"input {inst}.{v.name} is not connected")
+    if wiring:
+        raise MasterError(f"{setup.system_file}: the system is not valid ({len(wiring)} "
+                          f"problem(s)): " + "; ".join(wiring))
+    return warnings
+
+
+# ----------------------------------------------------------------------------- wiring
 def check_connectors(system: System, model_descriptions: dict[str, Any]) -> list[str]:
     """Every declared connector that does not match its FMU variable (name, kind, type, unit).
 

@@ -17,7 +17,6 @@ docs/guarantees.md says what survives which fault; in short:
 from __future__ import annotations
 
 import base64
-import fnmatch
 import functools
 import json
 import logging
@@ -32,13 +31,12 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import tomli_w
 
 from ..errors import ConfigError, OdinCosimError, ScenarioError
 from .files import file_sha256
-from .fmi import read_model_description
 from .master import Master
+from .plan import Plan, plan_scenario
 from .results import (
     RunLock,
     TimeSeriesWriter,
@@ -48,7 +46,6 @@ from .results import (
     write_json_atomic,
 )
 from .scenario import Scenario
-from .ssp import read_ssd
 
 PACKAGES = ("odin-cosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "scipy", "pandas", "pyarrow")
 log = logging.getLogger("odin_cosim")
@@ -100,153 +97,33 @@ def _git_revision() -> str | None:
         return None
 
 
-def _fmu_record(master: Master, name: str, md) -> dict[str, Any]:
+def _fmu_record(plan: Plan, name: str) -> dict[str, Any]:
     """run.json's record of one component's FMU: where it came from, how it was found, its
     GUID and SHA-256 (an archive's FMU is named ``x.ssp!resources/X.fmu``, not its temporary copy)."""
-    ident = master.system.fmu_identity(name)
+    inst = plan.instance(name)
+    ident, md = inst.identity, inst.model
     return {"file": ident.origin, "resolved_by": ident.resolved_by, "guid": ident.guid,
             "model": md.modelName, "fmi_version": md.fmiVersion, "sha256": ident.sha256}
 
 
 def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
                  on_message=None, inputs=None, unzip_dirs: dict[str, str] | None = None,
-                 fmi_call_clock=None) -> Master:
-    """The system of the scenario with its component swaps, seeds and parameters applied.
+                 fmi_call_clock=None, rebuild_stale: bool = False) -> Master:
+    """The master of ``scenario``'s plan (:func:`~orchestration.core.plan.plan_scenario`).
 
-    ``fmi_call_logger`` (with ``fmi_call_clock``) and ``on_message`` are passed to the :class:`Master` (timing of the
-    FMI calls, the FMUs' messages); with ``record`` the master reads the outputs the
-    scenario records (``record`` patterns), else every output; ``inputs`` is an input
-    file (:class:`~orchestration.core.inputs.InputTable`); ``unzip_dirs``: FMUs already
-    unzipped by the caller (:class:`~orchestration.core.master.Master`).
+    ``fmi_call_logger`` (with ``fmi_call_clock``), ``on_message`` and ``unzip_dirs`` are
+    the :class:`Master`'s; with ``record`` the master reads the outputs the scenario
+    records (``record`` patterns), else every output; ``inputs`` is an input file
+    (:class:`~orchestration.core.inputs.InputTable`); ``rebuild_stale`` rebuilds stale
+    project FMUs first. The plan (``master.plan``) owns the system: close it when done.
     """
-    system = read_ssd(scenario.system)
+    plan = plan_scenario(scenario, inputs, record, rebuild_stale)
     try:
-        return _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs,
-                      fmi_call_clock)
+        return Master(plan, fmi_call_logger=fmi_call_logger, on_message=on_message,
+                      unzip_dirs=unzip_dirs, fmi_call_clock=fmi_call_clock)
     except BaseException:
-        system.close()  # an archive's private folder goes with the failed set-up
+        plan.close()
         raise
-
-
-def _build(scenario, system, fmi_call_logger, record, on_message, inputs, unzip_dirs,
-           fmi_call_clock) -> Master:
-    unknown = [i for i in scenario.components if i not in system.components]
-    if unknown:
-        raise ScenarioError(f"{scenario.source}: [components] names unknown instance(s) {unknown}; "
-                            f"instances of {Path(scenario.system).name}: {list(system.components)}")
-    for inst, source in scenario.components.items():
-        system = system.with_source(inst, source)
-    unknown = [i for i in scenario.pins if i not in system.components]
-    if unknown:
-        raise ScenarioError(f"{scenario.source}: [pins] names unknown instance(s) {unknown}; "
-                            f"instances: {list(system.components)}")
-    if scenario.pins:
-        system = system.with_pins(scenario.pins)
-    params = {k: dict(v) for k, v in scenario.parameters.items()}
-    unknown = [i for i in params if i not in system.components]
-    if unknown:
-        raise ScenarioError(
-            f"{scenario.source}: parameters for unknown instance(s) {unknown}; "
-            f"instances: {list(system.components)}"
-        )
-    dropped = _drop_for_swapped(scenario, system, params)
-    _check_vectors(scenario, system)
-    recorded = None
-    if record and scenario.record:
-        outputs = _system_outputs(system)
-        recorded = [outputs[i] for i in _selection(outputs, scenario.record, scenario.source)]
-    master = Master(system, scenario.step, scenario.start_time, scenario.scheme, params,
-                    allow_unconnected=scenario.allow_unconnected_inputs,
-                    fmi_call_logger=fmi_call_logger, record=recorded, on_message=on_message,
-                    inputs=inputs, unzip_dirs=unzip_dirs, fmi_call_clock=fmi_call_clock)
-    if scenario.seed is not None:
-        for name, md in master.model_descriptions.items():
-            if any(v.name == "seed" for v in md.modelVariables):
-                master.parameters[name].setdefault("seed", scenario.seed)
-    master.dropped_parameters = dropped
-    return master
-
-
-def _variables(system, instance: str) -> set[str]:
-    return {v.name for v in read_model_description(str(system.fmu_path(instance))).modelVariables}
-
-
-def _drop_for_swapped(scenario: Scenario, system, params: dict) -> dict[str, list[str]]:
-    """Parameters of a swapped-in component that its FMU does not have: removed, warned once."""
-    dropped = {}
-    for inst in scenario.components:
-        if inst not in params:
-            continue
-        have = _variables(system, inst)
-        gone = [p for p in params[inst] if p not in have]
-        if gone:
-            for p in gone:
-                del params[inst][p]
-            dropped[inst] = gone
-            log.warning("%s: %s (%s) has no parameter(s) %s: dropped", scenario.name, inst,
-                        Path(system.components[inst].source).name, ", ".join(_compact(gone)))
-    return dropped
-
-
-def _compact(names: list[str]) -> list[str]:
-    """``K[1] .. K[6]`` -> ``K[1..6]`` for messages."""
-    out, vectors = [], {}
-    for n in names:
-        base, _, idx = n.partition("[")
-        if idx.endswith("]") and idx[:-1].isdigit():
-            vectors.setdefault(base, []).append(int(idx[:-1]))
-            if len(vectors[base]) == 1:
-                out.append(base)
-        else:
-            out.append(n)
-    return [f"{n}[{min(vectors[n])}..{max(vectors[n])}]" if n in vectors else n for n in out]
-
-
-def _check_vectors(scenario: Scenario, system) -> None:
-    """A vector given as a list must have all the FMU's elements (else an explicit index)."""
-    for inst, lengths in scenario.vectors.items():
-        if inst not in system.components:
-            continue
-        have = _variables(system, inst)
-        for name, n in lengths.items():
-            size = sum(1 for v in have if v.startswith(f"{name}[") and v.endswith("]")
-                       and v[len(name) + 1:-1].isdigit())
-            if size and n != size:
-                raise ScenarioError(
-                    f"{scenario.source}: {inst}.{name}: {n} value(s) given, but "
-                    f"{Path(system.components[inst].source).name} has {name}[1..{size}]; give "
-                    f"all {size}, or set one element as {inst}.{name}[i]")
-
-
-def _system_outputs(system) -> list[str]:
-    """``instance.variable`` of every output of every component (model description order)."""
-    return [f"{name}.{v.name}" for name in system.components
-            for v in read_model_description(str(system.fmu_path(name))).modelVariables
-            if v.causality == "output"]
-
-
-def _selection(names: list[str], patterns: tuple[str, ...], where: str) -> np.ndarray:
-    if not patterns:
-        return np.arange(len(names))
-    keep = []
-    for pat in patterns:
-        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, pat.replace("[", "[[]"))]
-        if not hits:
-            raise ScenarioError(f"{where}: record pattern {pat!r} matches no output")
-        keep.extend(hits)
-    return np.array(sorted(set(keep)))
-
-
-def _column_metadata(master: Master) -> tuple[list[str], list[str]]:
-    """Unit and description of every recorded column, from the FMUs' model descriptions."""
-    variables = {(n, v.name): v for n, md in master.model_descriptions.items()
-                 for v in md.modelVariables}
-    units, descriptions = [], []
-    for name in master.output_names:
-        v = variables[tuple(name.split(".", 1))]
-        units.append(v.unit or ("1" if v.type == "Boolean" else ""))
-        descriptions.append(v.description or "")
-    return units, descriptions
 
 
 def _prepare(out_dir: Path) -> None:
@@ -319,7 +196,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                  progress: bool | None = None, fmi_call_logger=None,
                  checkpoint_every: float | None = None, on_message=None,
                  resume: bool = False, inputs=None,
-                 unzip_dirs: dict[str, str] | None = None) -> RunResult:
+                 unzip_dirs: dict[str, str] | None = None,
+                 rebuild_stale: bool = False) -> RunResult:
     """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
 
     ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
@@ -327,19 +205,23 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     ``checkpoint_every``: save the FMU states every that many simulated seconds;
     ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`);
     ``inputs``: an input file driving unconnected inputs (:mod:`orchestration.core.inputs`);
-    ``unzip_dirs``: ``{FMU file: folder}`` already unzipped (a campaign's shared copies).
+    ``unzip_dirs``: ``{FMU file: folder}`` already unzipped (a campaign's shared copies);
+    ``rebuild_stale``: rebuild the missing or stale project FMUs first (the CLI's run).
+
+    The run reads the scenario's system once, checks it and plans it
+    (:func:`~orchestration.core.plan.plan_scenario`) before anything is written.
     """
     out_dir = Path(out_dir)
     if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
         raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
     master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs,
-                          unzip_dirs=unzip_dirs)  # validates
+                          unzip_dirs=unzip_dirs, rebuild_stale=rebuild_stale)  # checks
     try:
         _prepare(out_dir)
         lock = RunLock(out_dir).acquire()
     except BaseException:
         master.close()
-        master.system.close()
+        master.plan.close()
         raise
     try:
         return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume)
@@ -348,6 +230,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
 
 
 def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume) -> RunResult:
+    plan = master.plan
     cp = _load_checkpoint(out_dir) if resume else None
     if cp is None:
         clear_run(out_dir)
@@ -362,10 +245,10 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "duration": scenario.duration,
             "seed": scenario.seed,
             "record_every": scenario.record_every,
-            "order": master.order,
-            "fmus": {name: _fmu_record(master, name, md) for name, md in master.model_descriptions.items()},
+            "order": list(plan.order),
+            "fmus": {i.name: _fmu_record(plan, i.name) for i in plan.instances},
             "parameters": master.parameters,
-            "dropped_parameters": master.dropped_parameters,
+            "dropped_parameters": {k: list(v) for k, v in plan.dropped_parameters.items()},
             "input_file": None if master.inputs is None else {
                 "file": str(master.inputs.path), "sha256": file_sha256(master.inputs.path),
                 "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
@@ -378,7 +261,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         meta.update(status="running", resumed_from_step=cp["k"],
                     resumed=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         _rows_up_to_checkpoint(out_dir, cp)
-    units, descriptions = _column_metadata(master)
+    units, descriptions = list(plan.recording.units), list(plan.recording.descriptions)
     meta["columns"] = {"time": "s", **dict(zip(master.output_names, units))}
     write_json_atomic(out_dir / "run.json", meta)
 
@@ -457,7 +340,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                 status = "failed"
                 error = f"{error}; then {exc}" if error else str(exc)
         master.close()
-        master.system.close()  # an archive's private folder
+        master.plan.close()  # an archive's private folder
     wall = time.perf_counter() - t_wall
     rows = rows_before + (writer.rows if writer is not None else 0)
     meta.update(

@@ -96,6 +96,9 @@ class Scenario:
     pins: dict[str, dict[str, str]] = field(default_factory=dict)
     #: instance -> vector parameter given as a list -> its length (checked against the FMU)
     vectors: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: instance -> parameter -> where it was given, when not in the file (``--set ...``);
+    #: the messages of the check stage name it (not written to scenario.toml)
+    origins: dict[str, dict[str, str]] = field(default_factory=dict, compare=False)
 
     @property
     def n_steps(self) -> int:
@@ -128,9 +131,12 @@ class Scenario:
         ``--component instance=FMU``."""
         params = {k: dict(v) for k, v in self.parameters.items()}
         vectors = {k: dict(v) for k, v in self.vectors.items()}
+        origins = {k: dict(v) for k, v in self.origins.items()}
         for item in sets or []:
             inst, pname, value = parse_set(item)
-            params.setdefault(inst, {}).update(expand_vectors({pname: value}, f"--set {item}"))
+            values = expand_vectors({pname: value}, f"--set {item}")
+            params.setdefault(inst, {}).update(values)
+            origins.setdefault(inst, {}).update({k: f"--set {item}" for k in values})
             if isinstance(value, list):
                 vectors.setdefault(inst, {})[pname] = len(value)
         comps = dict(self.components)
@@ -138,7 +144,7 @@ class Scenario:
             (parse_component(c) for c in components or [])
         for inst, fmu in items:
             comps[inst] = fmu
-        new = replace(self, parameters=params, vectors=vectors, components=comps,
+        new = replace(self, parameters=params, vectors=vectors, components=comps, origins=origins,
                       scheme=scheme or self.scheme,
                       duration=self.duration if duration is None else float(duration))
         _check_values(new, "command line" if (scheme or duration is not None) else new.source)

@@ -65,30 +65,27 @@ def _atomic_zip(out_file: Path, members: dict[str, Path]) -> Path:
     return out_file
 
 
-def export_ssp(scenario, out_file: str | Path) -> Path:
+def export_ssp(scenario, out_file: str | Path, rebuild_stale: bool = False) -> Path:
     """Write ``scenario`` as a self-contained SSP 1.0 archive ``out_file``.
 
-    Parameters are those the master would apply (:func:`orchestration.core.run.build_master`:
-    system file, then scenario, then the seed), each converted to its FMU variable's
-    type. Every input and output is a connector with its FMU variable's type and unit
-    (``ssd:Units`` defines the units, from the FMUs' ``UnitDefinitions``); every FMU is
-    pinned by its SHA-256 and GUID. The step goes into the OSP annotation, ``start_time``
-    and ``start_time + duration`` into ``ssd:DefaultExperiment``. The coupling scheme is
-    not part of SSP: libcosim and Ecos always use Jacobi.
+    The archive holds the scenario's plan (:func:`orchestration.core.plan.plan_scenario`):
+    its parameters are the plan's (system file, then scenario, then the seed), each converted
+    to its FMU variable's type. Every input and output is a connector with its FMU
+    variable's type and unit (``ssd:Units`` defines the units, from the FMUs'
+    ``UnitDefinitions``); every FMU is pinned by its SHA-256 and GUID. The step goes into the
+    OSP annotation, ``start_time`` and ``start_time + duration`` into
+    ``ssd:DefaultExperiment``. The coupling scheme is not part of SSP: libcosim and Ecos
+    always use Jacobi. ``rebuild_stale``: rebuild stale project FMUs first (the CLI).
     """
-    from ..core.run import build_master
+    from ..core.plan import plan_scenario
 
     out_file = Path(out_file)
-    master = build_master(scenario)
-    system = master.system
-    try:
-        mds = master.model_descriptions
+    with plan_scenario(scenario, rebuild_stale=rebuild_stale) as plan:
         components, members, hashes = {}, {}, {}
-        for name in system.components:
-            md = mds[name]
+        for inst in plan.instances:
+            name, md, ident = inst.name, inst.model, inst.identity
             kinds = {v.name: v.type for v in md.modelVariables}
-            params = {p: to_fmi_type(v, kinds[p]) for p, v in master.parameters[name].items()}
-            ident = system.fmu_identity(name)
+            params = {p: to_fmi_type(v, kinds[p]) for p, v in plan.parameters[name].items()}
             member = f"resources/{md.modelName}.fmu"
             if hashes.get(member, ident.sha256) != ident.sha256:  # two builds of one model
                 member = f"resources/{name}/{md.modelName}.fmu"
@@ -97,15 +94,13 @@ def export_ssp(scenario, out_file: str | Path) -> Path:
             components[name] = Component(name, member, params, connectors_of(md),
                                          FmuPin(ident.sha256, ident.guid, origin="system file"),
                                          from_file=True)
-        exported = System(system.name, components, list(system.connections), step=scenario.step,
-                          start_time=scenario.start_time,
+        exported = System(plan.system.name, components, list(plan.connections),
+                          step=plan.step, start_time=plan.start_time,
                           stop_time=scenario.start_time + scenario.duration,
-                          units=units_of(mds.values()))
+                          units=units_of(plan.model_descriptions.values()))
         with tempfile.TemporaryDirectory(prefix="odin-ssp-") as tmp:
             ssd = write_ssd(exported, Path(tmp) / SSD_NAME)
             return _atomic_zip(out_file, {SSD_NAME: ssd, **members})
-    finally:
-        system.close()
 
 
 def _add_connectors(ssd: Path, mds: dict[str, Any]) -> None:
@@ -183,6 +178,7 @@ def run_ssp(ssp: str | Path | System, stop_time: float | None = None, scheme: st
     here; a :class:`System` passed in stays open (its owner closes it).
     """
     from ..core.master import Master
+    from ..core.plan import plan_system
     from ..errors import MasterError
 
     owned = not isinstance(ssp, System)
@@ -196,7 +192,7 @@ def run_ssp(ssp: str | Path | System, stop_time: float | None = None, scheme: st
         if stop is None:
             raise MasterError(f"{where}: no stop time given and none in the DefaultExperiment")
         n = int(round((stop - t0) / system.step))
-        master = Master(system, system.step, t0, scheme)
+        master = Master(plan_system(system, system.step, t0, scheme, n_steps=n))
         t_start = time.perf_counter()
         try:
             master.setup()
