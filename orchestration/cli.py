@@ -93,48 +93,25 @@ def _default_out(scenario_name: str) -> Path:
 
 
 def _scenario(args):
-    """The scenario of a command, with its overrides, and its project FMUs up to date."""
+    """The scenario of a command, with its overrides (``--scheme``, ``--set``, ``--duration``,
+    ``--component``); the core rebuilds its stale FMUs when it reads it (rebuild_stale)."""
     from .core.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario).with_overrides(
+    return load_scenario(args.scenario).with_overrides(
         getattr(args, "scheme", None), getattr(args, "set", None), getattr(args, "duration", None),
         components=getattr(args, "component", None))
-    _fresh_fmus(scenario)
-    return scenario
-
-
-def _fresh_fmus(scenario) -> None:
-    """Rebuild the missing or stale FMUs of the FMU folder the scenario uses (saying so)."""
-    from .core.freshness import ensure_fresh
-    from .core.ssp import read_ssd
-
-    system = read_ssd(scenario.system)
-    for inst, source in scenario.components.items():
-        if inst in system.components:
-            system = system.with_source(inst, source)
-    ensure_fresh(system)
-
-
-_FMU_LOG_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING}
-
-
-def _fmu_messages(rec) -> None:
-    """FMU log messages to the ``odin_cosim.fmu`` logger (errors are in the error line)."""
-    if rec.status < 3:
-        logging.getLogger("odin_cosim.fmu").log(
-            _FMU_LOG_LEVELS.get(rec.status, logging.INFO), "%s: %s", rec.instance, rec.message)
 
 
 def cmd_run(args) -> int:
     from .core.inputs import InputTable
-    from .core.run import run_scenario
+    from .core.run import log_fmu_message, run_scenario
 
     scenario = _scenario(args)
     inputs = InputTable.from_csv(args.input, args.input_interpolation) if args.input else None
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
-                          checkpoint_every=args.checkpoint_every, on_message=_fmu_messages,
-                          inputs=inputs)
+                          checkpoint_every=args.checkpoint_every, on_message=log_fmu_message,
+                          inputs=inputs, rebuild_stale=True)
     return _report_run(args, result, out)
 
 
@@ -201,7 +178,7 @@ def cmd_export_ssp(args) -> int:
     from .interop.ssp import export_ssp
 
     scenario = _scenario(args)
-    print(f"wrote {export_ssp(scenario, Path(args.out))}")
+    print(f"wrote {export_ssp(scenario, Path(args.out), rebuild_stale=True)}")
     return 0
 
 
@@ -211,7 +188,7 @@ def cmd_crosscheck(args) -> int:
     scenario = _scenario(argparse.Namespace(scenario=args.scenario, set=args.set,
                                             component=args.component))
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
-    result = crosscheck(scenario, args.duration, tools, keep=args.keep)
+    result = crosscheck(scenario, args.duration, tools, keep=args.keep, rebuild_stale=True)
     print(format_crosscheck(result))
     if result["errors"]:
         raise CliError(f"tool(s) failed: {', '.join(result['errors'])}")

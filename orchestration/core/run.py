@@ -56,6 +56,17 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 CHECKPOINT = "checkpoint.json"
 
 
+_FMU_LOG_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING}
+
+
+def log_fmu_message(rec) -> None:
+    """An FMU's log message (a :class:`~orchestration.core.master.LogRecord`) to the
+    ``odin_cosim.fmu`` logger; a message of status error or worse is in the run's error."""
+    if rec.status < 3:
+        logging.getLogger("odin_cosim.fmu").log(
+            _FMU_LOG_LEVELS.get(rec.status, logging.INFO), "%s: %s", rec.instance, rec.message)
+
+
 class RunInterrupted(Exception):
     """SIGINT, SIGTERM or SIGHUP arrived during a run."""
 

@@ -65,7 +65,8 @@ def real_outputs(system) -> list[str]:
 
 
 def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
-               ssp: str | Path | None = None, keep: str | Path | None = None) -> dict:
+               ssp: str | Path | None = None, keep: str | Path | None = None,
+               rebuild_stale: bool = False) -> dict:
     """Run ``scenario`` exported to an ``.ssp`` in our master (Jacobi), libcosim and Ecos.
 
     Parameters
@@ -77,6 +78,8 @@ def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
         Run this ``.ssp`` instead of exporting ``scenario`` (``scenario`` may then be None).
     keep : path, optional
         Where to write the exported ``.ssp`` (default: a temporary file).
+    rebuild_stale : bool
+        Rebuild the scenario's missing or stale project FMUs before exporting (the CLI).
 
     Returns
     -------
@@ -97,20 +100,22 @@ def crosscheck(scenario, duration: float | None = None, tools=TOOLS, *,
         if ssp is None:
             if duration is not None:
                 scenario = scenario.with_overrides(duration=duration)
-            ssp = export_ssp(scenario, Path(keep) if keep else Path(tmp) / f"{scenario.name}.ssp")
+            ssp = export_ssp(scenario, Path(keep) if keep else Path(tmp) / f"{scenario.name}.ssp",
+                             rebuild_stale=rebuild_stale)
         else:
             ssp = Path(ssp)
-        system = read_ssd(ssp)
-        t0 = system.start_time or 0.0
-        stop = system.stop_time if duration is None or scenario is None else t0 + duration
-        t = time.perf_counter()
-        ours = run_ssp(ssp, stop, "jacobi")
+        with read_ssd(ssp) as system:
+            t0 = system.start_time or 0.0
+            stop = system.stop_time if duration is None or scenario is None else t0 + duration
+            t = time.perf_counter()
+            ours = run_ssp(system, stop, "jacobi")
+            elapsed = time.perf_counter() - t
+            real = real_outputs(system)
         result: dict[str, Any] = {
             "ssp": str(ssp), "step": system.step, "start_time": t0, "stop_time": stop,
             "points": len(ours), "differences": {}, "differences_after_init": {}, "errors": {},
-            "runtime_s": {"odin-cosim": time.perf_counter() - t},
+            "runtime_s": {"odin-cosim": elapsed},
         }
-        real = real_outputs(system)
         ours = ours[["time"] + real]
         for tool in tools:
             t = time.perf_counter()
