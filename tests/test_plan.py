@@ -10,6 +10,7 @@ values of the FMUs' own model descriptions.
 from __future__ import annotations
 
 import dataclasses
+import json
 from types import MappingProxyType, SimpleNamespace
 
 import pytest
@@ -28,6 +29,7 @@ from orchestration.core.plan import (
     step_order,
 )
 from orchestration.core.read import read
+from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
 from orchestration.core.ssp import Connection
 from orchestration.errors import MasterError
@@ -235,3 +237,49 @@ def test_a_swap_drops_the_scenario_parameters_the_new_fmu_lacks():
         assert "beta" not in have and "beta" not in plan.parameters["controller"]
         assert plan.instance("controller").fmu.name == "RegionTrackingController.fmu"
         assert plan.instance("controller").fmu.parent == config.fmu_dir()
+
+
+def _strict(text: str) -> dict:
+    """JSON as the standard defines it: NaN and Infinity are not literals of JSON."""
+    def refuse(constant):
+        raise AssertionError(f"{constant} is not JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_run_json_records_every_effective_parameter_and_its_source(tmp_path, fmu_dir):
+    from fmpy import read_model_description
+
+    scenario = load_scenario("lawnmower-hinf").with_overrides(duration=0.05)
+    res = run_scenario(scenario, tmp_path / "run", progress=False)
+    assert res.status == "complete", res.error
+    meta = _strict((tmp_path / "run" / "run.json").read_text())
+    eff, src = meta["effective_parameters"], meta["parameter_sources"]
+    for inst, info in meta["fmus"].items():
+        md = read_model_description(info["file"])
+        params = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
+        assert set(eff[inst]) == set(src[inst]) >= set(params)
+        for name, v in params.items():
+            if src[inst][name] == "fmu":  # nothing set it: the model description's start value
+                assert eff[inst][name] == start_value(v) and name not in meta["parameters"][inst]
+    # a default run states the controller's defaults (issue 19)
+    ctl = eff["controller"]
+    assert (ctl["restoring_compensation"], ctl["inside_region_control"], ctl["damping_compensation"]) \
+        == ("full", "law", True)
+    assert src["controller"]["restoring_compensation"] == "fmu"
+    assert (ctl["kappa_r"], src["controller"]["kappa_r"]) == (0.25, "scenario")   # paper-base.toml
+    assert (eff["current"]["seed"], src["current"]["seed"]) == (2013, "scenario")  # seed = 2013
+    # "parameters" as before: what the system file (none) and the scenario set, and the seed
+    assert meta["parameters"]["controller"] == scenario.parameters["controller"]
+    assert meta["parameters"]["current"] == {**scenario.parameters["current"], "seed": 2013}
+
+
+def test_run_json_stays_json_with_a_non_finite_value(tmp_path, fmu_dir):
+    # The plant refuses max_thrust = inf when it is set (its own check): the run fails at
+    # initialization, and its run.json still parses as standard JSON and says what was set.
+    scenario = load_scenario("open-loop").with_overrides(duration=0.05, sets=["plant.max_thrust=inf"])
+    res = run_scenario(scenario, tmp_path / "run", progress=False)
+    assert res.status == "failed" and "max_thrust must be finite" in res.error
+    meta = _strict((tmp_path / "run" / "run.json").read_text())
+    assert meta["effective_parameters"]["plant"]["max_thrust"] == "inf"
+    assert meta["parameter_sources"]["plant"]["max_thrust"] == "scenario"
+    assert meta["parameters"]["plant"]["max_thrust"] == "inf"

@@ -36,7 +36,7 @@ import tomli_w
 from ..errors import ConfigError, OdinCosimError, ScenarioError
 from .files import file_sha256
 from .master import Master
-from .plan import Plan, plan_scenario
+from .plan import Plan, json_value, plan_scenario
 from .results import (
     RunLock,
     TimeSeriesWriter,
@@ -258,7 +258,10 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             "record_every": scenario.record_every,
             "order": list(plan.order),
             "fmus": {i.name: _fmu_record(plan, i.name) for i in plan.instances},
-            "parameters": master.parameters,
+            "parameters": {k: {p: json_value(x) for p, x in v.items()}
+                           for k, v in plan.parameters.items()},
+            "effective_parameters": {k: dict(v) for k, v in plan.effective_parameters.items()},
+            "parameter_sources": {k: dict(v) for k, v in plan.parameter_sources.items()},
             "dropped_parameters": {k: list(v) for k, v in plan.dropped_parameters.items()},
             "input_file": None if master.inputs is None else {
                 "file": str(master.inputs.path), "sha256": file_sha256(master.inputs.path),
