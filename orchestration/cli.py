@@ -328,8 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a parameter (TOML literal value); repeatable")
     p.add_argument("--component", action="append", default=[], metavar="INSTANCE=FMU",
                    help="run this FMU as component INSTANCE (e.g. controller="
-                        "RegionTrackingController.fmu); parameters it lacks are dropped with a "
-                        "warning; repeatable")
+                        "RegionTrackingController.fmu); the scenario's parameters it lacks are "
+                        "dropped with a warning, a --set it lacks is refused; repeatable")
     p.add_argument("--input", metavar="FILE.csv",
                    help="drive unconnected inputs from a CSV: column 'time', then "
                         "'instance.variable' columns (as FMPy's --input-file)")

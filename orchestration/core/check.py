@@ -4,18 +4,22 @@ The second stage of **read → check → plan → run** (:mod:`.plan`). :func:`c
 takes the :class:`~orchestration.core.read.Setup` that :mod:`.read` made and refuses it
 before any FMU is loaded, naming the file, key and variable of every problem:
 
-* the coupling scheme and a step that is finite and > 0;
+* the time grid: the coupling scheme, a step that is finite and > 0, and communication
+  points ``t_k = start_time + k*step`` that are finite and strictly increasing in floating
+  point over the whole run (:func:`time_grid_problem`: ``1e17 + 0.01 == 1e17``);
 * the scenario's names: instances of ``[components]``, ``[pins]`` and ``[parameters]``
   the system does not have, vectors given with the wrong number of values, record
-  patterns that match no output;
+  patterns that match no output, a ``seed`` no component has;
 * every value set (system file, scenario, ``--set``): a variable the FMU has, may be set,
-  of its type (32-bit Integers);
+  of its type (32-bit Integers), and that takes effect: not an input the system connects
+  or the input file drives (either sets it again at every step), not a ``--set`` for a
+  swapped-in FMU that lacks it;
 * the input file's columns: unconnected Real inputs;
 * the wiring (:func:`check_connections`, :func:`check_connectors`): instances, variables,
   causalities, types, units, inputs connected twice or not at all.
 
-The parameters that a swapped-in FMU does not have are dropped with one warning
-(:func:`swap_drops`): they belong to the FMU the scenario was written for.
+A scenario's own parameters that a swapped-in FMU does not have are dropped with one
+warning (:func:`swap_drops`): they belong to the FMU the scenario was written for.
 Problems of the values given are a :class:`~orchestration.errors.ScenarioError` (a
 :class:`~orchestration.errors.MasterError` for values a caller passed in code); problems
 of the wiring are a MasterError naming the system file.
@@ -34,8 +38,10 @@ from .ssp.model import SSP_TYPE_OF, Connection, System, units_of, variable_unit
 from .validate import SCHEMES, fmi_type_problem
 
 __all__ = ["check_connections", "check_connectors", "check_setup", "input_file_problems",
-           "record_selection", "swap_drops"]
+           "record_selection", "swap_drops", "time_grid_problem"]
 
+#: Communication points checked at once by :func:`time_grid_problem` (memory bound).
+_GRID_CHUNK = 1 << 20
 
 
 def _kind(fmpy_type: str) -> str:
@@ -46,12 +52,52 @@ def _variables(md: Any) -> dict[str, Any]:
     return {v.name: v for v in md.modelVariables}
 
 
+# ----------------------------------------------------------------------------- time
+def time_grid_problem(start_time: float, step: float, n_steps: int | None) -> str | None:
+    """Why ``t_k = start_time + k*step`` (k = 0..n_steps, as the master computes it) is not
+    finite and strictly increasing in floating point, or None.
+
+    Exact: where ``step`` exceeds twice the spacing of the floating-point numbers at the
+    largest ``|t|`` (plus the rounding of ``k*step``), consecutive points are distinct by
+    construction; otherwise every point of the grid is computed (in chunks) and compared.
+    ``n_steps`` None checks the first step.
+    """
+    n = 1 if n_steps is None else int(n_steps)
+    end = start_time + n * step
+    if not math.isfinite(end):
+        return f"the end time start_time + duration = {end!r} s is not a finite number"
+    span = abs(start_time) + abs(n * step)
+    if step - math.ulp(n * step) > 2 * math.ulp(span):
+        return None
+    import numpy as np
+
+    for first in range(0, n, _GRID_CHUNK):
+        k = np.arange(first, min(n, first + _GRID_CHUNK) + 1, dtype=float)
+        t = start_time + k * step
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            j, at = int(bad[0]), float(t[int(bad[0])])
+            return (f"the communication points t_k = start_time + k*step do not advance in "
+                    f"floating point: t_{first + j} = t_{first + j + 1} = {at!r} s (the "
+                    f"spacing of floating-point numbers there is {math.ulp(at)!r} s)")
+    return None
+
+
 def _grid_problems(setup) -> list[str]:
     problems = []
     if setup.scheme not in SCHEMES:
         problems.append(f"scheme must be one of {SCHEMES}, got {setup.scheme!r}")
     if not (isinstance(setup.step, (int, float)) and math.isfinite(setup.step) and setup.step > 0):
         problems.append(f"step must be finite and > 0, got {setup.step!r}")
+    elif math.isfinite(setup.start_time):
+        why = time_grid_problem(float(setup.start_time), float(setup.step), setup.n_steps)
+        if why:
+            grid = f"start_time = {setup.start_time!r} s, step = {setup.step!r} s" + (
+                "" if setup.n_steps is None else f", duration = {setup.duration!r} s")
+            problems.append(f"{grid}: {why}; use a start_time nearer 0, a larger step or a "
+                            f"shorter duration")
+    else:
+        problems.append(f"start_time must be finite, got {setup.start_time!r}")
     return problems
 
 
@@ -110,6 +156,15 @@ def _value_problems(setup, inst: str, values: dict[str, Any], origin, driven_by:
         problem = fmi_type_problem(_kind(v.type), value)
         if problem:
             problems.append(f"{prefix}parameter {inst}.{pname} is {v.type}: {problem}")
+        con = driven_by.get((inst, pname))
+        if con is not None:
+            problems.append(f"{prefix}{inst}.{pname} is an input the system connects ({con}): "
+                            f"the connection sets it at every step, so the value would have "
+                            f"no effect")
+        column = file_driven.get((inst, pname))
+        if column is not None:
+            problems.append(f"{prefix}{inst}.{pname} is driven by the input file {column}: "
+                            f"the file sets it at every step, so the value would have no effect")
     return problems
 
 
@@ -212,8 +267,18 @@ def check_setup(setup) -> list[str]:
     dropped = swap_drops(setup)
     warnings = []
     for inst, gone in dropped.items():
-        warnings.append(f"{setup.name}: {inst} ({_fmu_name(setup, inst)}) has no "
-                        f"parameter(s) {', '.join(_compact(gone))}: dropped")
+        refused = [p for p in gone if _origin(setup, inst, p).startswith("--set")]
+        for p in refused:
+            given.append(f"{_origin(setup, inst, p)}: {inst} runs {_fmu_name(setup, inst)} "
+                         f"(swapped in), which has no variable {p!r}: the value cannot take "
+                         f"effect")
+        kept = [p for p in gone if p not in refused]
+        if kept:
+            warnings.append(f"{setup.name}: {inst} ({_fmu_name(setup, inst)}) has no "
+                            f"parameter(s) {', '.join(_compact(kept))}: dropped")
+    if setup.seed is not None and not any("seed" in _variables(md) for md in setup.models.values()):
+        given.append(f"{setup.where}: seed = {setup.seed}: no component of {system_name} has a "
+                     f"'seed' parameter, so the value would have no effect")
     connected = {(c.end, c.end_var): c for c in system.connections}
     file_problems, file_driven = input_file_problems(setup.inputs, setup.models, system.connections)
     file_columns = {key: f"{setup.inputs.path} (column {key[0]}.{key[1]})" for key in file_driven}

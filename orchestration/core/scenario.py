@@ -42,8 +42,10 @@ Unknown keys, wrong types and impossible values raise :class:`ScenarioError`
 naming the file and the key. Parameter names are checked against the FMUs when
 the run is checked (orchestration/core/check.py); so are the
 lengths of vectors given as lists (all elements, or an explicit index) and the range of
-Integers. A component swapped in (``[components]``, ``--component``) drops the
-parameters its FMU does not have, with one warning naming them.
+Integers, and that every value takes effect (not an input the system connects, a
+``seed`` some component takes, a time grid that advances in floating point). A component
+swapped in (``[components]``, ``--component``) drops the scenario's parameters its FMU
+does not have, with one warning naming them; a ``--set`` it does not have is refused.
 """
 
 from __future__ import annotations
