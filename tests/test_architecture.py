@@ -1,8 +1,16 @@
 """The layers of docs/architecture.md, read from the import statements of the code.
 
-Expected values: the rules of docs/architecture.md (who may import whom) and "no import
+Expected values: the rules of docs/architecture.md (who may import whom, and that every
+layer reaches the master and the plan through their public surface only) and "no import
 circle between the project's modules". Every import counts, including the ones inside
-functions: a lazy import is still a dependency.
+functions: a lazy import is still a dependency. The packages and the scripts of
+``benchmarks/`` and ``scripts/`` (run as files, nothing imports them) are read alike.
+
+These are hand-written rather than import-linter contracts: import-linter reads
+importable packages only (``benchmarks/`` and ``scripts/`` are folders of scripts), has no
+contract for "no import circle between any two modules" (its acyclic contract is about
+siblings of one package), and says nothing about attribute access, which the public
+surface rule is about.
 """
 
 from __future__ import annotations
@@ -14,6 +22,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("odin_model", "fmus", "orchestration")
+#: Folders of scripts that use the packages (nothing imports them).
+SCRIPTS = ("benchmarks", "scripts")
 
 
 def _module_name(path: Path) -> str:
@@ -25,7 +35,7 @@ def _module_name(path: Path) -> str:
 
 def _modules() -> dict[str, Path]:
     out = {}
-    for pkg in PACKAGES:
+    for pkg in PACKAGES + SCRIPTS:
         for path in (ROOT / pkg).rglob("*.py"):
             out[_module_name(path)] = path
     return out
@@ -95,6 +105,9 @@ ALLOWED = {
                           "orchestration.procs", "orchestration.core", "orchestration.studies",
                           "orchestration.campaign", "orchestration.interop", "orchestration.jobs"},
 }
+_EVERYTHING = set(ALLOWED) - {"orchestration"}
+ALLOWED["benchmarks"] = set(_EVERYTHING)
+ALLOWED["scripts"] = set(_EVERYTHING)
 
 
 def _allowed(src: str, dst: str) -> bool:
@@ -107,6 +120,43 @@ def _allowed(src: str, dst: str) -> bool:
 
 def test_every_module_is_in_a_known_layer():
     assert {_layer(m) for m in MODULES} <= set(ALLOWED)
+    assert any(m.startswith("benchmarks.") for m in MODULES)   # the scripts are read too
+
+
+def test_nothing_imports_the_scripts():
+    users = sorted(m for m, deps in GRAPH.items() for d in deps
+                   if _layer(d) in SCRIPTS and _layer(m) not in SCRIPTS)
+    assert not users, f"{users} import benchmarks/ or scripts/"
+
+
+def _private_names(path: Path) -> set[str]:
+    """The private attributes a module's classes define (``self._x = ...``, ``def _x``)."""
+    names = set()
+    for cls in (n for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ClassDef)):
+        for node in ast.walk(cls):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and \
+                    node.name.startswith("_") and not node.name.startswith("__"):
+                names.add(node.name)
+            if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) and \
+                    isinstance(node.value, ast.Name) and node.value.id == "self" and \
+                    node.attr.startswith("_") and not node.attr.startswith("__"):
+                names.add(node.attr)
+    return names
+
+
+#: The modules whose objects other layers use through their public surface only.
+SURFACES = ("orchestration.core.master", "orchestration.core.plan")
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if not m.startswith("orchestration.core")
+                                          and m.split(".")[0] in ("orchestration",) + SCRIPTS))
+def test_callers_use_the_public_surface_of_the_master_and_the_plan(module):
+    private = set().union(*(_private_names(MODULES[s]) for s in SURFACES))
+    bad = sorted({node.attr for node in ast.walk(ast.parse(MODULES[module].read_text()))
+                  if isinstance(node, ast.Attribute) and node.attr in private
+                  and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))})
+    assert not bad, (f"{module} reads {bad}, private to {', '.join(SURFACES)}; use their public "
+                     f"surface (docs/architecture.md)")
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
