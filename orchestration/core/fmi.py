@@ -11,7 +11,8 @@
   :meth:`~FmuInstance.real_writer`, :meth:`~FmuInstance.discrete_reader` return the
   function's status (0 ok, 1 warning, ...). They are taken from a ``ctypes.PyDLL`` handle
   on the FMU's library, without ``argtypes``, and bound with ``functools.partial``: no
-  argument conversion per call (fmpy's ``argtypes`` cost about 1 us per call, measured) and
+  argument conversion per call (fmpy's ``argtypes`` convert every argument at every call;
+  docs/performance.md has the cost) and
   the GIL is not released around the call (a pythonfmu FMU takes it straight back with
   ``PyGILState_Ensure``; in a Python host its Python code runs in the caller's thread);
 * FMU states: :meth:`~FmuInstance.save_state` / :meth:`~FmuInstance.restore_state` as bytes.
@@ -29,7 +30,7 @@ Two things a run needs of every FMU file are done once, not once per run:
   user owns it or others may write it), and it keeps the :data:`UNPACK_CACHE_KEEP` most
   recently used FMUs (older ones go when they have been unused for a day). The FMUs'
   Python sources are byte-compiled there when unpacked (``__pycache__``): a fresh folder
-  cost a compilation of every module of every FMU at each run (0.1 to 0.3 s, measured).
+  cost a compilation of every module of every FMU at each run (docs/performance.md).
 
 Log messages of every instance reach ``on_message(instance, status, category, message)``.
 fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages

@@ -218,9 +218,8 @@ def write_part(path: Path, table: pa.Table) -> None:
     """One part: a complete parquet file, via a synced temporary file and a rename.
 
     Neither compressed nor with column statistics: a part lives until the run's end, when
-    :func:`assemble` writes the rows again (with both); snappy gains nothing on the series
-    (2047 KB against 2046 KB for 2048 rows) and the two cost a third of the write
-    (measured)."""
+    :func:`assemble` writes the rows again (with both); on the series, compression gains
+    nothing and both cost time at every flush (docs/performance.md)."""
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         pq.write_table(table, tmp, use_dictionary=False, compression="none",
