@@ -106,6 +106,14 @@ def test_a_record_pattern_that_matches_nothing_is_refused(tmp_path):
         plan_scenario(load_scenario(path))
 
 
+def test_a_checkpoint_interval_no_checkpoint_falls_in_is_refused(tmp_path, capsys):
+    # A checkpoint is saved every that many seconds before the end (none at the end): with
+    # an interval of the run's length or more there would be none.
+    err = one_line_refusal(capsys, ["run", "open-loop", "--duration", "1",
+                                    "--checkpoint-every", "1"], tmp_path / "run")
+    assert "--checkpoint-every 1: no checkpoint would be written" in err
+
+
 # ------------------------------------------------------------ the time grid
 def brute_force(t0: float, h: float, n: int) -> bool:
     """Whether t0 + k*h (Python floats, as the master computes t_k) is finite and strictly

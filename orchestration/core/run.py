@@ -225,6 +225,11 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     out_dir = Path(out_dir)
     if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
         raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
+    if checkpoint_every is not None and \
+            max(1, int(round(checkpoint_every / scenario.step))) >= scenario.n_steps:
+        raise ScenarioError(f"--checkpoint-every {checkpoint_every:g}: no checkpoint would be "
+                            f"written (the run is {scenario.duration:g} s long, and none is "
+                            f"kept at its end); give fewer seconds than the duration")
     master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs,
                           unzip_dirs=unzip_dirs, rebuild_stale=rebuild_stale)  # checks
     try:
