@@ -205,8 +205,7 @@ def python_side(scenario, plan, steps: int, repeats: int, overhead: float):
 
 
 def kernels(loop, n: int, repeats: int):
-    from odin_model.kernels.control import region_error
-    from odin_model.kernels.plant import rk4_step
+    from odin_model.kernels.generated import plant_rk4, region_error
     from odin_model.kernels.reference import region_scale
 
     out = []
@@ -226,19 +225,17 @@ def kernels(loop, n: int, repeats: int):
     ref = by_model.get("LawnmowerReference")
     if plant is not None:
         s = plant.get(plant.eta) + plant.get(plant.nu)
-        thrust = plant.get(plant.thrust)
-        _, tau = plant.thrusters(thrust)
+        _, tau = plant.applied_thrust()
         vc, dist = plant.get(plant.current_ned), plant.get(plant.disturbance)
-        bench("plant: thruster map", lambda: plant.thrusters(thrust))
-        bench("plant: RK4 step (4 derivatives)", lambda: rk4_step(s, 0.01, tau, vc, dist, plant.constants))
+        x = [a + b for a, b in zip(tau, dist)]
+        bench("plant: thruster map", lambda: plant.thruster_forces(plant.get(plant.thrust)))
+        bench("plant: RK4 step (4 derivatives)", lambda: plant_rk4(s, 0.01, 1, x, vc, plant.constants))
     if ctl is not None:
-        from odin_model.kernels.control import law
-
         args = [ctl.get(v) for v in (ctl.eta, ctl.nu, ctl.eta_d, ctl.eta_d_dot, ctl.eta_d_ddot,
                                      ctl.region_scale)]
-        res = law(*args, ctl.integral, ctl._law_config)
-        bench("controller: law (region, terms, tau)", lambda: law(*args, ctl.integral, ctl._law_config))
-        bench("controller: allocation", lambda: ctl.allocation(res.tau))
+        out_ = ctl.evaluate_law(*args)
+        bench("controller: law (region, terms, tau)", lambda: ctl.evaluate_law(*args))
+        bench("controller: allocation", lambda: ctl.allocation(out_[:6]))
         bench("controller: e_B alone (doStep)",
               lambda: region_error(args[0], args[2], args[5], ctl.gains.kappa_r))
     if ref is not None:
@@ -267,20 +264,19 @@ class KernelSequence:
             return
         self.gen = copy.deepcopy(cur.generator)
         self.sample, self.params, self.const = ref.sample, ref.params, plant.constants
-        self.thrusters, self.allocate = plant.thrusters, ctl.allocation
-        self.cfg, self.kappa_r = ctl._law_config, ctl.gains.kappa_r
+        self.thrusters, self.allocate = plant.thruster_forces, ctl.allocation
+        self.law, self.kappa_r = ctl.evaluate_law, ctl.gains.kappa_r
         self.integral = list(ctl.integral)
         self.x = plant.get(plant.eta) + plant.get(plant.nu)
         self.h, self.t = loop.h, ref.time
 
     def run(self, steps: int) -> float:
         """CPU us per step over ``steps`` steps."""
-        from odin_model.kernels.control import law, region_error
-        from odin_model.kernels.plant import rk4_step
+        from odin_model.kernels.generated import plant_rk4, region_error
         from odin_model.kernels.reference import region_scale
 
         gen, sample, params, const = self.gen, self.sample, self.params, self.const
-        thrusters, allocate, cfg, kappa_r = self.thrusters, self.allocate, self.cfg, self.kappa_r
+        thrusters, allocate, law, kappa_r = self.thrusters, self.allocate, self.law, self.kappa_r
         integral, x, h, t = self.integral, self.x, self.h, self.t
         c = time.process_time()
         for _ in range(steps):
@@ -289,11 +285,11 @@ class KernelSequence:
             eta_d, eta_d_dot, eta_d_ddot = sample(t)
             scale = region_scale(t, params)
             eta, nu = x[:6], x[6:]
-            e = region_error(eta, eta_d, scale, kappa_r)
+            e = region_error(eta, eta_d, scale, kappa_r)[1:]
             integral = [a + h * b for a, b in zip(integral, e)]
-            res = law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, scale, integral, cfg)
-            _, tau = thrusters(allocate(res.tau))
-            x = rk4_step(x, h, tau, vc, dist, const)
+            out = law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, scale, integral)
+            _, tau = thrusters(allocate(out[:6]))
+            x = plant_rk4(x, h, 1, [a + b for a, b in zip(tau, dist)], vc, const)
             t += h
         us = (time.process_time() - c) / steps * 1e6
         self.integral, self.x, self.t = integral, x, t

@@ -397,9 +397,30 @@ def build_fmu(model_name: str, dest_dir: Path, fmi_version: str = "2",
 
 def build_all(dest_dir: Path, models: list[str] | None = None, fmi_version: str = "2",
               native: bool = True) -> list[BuiltFmu]:
-    """Build every FMU of the project (or the named ones) into ``dest_dir``."""
+    """Build every FMU of the project (or the named ones) into ``dest_dir``, after
+    regenerating the kernels if their symbolic source changed (:func:`ensure_kernels`)."""
     names = list(FMUS) if not models else models
     unknown = [m for m in names if m not in FMUS]
     if unknown:
         raise BuildError(f"unknown FMU(s) {unknown}; known: {sorted(FMUS)}")
+    ensure_kernels()
     return [build_fmu(m, dest_dir, fmi_version, native) for m in names]
+
+
+def ensure_kernels() -> list[Path]:
+    """Regenerate odin_model/kernels from odin_model/symbolic if a generated file does not
+    record today's sources (the check reads one line per file; SymPy is imported only to
+    regenerate). Returns the files rewritten."""
+    from odin_model.symbolic import generate
+
+    if not generate.stale():
+        return []
+    import importlib.util
+
+    if importlib.util.find_spec("sympy") is None:
+        raise BuildError("the generated kernels (odin_model/kernels) are older than their symbolic "
+                         "source (odin_model/symbolic) and SymPy is not installed to regenerate them: "
+                         "pip install sympy, or run scripts/setup.sh")
+    stale = generate.stale()
+    generate.main([])
+    return stale

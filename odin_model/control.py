@@ -64,6 +64,11 @@ H-infinity law has the same mode (``setpoint_mode``): (9)-(12) with delta_eta, i
 derivative and its integral in place of e_B, e_B_dot and int e_B, a point-tracking law
 that differs from (11) in nothing but the error.
 
+The laws are written once, in odin_model/symbolic/model.py (``law``); these functions evaluate
+the kernels generated from it (odin_model/kernels/generated.py: ``law_hinf_region``,
+``law_hinf_point``, ``law_track_region``, ``law_track_point``), as the controller FMUs do,
+and give the results their numpy shape.
+
 The integral of the region error is state, and state belongs to the caller
 (the FMU): ``integral += h * e_B`` once per step, with e_B from the inputs held during
 the step (which instant that is depends on the master's scheme, docs/control.md).
@@ -78,11 +83,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import C as coriolis
-from .dynamics import D, PlantModel, g_vec
-from .kinematics import J, J_inv, J_inv_dot
+from .dynamics import PlantModel
+from .kernels import generated as _g
 from .params import OdinParameters
-from .region import KAPPA_R, RegionState, potential, region_state, validate_scale
+from .region import KAPPA_R, validate_scale
 
 #: Default diagonal of K [N s/m x3, N m s x3] (our choice, see docs/control.md).
 DEFAULT_K = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
@@ -267,73 +271,40 @@ def nominal_model(params: OdinParameters | PlantModel) -> PlantModel:
     return PlantModel.from_params(params)
 
 
-def restoring_feedforward(eta: np.ndarray, model: PlantModel, mode: str = "full") -> np.ndarray:
-    """g^(eta) as compensated in (11): all of it, its force rows only, or nothing (``mode``)."""
-    _check_option("restoring_compensation", mode, RESTORING_COMPENSATION)
-    g = g_vec(eta, model.params)
-    if mode == "forces":
-        g[3:] = 0.0
-    elif mode == "none":
-        g[:] = 0.0
-    return g
-
-
-def model_terms(
-    eta: np.ndarray,
-    nu: np.ndarray,
-    v_r: np.ndarray,
-    v_r_dot: np.ndarray,
-    model: PlantModel,
-    damping_compensation: bool = True,
-    restoring_compensation: str = "full",
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M^ v_r_dot, C^(nu) v_r, D^(nu) v_r or 0, g^(eta) as compensated): the model terms of (11)."""
+def nominal_constants(model: PlantModel) -> tuple:
+    """The nominal model's constants as the generated laws take them
+    (odin_model.symbolic.model.NOMINAL_CONSTANTS)."""
     p = model.params
-    damping = D(nu, p) @ v_r if damping_compensation else np.zeros(6)
-    return (model.M @ v_r_dot, coriolis(nu, p) @ v_r, damping,
-            restoring_feedforward(eta, model, restoring_compensation))
+    return _g.nominal_constants([p.r, p.m, p.z_G, p.rho_v, p.rho, p.g, p.d_t1, p.d_r1, p.d_r2,
+                                 1.0 if p.added_mass_coriolis == "fossen" else 0.0])
 
 
-def model_compensation(
-    eta: np.ndarray,
-    nu: np.ndarray,
-    v_r: np.ndarray,
-    v_r_dot: np.ndarray,
-    model: PlantModel,
-    damping_compensation: bool = True,
-    restoring_compensation: str = "full",
-) -> np.ndarray:
-    """M^ v_r_dot + C^(nu) v_r [+ D^(nu) v_r] + g^(eta): the sum of the model terms of (11)."""
-    inertia, cor, damp, rest = model_terms(eta, nu, v_r, v_r_dot, model, damping_compensation,
-                                           restoring_compensation)
-    return inertia + cor + damp + rest
+def law_switches(damping_compensation: bool, restoring_compensation: str) -> tuple[float, float, float]:
+    """(kd, kgf, kgm) of the generated laws: the damping term on/off, g^'s force and moment rows."""
+    _check_option("restoring_compensation", restoring_compensation, RESTORING_COMPENSATION)
+    return (1.0 if damping_compensation else 0.0, 0.0 if restoring_compensation == "none" else 1.0,
+            1.0 if restoring_compensation == "full" else 0.0)
 
 
-def _result(feedback, eta, nu, v_r, v_r_dot, reg_f, inside, e, r, P, model, damping_compensation,
-            restoring_compensation, inside_region_control) -> ControlResult:
-    """Assemble tau from its terms (zero inside the region with ``inside_region_control="off"``)."""
+def law_kernel(hinf: bool, setpoint_mode: bool):
+    """The generated law (odin_model/kernels/generated.py) of the H-infinity law or the
+    baseline, on e_B or (set-point mode) on delta_eta."""
+    return getattr(_g, f"law_{'hinf' if hinf else 'track'}_{'point' if setpoint_mode else 'region'}")
+
+
+def _evaluate(kernel, inputs, integral, K_fb, alpha, beta, k_p, kappa_r, model,
+              damping_compensation, restoring_compensation, inside_region_control) -> ControlResult:
     _check_option("inside_region_control", inside_region_control, INSIDE_REGION_CONTROL)
+    gains = [float(alpha), float(beta), *(float(k) for k in K_fb), float(k_p), float(kappa_r),
+             *law_switches(damping_compensation, restoring_compensation)]
+    out = kernel(*[[float(v) for v in x] for x in inputs], [float(v) for v in integral],
+                 nominal_constants(model), gains)
+    tau, terms = np.array(out[0:6]), [np.array(out[6 + 6 * k:12 + 6 * k]) for k in range(5)]
+    f, P, inside = float(out[48]), float(out[49]), out[50] != 0.0
     if inside and inside_region_control == "off":
-        z = np.zeros(6)
-        terms = TauTerms(z, z.copy(), z.copy(), z.copy(), z.copy())
-    else:
-        terms = TauTerms(feedback, *model_terms(eta, nu, v_r, v_r_dot, model,
-                                                damping_compensation, restoring_compensation))
-    return ControlResult(terms.total(), reg_f, inside, e, r, P, v_r, v_r_dot, terms)
-
-
-def _reference_velocity(eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, integral, alpha, beta):
-    """v_r of (9) and its analytic derivative (see the module docstring)."""
-    Ji = J_inv(eta)
-    w = eta_d_dot - alpha * e - beta * integral
-    w_dot = eta_d_ddot - alpha * e_dot - beta * e
-    v_r = Ji @ w
-    v_r_dot = J_inv_dot(eta, nu) @ w + Ji @ w_dot
-    return v_r, v_r_dot
-
-
-def _as_arrays(*xs):
-    return [np.asarray(x, dtype=float) for x in xs]
+        tau, terms = np.zeros(6), [np.zeros(6) for _ in range(5)]
+    return ControlResult(tau, f, inside, np.array(out[36:42]), np.array(out[42:48]), P,
+                         np.array(out[51:57]), np.array(out[57:63]), TauTerms(*terms))
 
 
 def region_hinf_control(
@@ -380,26 +351,10 @@ def region_hinf_control(
         With ``gains.setpoint_mode`` the error is delta_eta (its integral the caller's
         ``integral``), e_B is not used, and P = k_p/2 |delta_eta|^2.
     """
-    eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral = _as_arrays(
-        eta, nu, eta_d, eta_d_dot, eta_d_ddot, integral
-    )
-    model = nominal_model(nominal)
-    reg: RegionState = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
-    e, e_dot, P = _law_error(reg, gains.setpoint_mode, gains.k_p)
-    v_r, v_r_dot = _reference_velocity(
-        eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, integral, gains.alpha, gains.beta
-    )
-    r = nu - v_r
-    return _result(-gains.K_v @ r, eta, nu, v_r, v_r_dot, reg.f, reg.inside, e, r, P, model,
-                   damping_compensation, restoring_compensation, inside_region_control)
-
-
-def _law_error(reg: RegionState, setpoint_mode: bool, k_p: float):
-    """(e, e_dot, P): e_B, e_B_dot and P (6) of the region, or in set-point mode delta_eta,
-    its derivative and k_p/2 |delta_eta|^2 (point tracking)."""
-    if setpoint_mode:
-        return reg.delta_eta, reg.delta_eta_dot, 0.5 * k_p * float(reg.delta_eta @ reg.delta_eta)
-    return reg.e_B, reg.e_B_dot, potential(reg.f, k_p)
+    g = gains
+    return _evaluate(law_kernel(True, g.setpoint_mode), (eta, nu, eta_d, eta_d_dot, eta_d_ddot, s),
+                     integral, g.K_v.diagonal(), g.alpha, g.beta, g.k_p, g.kappa_r, nominal_model(nominal),
+                     damping_compensation, restoring_compensation, inside_region_control)
 
 
 def region_tracking_control(
@@ -422,18 +377,10 @@ def region_tracking_control(
     with e = e_B (8), or e = delta_eta in set-point mode. ``ControlResult.r`` is s; the
     feedback term is -K s - J^T k_p e. The options as in :func:`region_hinf_control`.
     """
-    eta, nu, eta_d, eta_d_dot, eta_d_ddot = _as_arrays(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
-    model = nominal_model(nominal)
-    reg = region_state(eta, nu, eta_d, eta_d_dot, s, gains.kappa_r)
-    e, e_dot, P = _law_error(reg, gains.setpoint_mode, gains.k_p)
-    zero = np.zeros(6)
-    v_r, v_r_dot = _reference_velocity(
-        eta, nu, eta_d_dot, eta_d_ddot, e, e_dot, zero, gains.alpha, 0.0
-    )
-    s_vec = nu - v_r
-    feedback = -np.asarray(gains.K, dtype=float) * s_vec - J(eta).T @ (gains.k_p * e)
-    return _result(feedback, eta, nu, v_r, v_r_dot, reg.f, reg.inside, e, s_vec, P, model,
-                   damping_compensation, restoring_compensation, inside_region_control)
+    g = gains
+    return _evaluate(law_kernel(False, g.setpoint_mode), (eta, nu, eta_d, eta_d_dot, eta_d_ddot, s),
+                     np.zeros(6), g.K, g.alpha, 0.0, g.k_p, g.kappa_r, nominal_model(nominal),
+                     damping_compensation, restoring_compensation, inside_region_control)
 
 
 def integrate_region_error(integral: np.ndarray, e_B: np.ndarray, h: float) -> np.ndarray:
@@ -451,9 +398,9 @@ __all__ = [
     "RegionHinfGains",
     "RegionTrackingGains",
     "integrate_region_error",
-    "model_compensation",
-    "model_terms",
-    "restoring_feedforward",
+    "law_kernel",
+    "law_switches",
+    "nominal_constants",
     "nominal_model",
     "region_hinf_control",
     "region_tracking_control",

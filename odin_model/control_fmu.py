@@ -1,7 +1,7 @@
 """What the two controller FMUs share: interface, parameters, nominal model, allocation.
 
 :class:`RegionControllerSlave` is the thin FMI adapter over :mod:`odin_model.control`
-(evaluated through its float form :mod:`odin_model.kernels.control`) used by
+(evaluated through the generated kernels, odin_model/kernels/generated.py) used by
 ``RegionHinfController`` and ``RegionTrackingController`` (``fmus/controller/``). It registers
 
 * inputs ``eta``, ``nu``, ``eta_d``, ``eta_d_dot``, ``eta_d_ddot``, ``region_scale``
@@ -20,7 +20,7 @@
   ``allocation_weights[1..8]``.
 
 Subclasses add their own parameters, set :attr:`hinf`, and implement
-:meth:`configure_gains` and, if they have state, :meth:`advance` (with
+:meth:`configure_gains`, :meth:`law_gains` and, if they have state, :meth:`advance` (with
 :meth:`hidden_state`).
 """
 
@@ -33,10 +33,12 @@ from .control import (
     INSIDE_REGION_CONTROL,
     RESTORING_COMPENSATION,
     RegionTrackingGains,
+    law_kernel,
+    law_switches,
+    nominal_constants,
     nominal_model,
 )
 from .fmu_support import InputError, OdinSlave
-from .kernels.control import Allocation, LawConfig, NominalConstants, law
 from .params import (
     ODIN_PARAMETER_TABLE,
     THRUSTER_PARAMETER_TABLE,
@@ -44,7 +46,7 @@ from .params import (
     ThrusterParameters,
 )
 from .region import validate_scale
-from .thrusters import N_THRUSTERS, thruster_matrix, weighted_pinv
+from .thrusters import N_THRUSTERS, Allocator, thruster_matrix
 
 #: Diagonal gain K[1..6] of the laws (a parameter vector of the controllers).
 K_GAIN = names.Vector(
@@ -282,22 +284,23 @@ class RegionControllerSlave(OdinSlave):
         except ValueError as exc:
             raise ValueError(f"{self.modelName}: input {exc}") from None
         self.model = nominal_model(nominal)
-        self.nominal = NominalConstants.from_model(self.model)
-        T = thruster_matrix(thr.d_h, thr.d_v)
-        self.allocation = Allocation(T, weighted_pinv(T, weights), thr.max_thrust, weights)
-        # the settings of every evaluation of the law, built once
-        self._law_config = LawConfig(
-            nominal=self.nominal, damping=bool(p["damping_compensation"]),
-            restoring=p["restoring_compensation"], off_inside=p["inside_region_control"] == "off",
-            **self.law_arguments(),
-        )
+        self.allocation = Allocator(thruster_matrix(thr.d_h, thr.d_v), weights, thr.max_thrust)
+        # the generated law and its constants (odin_model/kernels/generated.py), built once
+        g = self.law_gains()
+        self._law = law_kernel(self.hinf, bool(p["setpoint_mode"]))
+        self._nominal = nominal_constants(self.model)
+        self._gains = [float(g["alpha"]), float(g["beta"]), *(float(k) for k in g["K_fb"]),
+                       float(g["k_p"]), float(g["kappa_r"]),
+                       *law_switches(bool(p["damping_compensation"]), p["restoring_compensation"])]
+        self._off_inside = p["inside_region_control"] == "off"
 
     def configure_gains(self, p: dict) -> None:  # pragma: no cover - abstract
         """Build and validate the gains from the parameters ``p``; ``ValueError`` naming one."""
         raise NotImplementedError
 
-    def law_arguments(self) -> dict:
-        """The gains as fields of :class:`odin_model.kernels.control.LawConfig`."""
+    def law_gains(self) -> dict:
+        """The gains the generated law takes: alpha, beta, K_fb (the feedback diagonal: K_v
+        or K), k_p, kappa_r."""
         raise NotImplementedError  # pragma: no cover - abstract
 
     def initialize_state(self) -> None:
@@ -332,14 +335,23 @@ class RegionControllerSlave(OdinSlave):
         self.advance(h, eta, eta_d, s)
         return None
 
+    def evaluate_law(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral=None) -> tuple:
+        """The generated law with this FMU's gains and nominal model (``integral``: its own
+        by default): tau, its terms, e, r, f, P, inside, v_r, v_r_dot, e_dot (model.law)."""
+        return self._law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s,
+                         self.integral if integral is None else integral, self._nominal, self._gains)
+
     def compute_outputs(self) -> list[float]:
         eta, nu, eta_d, eta_d_dot, eta_d_ddot, s = self.inputs()
         if not min(s) > 0.0:
             validate_scale(s)  # raises, naming the element (the inputs are finite)
-        res = law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, self.integral, self._law_config)
-        feedback, inertia, coriolis, damping, restoring = res.terms  # names.TAU_TERMS order
-        reg = res.region
-        self._inside = reg.inside
+        out = self.evaluate_law(eta, nu, eta_d, eta_d_dot, eta_d_ddot, s)
+        # out: tau, the terms (names.TAU_TERMS order), e, r, f, P, inside (model.law)
+        self._inside = inside = out[50] != 0.0
+        if inside and self._off_inside:  # the paper's text: no control input inside
+            tau_terms = [0.0] * 36
+        else:
+            tau_terms = out[:36]
         # the order of registration: thrust, tau, the terms, e_B, r, [e_B_integral], f, P
-        return [*self.allocation(res.tau), *res.tau, *feedback, *inertia, *coriolis, *damping,
-                *restoring, *reg.e, *res.r, *(self.integral if self.hinf else ()), reg.f, reg.P]
+        return [*self.allocation(tau_terms[:6]), *tau_terms, *out[36:48],
+                *(self.integral if self.hinf else ()), out[48], out[49]]

@@ -67,6 +67,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .kernels.generated import disturbance_step, speed_step
+
 #: Number of generalized disturbance components (X, Y, Z, K, M, N).
 N_DISTURBANCE = 6
 
@@ -235,45 +237,6 @@ def current_velocity_ned(speed: float, beta_c: float, alpha_c: float) -> np.ndar
     return speed * current_direction(beta_c, alpha_c)
 
 
-def bounded_gauss_markov(
-    v0: float, xi: np.ndarray, phi: float, sigma_d: float,
-    v_mean: float, v_min: float, v_max: float,
-) -> np.ndarray:
-    """Speeds V_1 .. V_n from V_0 = v0 and the unit normals xi (shape (n,)) [m/s].
-
-    V_{j+1} = V_mean + phi (V_j - V_mean) + sigma_d xi_j, unless that leaves
-    [v_min, v_max]: then V_{j+1} = V_j (integration stopped, Fossen 2011 sec. 8.3).
-    """
-    out = np.empty(len(xi))
-    v = float(v0)
-    noise = (sigma_d * np.asarray(xi, dtype=float)).tolist()
-    for j, e in enumerate(noise):
-        proposed = v_mean + phi * (v - v_mean) + e
-        if v_min <= proposed <= v_max:
-            v = proposed
-        out[j] = v
-    return out
-
-
-def low_pass_noise(d0: np.ndarray, zeta: np.ndarray, phi: float, s: np.ndarray) -> np.ndarray:
-    """Disturbance samples d_1 .. d_n from d_0 and unit normals zeta (n, 6): shape (n, 6).
-
-    d_{j+1} = phi d_j + s zeta_j (see :func:`low_pass_coefficients`).
-    """
-    zeta = np.asarray(zeta, dtype=float)
-    noise = zeta * s
-    if phi == 0.0:
-        return noise
-    out = np.empty_like(noise)
-    for i in range(noise.shape[1]):
-        d = float(d0[i])
-        col = out[:, i]
-        for j, e in enumerate(noise[:, i].tolist()):
-            d = phi * d + e
-            col[j] = d
-    return out
-
-
 class NormalStream:
     """Unit normal draws of one ``numpy.random.Generator``, taken from a buffer.
 
@@ -342,9 +305,9 @@ class OceanGenerator:
         Start time [s]: the grid origin, where the speed is ``speed0`` and the
         disturbance its first (stationary) sample.
 
-    The arithmetic is that of :func:`bounded_gauss_markov` and :func:`low_pass_noise` on
-    Python floats (tests/test_current.py checks they agree); the normal draws come from
-    :class:`NormalStream` s, in the order the module docstring fixes.
+    Each grid step is the generated ``speed_step`` and ``disturbance_step`` (the recursions
+    of odin_model/symbolic/model.py); the normal draws come from :class:`NormalStream` s, in
+    the order the module docstring fixes.
     """
 
     def __init__(self, params: CurrentParameters, t0: float = 0.0):
@@ -384,23 +347,14 @@ class OceanGenerator:
             lo, hi = p.speed_min, p.speed_max
             draws = [self._normal_current.next()] if n == 1 else self._normal_current.take(n)
             for xi in draws:
-                proposed = mean + phi * (v - mean) + sd * xi
-                if lo <= proposed <= hi:
-                    v = proposed
+                (v,) = speed_step([v, mean, phi, sd, lo, hi, xi])
             self.speed = v
         if p.disturbance_enabled:
             zeta = self._normal_disturbance.take(N_DISTURBANCE * n)
             d, phi, s = self.dist, self.phi_d, self.s_d
-            s0, s1, s2, s3, s4, s5 = s
             for j in range(0, N_DISTURBANCE * n, N_DISTURBANCE):
-                z0, z1, z2, z3, z4, z5 = zeta[j:j + N_DISTURBANCE]
-                if phi == 0.0:
-                    d = [z0 * s0, z1 * s1, z2 * s2, z3 * s3, z4 * s4, z5 * s5]
-                else:
-                    d0, d1, d2, d3, d4, d5 = d
-                    d = [phi * d0 + z0 * s0, phi * d1 + z1 * s1, phi * d2 + z2 * s2,
-                         phi * d3 + z3 * s3, phi * d4 + z4 * s4, phi * d5 + z5 * s5]
-            self.dist = d
+                d = disturbance_step(d, zeta[j:j + N_DISTURBANCE], s, phi)
+            self.dist = list(d)
         self.j += n
 
     def advance_to(self, t: float) -> None:

@@ -9,8 +9,10 @@ with the relative velocity ``nu_r = nu - nu_c``, ``nu_c = [J1(eta_2)^T v_c; 0]``
 for a current ``v_c`` given in NED (Fossen 2011, sec. 10.3), and
 ``M = M_RB + M_A``. The controllers reuse M, C and g as their nominal model.
 
-Every function is pure: arrays in, arrays out, nothing mutated. Units: SI
-(m, rad, m/s, rad/s, N, N m, kg).
+The equations are written once, in odin_model/symbolic/model.py; this module evaluates the
+kernels generated from them (odin_model/kernels/generated.py) and gives the results their
+numpy shape, for the tests and any user. Every function is pure: arrays in, arrays out,
+nothing mutated. Units: SI (m, rad, m/s, rad/s, N, N m, kg).
 """
 
 from __future__ import annotations
@@ -20,23 +22,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import J1, J2
+from .kernels import generated as _g
 from .params import OdinParameters
 
 
-def M_rb(p: OdinParameters) -> np.ndarray:
-    """Rigid-body inertia matrix M_RB, eq. (A.2)."""
-    m, mz, inertia = p.m, p.m * p.z_G, p.inertia
-    return np.array(
-        [
-            [m, 0.0, 0.0, 0.0, mz, 0.0],
-            [0.0, m, 0.0, -mz, 0.0, 0.0],
-            [0.0, 0.0, m, 0.0, 0.0, 0.0],
-            [0.0, -mz, 0.0, inertia, 0.0, 0.0],
-            [mz, 0.0, 0.0, 0.0, inertia, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, inertia],
-        ]
-    )
+def _vec(x) -> list[float]:
+    return [float(v) for v in x]
+
+
+def _p(p: OdinParameters, *names: str) -> list[float]:
+    return [float(getattr(p, n)) for n in names]
+
+
+def _fossen(p: OdinParameters) -> float:
+    return 1.0 if p.added_mass_coriolis == "fossen" else 0.0
+
+
+def mass_matrix(p: OdinParameters) -> np.ndarray:
+    """M = M_RB + M_A, the inertia matrix of (A.1), (A.2); symmetric positive definite (Property 1)."""
+    return np.array(_g.mass_matrix(_p(p, "r", "m", "z_G", "rho_v", "rho"))).reshape(6, 6)
 
 
 def M_a(p: OdinParameters) -> np.ndarray:
@@ -45,25 +49,14 @@ def M_a(p: OdinParameters) -> np.ndarray:
     return np.diag([a, a, a, 0.0, 0.0, 0.0])
 
 
-def mass_matrix(p: OdinParameters) -> np.ndarray:
-    """M = M_RB + M_A, the inertia matrix of (A.1); symmetric positive definite (Property 1)."""
-    return M_rb(p) + M_a(p)
+def M_rb(p: OdinParameters) -> np.ndarray:
+    """Rigid-body inertia matrix M_RB, eq. (A.2): M without the added mass."""
+    return mass_matrix(p) - M_a(p)
 
 
 def C_rb(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
     """Rigid-body Coriolis-centripetal matrix C_RB(nu), eq. (A.3), skew-symmetric."""
-    u1, u2, u3, u4, u5, u6 = nu
-    m, zG, inertia = p.m, p.z_G, p.inertia
-    return np.array(
-        [
-            [0.0, 0.0, 0.0, m * zG * u6, m * u3, -m * u2],
-            [0.0, 0.0, 0.0, -m * u3, m * zG * u6, m * u1],
-            [0.0, 0.0, 0.0, m * (u2 - zG * u4), -m * (u1 + zG * u5), 0.0],
-            [-m * zG * u6, m * u3, -m * (u2 - zG * u4), 0.0, inertia * u6, -inertia * u5],
-            [-m * u3, -m * zG * u6, m * (u1 + zG * u5), -inertia * u6, 0.0, inertia * u4],
-            [m * u2, -m * u1, 0.0, inertia * u5, -inertia * u4, 0.0],
-        ]
-    )
+    return np.array(_g.coriolis_rb(_vec(nu), _p(p, "r", "m", "z_G", "rho_v"))).reshape(6, 6)
 
 
 def C_a(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
@@ -74,13 +67,7 @@ def C_a(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
     M_A = diag(a, a, a, 0, 0, 0) has the same pattern with a = X_u_dot in place of
     m (``"fossen"``). docs/design.md section 2 and docs/model.md discuss the difference.
     """
-    u1, u2, u3 = nu[0], nu[1], nu[2]
-    k = p.m if p.added_mass_coriolis == "paper" else p.added_mass
-    S = np.array([[0.0, k * u3, -k * u2], [-k * u3, 0.0, k * u1], [k * u2, -k * u1, 0.0]])
-    out = np.zeros((6, 6))
-    out[:3, 3:] = S
-    out[3:, :3] = S
-    return out
+    return np.array(_g.coriolis_a(_vec(nu), _p(p, "r", "m", "rho") + [_fossen(p)])).reshape(6, 6)
 
 
 def C(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
@@ -94,76 +81,19 @@ def D(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
     The appendix's damping factors are negative and D carries minus signs, so
     ``D = diag(-d_t1 |u|, -d_t1 |v|, -d_t1 |w|, -d_r1 |p| - d_r2, ...)`` >= 0.
     """
-    a = np.abs(np.asarray(nu, dtype=float))
-    return np.diag(
-        [
-            -p.d_t1 * a[0],
-            -p.d_t1 * a[1],
-            -p.d_t1 * a[2],
-            -p.d_r1 * a[3] - p.d_r2,
-            -p.d_r1 * a[4] - p.d_r2,
-            -p.d_r1 * a[5] - p.d_r2,
-        ]
-    )
+    return np.diag(_g.damping(_vec(nu), _p(p, "d_t1", "d_r1", "d_r2")))
 
 
 def g_vec(eta: np.ndarray, p: OdinParameters) -> np.ndarray:
-    """Restoring forces and moments g(eta), eq. (A.3).
-
-    ``W - B = m g - (4/3) pi r^3 rho g``; the restoring moments come from z_G only
-    (centre of buoyancy at the geometric centre).
-    """
-    phi, theta = eta[3], eta[4]
-    wb = p.weight - p.buoyancy
-    cth, sth = math.cos(theta), math.sin(theta)
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    zw = p.z_G * p.weight
-    return np.array(
-        [wb * sth, -wb * cth * sphi, -wb * cth * cphi, zw * cth * sphi, zw * sth, 0.0]
-    )
-
-
-def C_rb_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
-    """C_RB(nu) nu of (A.3) without forming the matrix (the plant's hot path).
-
-    Expanded from :func:`C_rb`; ``tests/test_dynamics.py`` checks the two agree.
-    """
-    u1, u2, u3, u4, u5, u6 = nu.tolist()
-    m, mz = p.m, p.m * p.z_G
-    return np.array([
-        mz * u6 * u4 + m * (u3 * u5 - u2 * u6),
-        mz * u6 * u5 + m * (u1 * u6 - u3 * u4),
-        m * (u2 - p.z_G * u4) * u4 - m * (u1 + p.z_G * u5) * u5,
-        mz * (u3 * u4 - u1 * u6),
-        mz * (u3 * u5 - u2 * u6),
-        0.0,
-    ])
-
-
-def C_a_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
-    """C_A(nu) nu of (A.3) without forming the matrix: ``k (nu_2 x nu_1)`` on the forces.
-
-    k is m (paper) or X_u_dot (Fossen), as in :func:`C_a`; the moment rows vanish
-    because M_A has no rotational added mass. Checked against :func:`C_a` in the tests.
-    """
-    a1, a2, a3, a4, a5, a6 = nu.tolist()
-    k = p.m if p.added_mass_coriolis == "paper" else p.added_mass
-    return np.array([k * (a3 * a5 - a2 * a6), k * (a1 * a6 - a3 * a4), k * (a2 * a4 - a1 * a5),
-                     0.0, 0.0, 0.0])
-
-
-def D_times(nu: np.ndarray, p: OdinParameters) -> np.ndarray:
-    """D(nu) nu of (A.3) without forming the matrix (D is diagonal)."""
-    u1, u2, u3, u4, u5, u6 = nu.tolist()
-    dt, dr1, dr2 = -p.d_t1, -p.d_r1, -p.d_r2
-    return np.array([
-        dt * abs(u1) * u1, dt * abs(u2) * u2, dt * abs(u3) * u3,
-        (dr1 * abs(u4) + dr2) * u4, (dr1 * abs(u5) + dr2) * u5, (dr1 * abs(u6) + dr2) * u6,
-    ])
+    """Restoring forces and moments g(eta), eq. (A.3): ``W - B`` and the moments from z_G
+    (centre of buoyancy at the geometric centre)."""
+    return np.array(_g.restoring(_vec(eta[3:6]), _p(p, "r", "m", "z_G", "rho", "g")))
 
 
 def current_body(eta: np.ndarray, v_c_ned: np.ndarray) -> np.ndarray:
     """nu_c = [J1(eta_2)^T v_c; 0]: the NED current expressed in the body frame."""
+    from .kinematics import J1
+
     out = np.zeros(6)
     out[:3] = J1(eta[3], eta[4], eta[5]).T @ np.asarray(v_c_ned, dtype=float)
     return out
@@ -171,7 +101,7 @@ def current_body(eta: np.ndarray, v_c_ned: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PlantModel:
-    """Constant matrices of the plant, computed once from the parameters.
+    """The plant's model, built once from the parameters.
 
     Attributes
     ----------
@@ -179,28 +109,40 @@ class PlantModel:
         The constants the model was built from.
     M : ndarray, shape (6, 6)
         M_RB + M_A.
-    M_inv : ndarray, shape (6, 6)
-        Its inverse (M is constant, so it is inverted once).
     restoring : bool
         If False, g(eta) is switched off (used by the energy tests).
     attitude_locked : bool
         If True, the attitude is held: eta_2 and nu_2 = 0 stay as they are and only the
-        translation moves (:func:`plant_derivative`, the constrained model below).
+        translation moves (:func:`plant_derivative`, the constrained model).
+    constants : tuple
+        The constants of the generated kernels (odin_model.kernels.generated.plant_constants).
     """
 
     params: OdinParameters
     M: np.ndarray
-    M_inv: np.ndarray
     restoring: bool = True
     attitude_locked: bool = False
+    constants: tuple = ()
 
     @classmethod
     def from_params(cls, params: OdinParameters, restoring: bool = True,
                     attitude_locked: bool = False) -> "PlantModel":
         params.validate()
-        M = mass_matrix(params)
-        return cls(params=params, M=M, M_inv=np.linalg.inv(M), restoring=restoring,
-                   attitude_locked=attitude_locked)
+        consts = _g.plant_constants(_p(params, "r", "m", "z_G", "rho_v", "rho", "g", "d_t1", "d_r1",
+                                       "d_r2") + [_fossen(params), 1.0 if restoring else 0.0])
+        return cls(params=params, M=mass_matrix(params), restoring=restoring,
+                   attitude_locked=attitude_locked, constants=consts)
+
+    @property
+    def M_inv(self) -> np.ndarray:
+        """M^-1 (the kernels use its entries from ``constants``; this is numpy's inverse)."""
+        return np.linalg.inv(self.M)
+
+    def locked_constants(self, eta2) -> tuple:
+        """The constants of the attitude-locked kernels at the held attitude ``eta2``."""
+        p = self.params
+        return _g.locked_constants(_vec(eta2), _p(p, "r", "m", "rho", "g", "d_t1")
+                                   + [1.0 if self.restoring else 0.0, p.weight - p.buoyancy])
 
 
 def plant_derivative(
@@ -213,6 +155,9 @@ def plant_derivative(
 ) -> tuple[np.ndarray, np.ndarray]:
     """State derivative of the plant: (A.1) with current, and (1).
 
+    ``M nu_dot + C_RB(nu) nu + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau + tau_dist``,
+    ``eta_dot = J(eta_2) nu``, ``nu_r = nu - [J1^T v_c; 0]`` (the kernel ``plant_rates``).
+
     Parameters
     ----------
     eta, nu : ndarray, shape (6,)
@@ -220,7 +165,7 @@ def plant_derivative(
     tau : ndarray, shape (6,)
         Applied generalized thruster force [N, N m] (body frame).
     model : PlantModel
-        Constant matrices and parameters.
+        Constants and parameters.
     v_c_ned : ndarray, shape (3,), optional
         Ocean current velocity in NED [m/s]; zero if omitted.
     tau_dist : ndarray, shape (6,), optional
@@ -239,27 +184,15 @@ def plant_derivative(
     with M_11 = (m + X_u_dot) I the translational block of M (the coupling M_12 nu_2_dot
     vanishes with nu_2_dot); ``nu`` must have nu_2 = 0.
     """
-    p = model.params
-    nu = np.asarray(nu, dtype=float)
-    R = J1(eta[3], eta[4], eta[5])
-    if v_c_ned is None:
-        nu_r = nu
-    else:
-        nu_r = nu.copy()
-        nu_r[:3] -= R.T @ np.asarray(v_c_ned, dtype=float)  # nu_c = [J1^T v_c; 0]
-    force = np.asarray(tau, dtype=float) - C_rb_times(nu, p) - C_a_times(nu_r, p) - D_times(nu_r, p)
-    if model.restoring:
-        force = force - g_vec(eta, p)
-    if tau_dist is not None:
-        force = force + tau_dist
-    eta_dot = np.concatenate([R @ nu[:3], J2(eta[3], eta[4]) @ nu[3:]])  # eq. (1)
+    x = _vec(tau) if tau_dist is None else [a + b for a, b in zip(_vec(tau), _vec(tau_dist))]
+    vc = [0.0, 0.0, 0.0] if v_c_ned is None else _vec(v_c_ned)
     if model.attitude_locked:
-        if np.any(nu[3:] != 0.0):
-            raise ValueError(f"an attitude-locked plant has nu_2 = 0, got {nu[3:]!r}")
-        nu_dot = np.zeros(6)
-        nu_dot[:3] = np.linalg.solve(model.M[:3, :3], force[:3])  # the constraint takes the moments
-        return eta_dot, nu_dot
-    return eta_dot, model.M_inv @ force
+        if np.any(np.asarray(nu)[3:] != 0.0):
+            raise ValueError(f"an attitude-locked plant has nu_2 = 0, got {np.asarray(nu)[3:]!r}")
+        r = _g.locked_rates(_vec(nu[:3]), x[:3], vc, model.locked_constants(eta[3:6]))
+        return np.array([*r[:3], 0.0, 0.0, 0.0]), np.array([*r[3:], 0.0, 0.0, 0.0])
+    r = _g.plant_rates(_vec(eta[3:6]) + _vec(nu), x, vc, model.constants)
+    return np.array(r[:6]), np.array(r[6:])
 
 
 def rk4_step(
@@ -271,22 +204,17 @@ def rk4_step(
     v_c_ned: np.ndarray | None = None,
     tau_dist: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One classical fourth-order Runge-Kutta step of :func:`plant_derivative`.
-
-    The inputs are held constant over the step (zero-order hold, as in FMI
-    co-simulation). Local error O(dt^5), global error O(dt^4).
-    """
-
-    def f(e, n):
-        return plant_derivative(e, n, tau, model, v_c_ned, tau_dist)
-
-    k1e, k1n = f(eta, nu)
-    k2e, k2n = f(eta + 0.5 * dt * k1e, nu + 0.5 * dt * k1n)
-    k3e, k3n = f(eta + 0.5 * dt * k2e, nu + 0.5 * dt * k2n)
-    k4e, k4n = f(eta + dt * k3e, nu + dt * k3n)
-    eta_new = eta + dt / 6.0 * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
-    nu_new = nu + dt / 6.0 * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
-    return eta_new, nu_new
+    """One classical fourth-order Runge-Kutta step of :func:`plant_derivative` (the kernels
+    ``plant_rk4`` / ``locked_rk4``), inputs held over the step (zero-order hold, as in FMI
+    co-simulation). Local error O(dt^5), global error O(dt^4)."""
+    x = _vec(tau) if tau_dist is None else [a + b for a, b in zip(_vec(tau), _vec(tau_dist))]
+    vc = [0.0, 0.0, 0.0] if v_c_ned is None else _vec(v_c_ned)
+    s = _vec(eta) + _vec(nu)
+    if model.attitude_locked:
+        out = _g.locked_rk4(s, float(dt), 1, x, vc, model.locked_constants(eta[3:6]))
+    else:
+        out = _g.plant_rk4(s, float(dt), 1, x, vc, model.constants)
+    return np.array(out[:6]), np.array(out[6:])
 
 
 def kinetic_energy(nu: np.ndarray, model: PlantModel) -> float:

@@ -4,7 +4,10 @@ eta = [x, y, z, phi, theta, psi] (NED position, ZYX Euler angles) and
 nu = [u, v, w, p, q, r] (body-frame velocities) are related by
 ``eta_dot = J(eta_2) nu`` with ``J = blockdiag(J1(eta_2), J2(eta_2))``.
 
-All functions are pure; angles in rad, arrays of shape (3,), (6,), (3, 3) or (6, 6).
+All functions are pure; angles in rad, arrays of shape (3,), (6,), (3, 3) or (6, 6). The
+matrices are evaluated by the kernels generated from the model's one symbolic source
+(odin_model/symbolic/model.py, odin_model/kernels/generated.py); this module gives them their
+numpy shape.
 """
 
 from __future__ import annotations
@@ -13,76 +16,50 @@ import math
 
 import numpy as np
 
+from .kernels import generated as _g
+
 #: |cos(theta)| below this is treated as the Euler-angle singularity (theta = +-90 deg).
 GIMBAL_LOCK_COS = 1e-6
 
 
+def _mat(entries, n: int) -> np.ndarray:
+    return np.array(entries, dtype=float).reshape(n, n)
+
+
+def _attitude(phi: float, theta: float, psi: float = 0.0) -> list[float]:
+    return [float(phi), float(theta), float(psi)]
+
+
 def J1(phi: float, theta: float, psi: float) -> np.ndarray:
     """Rotation body -> NED, J1 = Rz(psi) Ry(theta) Rx(phi), eq. (1) (Fossen 2011, eq. 2.18)."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
-            [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi],
-            [-sth, cth * sphi, cth * cphi],
-        ]
-    )
-
-
-def _check_gimbal(theta: float) -> float:
-    cth = math.cos(theta)
-    if abs(cth) < GIMBAL_LOCK_COS:
-        raise ValueError(
-            f"J2 is singular at theta = {float(theta)!r} rad (|cos(theta)| < {GIMBAL_LOCK_COS})"
-        )
-    return cth
+    return _mat(_g.J1(_attitude(phi, theta, psi)), 3)
 
 
 def J2(phi: float, theta: float) -> np.ndarray:
-    """Euler-angle rates from body rates, eta2_dot = J2 nu2, eq. (1) (Fossen 2011, eq. 2.28)."""
-    cth = _check_gimbal(theta)
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    tth = math.sin(theta) / cth
-    return np.array(
-        [
-            [1.0, sphi * tth, cphi * tth],
-            [0.0, cphi, -sphi],
-            [0.0, sphi / cth, cphi / cth],
-        ]
-    )
+    """Euler-angle rates from body rates, eta2_dot = J2 nu2, eq. (1) (Fossen 2011, eq. 2.28).
+    ``ValueError`` at the singularity |cos(theta)| < :data:`GIMBAL_LOCK_COS`."""
+    return _mat(_g.J2(_attitude(phi, theta)), 3)
 
 
 def J2_inv(phi: float, theta: float) -> np.ndarray:
     """Inverse of J2: nu2 = J2^-1 eta2_dot (Fossen 2011, eq. 2.29); defined for all angles."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    return np.array(
-        [
-            [1.0, 0.0, -sth],
-            [0.0, cphi, cth * sphi],
-            [0.0, -sphi, cth * cphi],
-        ]
-    )
+    return _mat(_g.J2_inv(_attitude(phi, theta)), 3)
 
 
 def J(eta: np.ndarray) -> np.ndarray:
     """Full 6x6 transformation of eq. (1): eta_dot = J(eta_2) nu."""
-    phi, theta, psi = eta[3], eta[4], eta[5]
     out = np.zeros((6, 6))
-    out[:3, :3] = J1(phi, theta, psi)
-    out[3:, 3:] = J2(phi, theta)
+    out[:3, :3] = J1(eta[3], eta[4], eta[5])
+    out[3:, 3:] = J2(eta[3], eta[4])
     return out
 
 
 def J_inv(eta: np.ndarray) -> np.ndarray:
     """Inverse of J: ``blockdiag(J1^T, J2^-1)`` (J1 is orthogonal), used in eqs. (9), (10)."""
-    phi, theta, psi = eta[3], eta[4], eta[5]
-    _check_gimbal(theta)
+    J2(eta[3], eta[4])  # refuses the singularity, as the laws do
     out = np.zeros((6, 6))
-    out[:3, :3] = J1(phi, theta, psi).T
-    out[3:, 3:] = J2_inv(phi, theta)
+    out[:3, :3] = J1(eta[3], eta[4], eta[5]).T
+    out[3:, 3:] = J2_inv(eta[3], eta[4])
     return out
 
 
@@ -92,32 +69,19 @@ def skew(a: np.ndarray) -> np.ndarray:
 
 
 def J_inv_dot(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
-    """Time derivative of J^-1(eta_2) along the motion, the j^-1 term of eq. (12).
-
-    d/dt J1^T = -S(nu_2) J1^T (since J1_dot = J1 S(nu_2)), and d/dt J2^-1 follows
-    from the partial derivatives of J2^-1 in phi and theta with
-    [phi_dot, theta_dot] from eta2_dot = J2 nu_2.
-    """
-    phi, theta, psi = eta[3], eta[4], eta[5]
-    eta2_dot = J2(phi, theta) @ nu[3:]
-    phi_dot, theta_dot = eta2_dot[0], eta2_dot[1]
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    d_phi = np.array([[0.0, 0.0, 0.0], [0.0, -sphi, cth * cphi], [0.0, -cphi, -cth * sphi]])
-    d_theta = np.array([[0.0, 0.0, -cth], [0.0, 0.0, -sth * sphi], [0.0, 0.0, -sth * cphi]])
-    out = np.zeros((6, 6))
-    out[:3, :3] = -skew(nu[3:]) @ J1(phi, theta, psi).T
-    out[3:, 3:] = d_phi * phi_dot + d_theta * theta_dot
-    return out
+    """Time derivative of J^-1(eta_2) along the motion, the j^-1 term of eq. (12):
+    d/dt J1^T = -S(nu_2) J1^T and d/dt J2^-1 from its partial derivatives in phi and theta
+    with [phi_dot, theta_dot] from eta2_dot = J2 nu_2 (odin_model/symbolic/model.py)."""
+    return _mat(_g.J_inv_dot([float(x) for x in eta], [float(x) for x in nu]), 6)
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to [-pi, pi)."""
+    """Angles wrapped to [-pi, pi): the array form of the kernels' wrap, ``(a + pi) % 2 pi -
+    pi`` with numpy's remainder (the sign of the divisor, as Python's; tests/test_generated.py
+    checks the two agree bit for bit)."""
     return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def pose_error(eta: np.ndarray, eta_d: np.ndarray) -> np.ndarray:
     """delta_eta = eta - eta_d with the three angle differences wrapped to [-pi, pi)."""
-    d = np.asarray(eta, dtype=float) - np.asarray(eta_d, dtype=float)
-    d[3:] = wrap_angle(d[3:])
-    return d
+    return np.array(_g.point_error([float(x) for x in eta], [float(x) for x in eta_d]))

@@ -63,26 +63,31 @@ class OdinParameters:
     d_r2: float = -230.0
     added_mass_coriolis: AddedMassCoriolis = "paper"
 
-    # --- derived quantities ---------------------------------------------------
+    # --- derived quantities (odin_model/symbolic/model.py: derived_constants) -----
+    def _derived(self) -> tuple:
+        from .kernels.generated import derived_constants
+
+        return derived_constants([self.r, self.m, self.rho_v, self.rho, self.g])
+
     @property
     def inertia(self) -> float:
         """I_xx = I_yy = I_zz = (8/15) pi rho_v r^5 [kg m^2] (appendix, below A.2)."""
-        return 8.0 / 15.0 * math.pi * self.rho_v * self.r**5
+        return self._derived()[0]
 
     @property
     def added_mass(self) -> float:
         """X_u_dot = Y_v_dot = Z_w_dot = (2/3) pi rho r^3 [kg] (appendix)."""
-        return 2.0 / 3.0 * math.pi * self.rho * self.r**3
+        return self._derived()[1]
 
     @property
     def weight(self) -> float:
         """W = m g [N]."""
-        return self.m * self.g
+        return self._derived()[2]
 
     @property
     def buoyancy(self) -> float:
         """B = (4/3) pi r^3 rho g [N] (appendix, g(eta) in A.3)."""
-        return 4.0 / 3.0 * math.pi * self.r**3 * self.rho * self.g
+        return self._derived()[3]
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first parameter that is not physical."""

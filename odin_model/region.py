@@ -27,7 +27,9 @@ f_dot df/deta (one-sided derivatives; the value for f > 0 is used outside).
 
 Units: the paper treats the region values as pure numbers (B = I mixes m and
 rad in one sum); with s in 1/m^2 and 1/rad^2 f is dimensionless.
-All functions are pure, arrays of shape (6,).
+All functions are pure, arrays of shape (6,). The equations are written once, in
+odin_model/symbolic/model.py (``region_quantities``); these functions evaluate the kernels
+generated from them and give the results their numpy shape.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kinematics import J, pose_error
+from .kernels import generated as _g
 
 #: The paper's region tolerance kappa_r of (22) (Section 4: "kappa_r is set to 0.25").
 KAPPA_R = 0.25
@@ -59,15 +61,19 @@ def validate_scale(s: np.ndarray, name: str = "region_scale") -> np.ndarray:
     return s
 
 
+def _floats(x) -> list[float]:
+    return [float(v) for v in x]
+
+
 def region_function(eta: np.ndarray, eta_d: np.ndarray, s: np.ndarray, kappa_r: float) -> float:
     """f = sum_i s_i delta_eta_i^2 - kappa_r^2, eq. (22); the region is f <= 0 (3)."""
-    d = pose_error(eta, eta_d)
-    return float(np.dot(np.asarray(s, dtype=float), d * d) - kappa_r * kappa_r)
+    return float(_g.region_error(_floats(eta), _floats(eta_d), _floats(s), float(kappa_r))[0])
 
 
 def region_gradient(eta: np.ndarray, eta_d: np.ndarray, s: np.ndarray) -> np.ndarray:
     """df/deta = 2 s * delta_eta (elementwise), the gradient of (22)."""
-    return 2.0 * np.asarray(s, dtype=float) * pose_error(eta, eta_d)
+    z = [0.0] * 6
+    return np.array(_g.region_state(_floats(eta), z, _floats(eta_d), z, _floats(s), 0.0)[13:19])
 
 
 def potential(f: float, k_p: float) -> float:
@@ -77,10 +83,7 @@ def potential(f: float, k_p: float) -> float:
 
 def region_error(eta: np.ndarray, eta_d: np.ndarray, s: np.ndarray, kappa_r: float) -> np.ndarray:
     """e_B = max(0, f) (df/deta)^T, eq. (8); exactly zero inside the region."""
-    f = region_function(eta, eta_d, s, kappa_r)
-    if f <= 0.0:
-        return np.zeros(6)
-    return f * region_gradient(eta, eta_d, s)
+    return np.array(_g.region_error(_floats(eta), _floats(eta_d), _floats(s), float(kappa_r))[1:])
 
 
 def region_section(delta_eta: np.ndarray, s: np.ndarray, kappa_r: float,
@@ -152,24 +155,12 @@ def region_state(
     s: np.ndarray,
     kappa_r: float,
 ) -> RegionState:
-    """Evaluate (22), its gradient, e_B (8) and e_B_dot at one instant.
-
-    ``e_B_dot = 1[f > 0] f_dot grad + max(0, f) 2 s * delta_eta_dot`` with
-    ``f_dot = grad . delta_eta_dot`` and ``delta_eta_dot = J(eta) nu - eta_d_dot``
-    (B constant over the step: s_dot neglected).
-    """
-    s = np.asarray(s, dtype=float)
-    d = pose_error(eta, eta_d)
-    d_dot = J(np.asarray(eta, dtype=float)) @ np.asarray(nu, dtype=float) - np.asarray(
-        eta_d_dot, dtype=float
-    )
-    f = float(np.dot(s, d * d) - kappa_r * kappa_r)
-    grad = 2.0 * s * d
-    if f > 0.0:
-        f_dot = float(np.dot(grad, d_dot))
-        e_B = f * grad
-        e_B_dot = f_dot * grad + f * 2.0 * s * d_dot
-    else:
-        e_B = np.zeros(6)
-        e_B_dot = np.zeros(6)
-    return RegionState(d, d_dot, f, f <= 0.0, grad, e_B, e_B_dot)
+    """Evaluate (22), its gradient, e_B (8) and e_B_dot at one instant (the kernel
+    ``region_state``: ``e_B_dot = 1[f > 0] f_dot grad + max(0, f) 2 s * delta_eta_dot``
+    with ``f_dot = grad . delta_eta_dot`` and ``delta_eta_dot = J(eta) nu - eta_d_dot``; B
+    constant over the step: s_dot neglected)."""
+    q = _g.region_state(_floats(eta), _floats(nu), _floats(eta_d), _floats(eta_d_dot), _floats(s),
+                        float(kappa_r))
+    f = float(q[12])
+    return RegionState(np.array(q[:6]), np.array(q[6:12]), f, f <= 0.0, np.array(q[13:19]),
+                       np.array(q[19:25]), np.array(q[25:31]))

@@ -111,3 +111,31 @@ def allocate(
         if not free.any():
             break
     return np.clip(thrust, -max_thrust, max_thrust)
+
+
+class Allocator:
+    """:func:`allocate` for one T and weights, its common case (nothing saturates) the
+    generated linear map ``thrust = T_W^+ tau`` (odin_model/kernels/generated.py,
+    ``allocation``, on the nonzero entries of T_W^+ in ``ALLOCATION_PATTERN``) and the
+    redistribution only when a thruster would saturate."""
+
+    def __init__(self, T: np.ndarray, weights: np.ndarray | None, max_thrust: float):
+        from .kernels.generated import ALLOCATION_PATTERN
+
+        self.T, self.weights, self.max_thrust = T, weights, float(max_thrust)
+        self.pinv = weighted_pinv(T, weights)
+        outside = [(i, j) for i in range(self.pinv.shape[0]) for j in range(self.pinv.shape[1])
+                   if self.pinv[i, j] != 0.0 and (i, j) not in ALLOCATION_PATTERN]
+        if outside:  # pragma: no cover - not with the layout of docs/design.md
+            raise ValueError(f"T_W^+ has entries outside the allocation's pattern: {outside}")
+        #: the entries of T_W^+ the generated map takes, in its order
+        self.entries = [float(self.pinv[i, j]) for i, j in ALLOCATION_PATTERN]
+
+    def __call__(self, tau) -> list[float]:
+        from .kernels.generated import allocation
+
+        mt = self.max_thrust
+        thrust = allocation(tau, self.entries)
+        if max(thrust) <= mt and min(thrust) >= -mt:
+            return list(thrust)
+        return allocate(np.asarray(tau, dtype=float), self.T, mt, self.weights, self.pinv).tolist()

@@ -8,8 +8,8 @@ recorded) into a temporary folder and prints, per scenario, the SHA-256 of its t
 the column names and each column's values as little-endian float64 bytes, in order (run
 metadata such as wall times is not part of it). ``--out`` saves the digests and the series;
 ``--against`` compares with a saved file and exits 1 on a difference, printing for each
-differing scenario the largest relative difference of any column (so a change of rounding
-is told apart from a change of behaviour). With ``--rtol`` a scenario whose largest relative
+differing scenario the largest difference of any column relative to that column's largest
+magnitude (so a change of rounding is told apart from a change of behaviour). With ``--rtol`` a scenario whose largest relative
 difference is at most R counts as equal (the "within 1e-12 relative" of a model rewrite).
 
 Refactorings that promise "every shipped scenario bit-identical" run this before and after:
@@ -43,13 +43,14 @@ def digest(df) -> str:
 
 
 def max_rel_diff(a, b) -> float:
-    """Largest |a - b| / max(|a|, |b|, 1e-300) over every value of the common columns."""
+    """Largest |a - b| over each column, relative to that column's largest magnitude (a value
+    near zero in a column of tens is compared with the tens), over every column."""
     import numpy as np
 
     if list(a.columns) != list(b.columns) or len(a) != len(b):
         return float("inf")
     x, y = a.to_numpy(dtype=float), b.to_numpy(dtype=float)
-    scale = np.maximum(np.maximum(np.abs(x), np.abs(y)), 1e-300)
+    scale = np.maximum(np.maximum(np.abs(x).max(axis=0), np.abs(y).max(axis=0)), 1e-300)
     d = np.abs(x - y) / scale
     d[(x == y)] = 0.0
     return float(np.nanmax(d)) if d.size else 0.0

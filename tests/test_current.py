@@ -31,11 +31,11 @@ import pytest
 from odin_model.current import (
     CurrentParameters,
     OceanGenerator,
-    bounded_gauss_markov,
     current_direction,
     gauss_markov_coefficients,
     sample_series,
 )
+from odin_model.kernels.generated import speed_step
 from tests.fmi_helpers import DirectFmu
 
 K_SE = 4.0  # tolerance, in standard errors
@@ -89,9 +89,13 @@ def run_fmu(fmu_paths, stop, step, **params):
 
 # ------------------------------------------------------------------ pure functions
 def test_bound_rejects_the_proposed_sample_and_keeps_the_previous_value():
-    # phi = 1, sigma_d = 1: V_{j+1} = V_j + xi_j unless outside [0, 1] (Fossen: integration stopped).
-    v = bounded_gauss_markov(0.5, np.array([0.3, 0.4, -0.2, -0.9, 0.05]), 1.0, 1.0, 0.5, 0.0, 1.0)
-    np.testing.assert_allclose(v, [0.8, 0.8, 0.6, 0.6, 0.65], rtol=0, atol=1e-15)
+    # phi = 1, sigma_d = 1: V_{j+1} = V_j + xi_j unless outside [0, 1] (Fossen: integration
+    # stopped), the generated speed_step of the model's recursion.
+    v, out = 0.5, []
+    for xi in (0.3, 0.4, -0.2, -0.9, 0.05):
+        (v,) = speed_step([v, 0.5, 1.0, 1.0, 0.0, 1.0, xi])
+        out.append(v)
+    np.testing.assert_allclose(out, [0.8, 0.8, 0.6, 0.6, 0.65], rtol=0, atol=1e-15)
 
 
 def test_zero_noise_relaxes_exactly_like_the_ode():

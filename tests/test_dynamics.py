@@ -128,11 +128,20 @@ def test_current_enters_through_relative_velocity():
 
 
 @pytest.mark.parametrize("params", [P, P_FOSSEN], ids=["paper", "fossen"])
-def test_expanded_products_equal_the_matrices(params):
-    # The plant's hot path uses C_RB(nu) nu, C_A(nu) nu and D(nu) nu written out;
-    # they must equal the matrices of (A.3) times nu.
+def test_plant_rates_are_the_matrices_of_A3(params):
+    # The plant's kernel (plant_rates, generated with common subexpressions eliminated)
+    # against (A.1) assembled from the model's matrices (other generated functions, entry by
+    # entry): M nu_dot = x - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r - g(eta), eta_dot = J nu.
+    from odin_model.kinematics import J
+
+    model = dyn.PlantModel.from_params(params)
     for _ in range(50):
         nu = random_nu()
-        np.testing.assert_allclose(dyn.C_rb_times(nu, params), dyn.C_rb(nu, params) @ nu, atol=1e-12)
-        np.testing.assert_allclose(dyn.C_a_times(nu, params), dyn.C_a(nu, params) @ nu, atol=1e-12)
-        np.testing.assert_allclose(dyn.D_times(nu, params), dyn.D(nu, params) @ nu, atol=1e-12)
+        eta = np.concatenate([rng.normal(0, 1, 3), rng.normal(0, 0.4, 3)])
+        x, v_c = rng.normal(0, 10, 6), rng.normal(0, 0.2, 3)
+        eta_dot, nu_dot = dyn.plant_derivative(eta, nu, x, model, v_c)
+        nu_r = nu - dyn.current_body(eta, v_c)
+        force = (x - dyn.C_rb(nu, params) @ nu - dyn.C_a(nu_r, params) @ nu_r
+                 - dyn.D(nu_r, params) @ nu_r - dyn.g_vec(eta, params))
+        np.testing.assert_allclose(model.M @ nu_dot, force, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(eta_dot, J(eta) @ nu, rtol=1e-12, atol=1e-14)

@@ -75,7 +75,8 @@ def test_locked_translation_equals_the_free_model_without_moments(fmu_paths):
     locked = _plant(fmu_paths, attitude_locked=True)
     b = _trajectory(locked, 200, thrust, dist=(1.0, -0.5, 0.3, 0.7, -0.4, 0.2))
     locked.close()
-    assert np.abs(a[:, 3:6]).max() == 0.0 and np.abs(a[:, 9:12]).max() == 0.0
+    # the free model never rotates: its moment rows cancel to rounding (1e-19 rad here)
+    assert np.abs(a[:, 3:6]).max() < 1e-15 and np.abs(a[:, 9:12]).max() < 1e-15
     np.testing.assert_allclose(b[:, [0, 1, 2, 6, 7, 8]], a[:, [0, 1, 2, 6, 7, 8]], rtol=0, atol=1e-12)
 
 

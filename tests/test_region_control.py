@@ -16,7 +16,6 @@ from odin_model.control import (
     RegionHinfGains,
     RegionTrackingGains,
     integrate_region_error,
-    model_compensation,
     nominal_model,
     region_hinf_control,
     region_tracking_control,
@@ -231,8 +230,10 @@ def test_baseline_law_is_the_formula_and_setpoint_mode_uses_the_plain_error():
         v_r = J_inv(eta) @ (eta_d_dot - g.alpha * e)
         v_r_dot = J_inv_dot(eta, nu) @ (eta_d_dot - g.alpha * e) + J_inv(eta) @ (eta_d_ddot - g.alpha * e_dot)
         s = nu - v_r
-        expected = (-np.array(g.K) * s - J(eta).T @ (g.k_p * e)
-                    + model_compensation(eta, nu, v_r, v_r_dot, model, True))
+        # the model terms from the matrix kernels (M, C, D, g: other generated functions
+        # than the law's, so this is a second path to (11))
+        comp = model.M @ v_r_dot + C(nu, P) @ v_r + D(nu, P) @ v_r + g_vec(eta, P)
+        expected = -np.array(g.K) * s - J(eta).T @ (g.k_p * e) + comp
         np.testing.assert_allclose(res.tau, expected, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(res.r, s, rtol=1e-12, atol=1e-15)
         P_expected = 0.5 * g.k_p * e @ e if mode else potential(st.f, g.k_p)

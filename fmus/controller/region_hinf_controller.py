@@ -28,7 +28,7 @@ from __future__ import annotations
 from odin_model.control import RegionHinfGains, remark1_warning
 from odin_model.control_fmu import RegionControllerSlave
 from odin_model.fmu_support import DefaultExperiment
-from odin_model.kernels.control import pose_error, region_error
+from odin_model.kernels.generated import point_error, region_error
 
 
 class RegionHinfController(RegionControllerSlave):
@@ -64,17 +64,16 @@ class RegionHinfController(RegionControllerSlave):
         if message is not None:
             self.warn(message)
 
-    def law_arguments(self) -> dict:
+    def law_gains(self) -> dict:
         g = self.gains
-        return dict(alpha=g.alpha, beta=g.beta, K_fb=[float(k) for k in g.K_v.diagonal()],
-                    k_p=g.k_p, kappa_r=g.kappa_r, hinf=True, setpoint=g.setpoint_mode)
+        return dict(alpha=g.alpha, beta=g.beta, K_fb=g.K_v.diagonal(), k_p=g.k_p, kappa_r=g.kappa_r)
 
     def advance(self, h: float, eta, eta_d, s) -> None:
         # Only the error (e_B of (8), or delta_eta) is needed for the integral of (9).
         if self.gains.setpoint_mode:
-            e0, e1, e2, e3, e4, e5 = pose_error(eta, eta_d)
+            e0, e1, e2, e3, e4, e5 = point_error(eta, eta_d)
         else:
-            e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
+            _, e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
         i0, i1, i2, i3, i4, i5 = self.integral
         self.integral = [i0 + h * e0, i1 + h * e1, i2 + h * e2, i3 + h * e3, i4 + h * e4,
                          i5 + h * e5]

@@ -37,7 +37,6 @@ class RegionTrackingController(RegionControllerSlave):
         )
         self.gains.validate()
 
-    def law_arguments(self) -> dict:
+    def law_gains(self) -> dict:
         g = self.gains
-        return dict(alpha=g.alpha, beta=0.0, K_fb=[float(k) for k in g.K], k_p=g.k_p,
-                    kappa_r=g.kappa_r, hinf=False, setpoint=g.setpoint_mode)
+        return dict(alpha=g.alpha, beta=0.0, K_fb=g.K, k_p=g.k_p, kappa_r=g.kappa_r)

@@ -1,7 +1,7 @@
 """``OdinPlant`` FMU: ODIN 6-DOF dynamics, appendix (A.1)-(A.3), eight thrusters.
 
-A thin adapter over :mod:`odin_model.dynamics` (its float form
-:mod:`odin_model.kernels.plant`): inputs ``thrust[1..8]`` (N), ``current_ned[1..3]``
+A thin adapter over the kernels generated from the model's symbolic source
+(``plant_rk4``, ``locked_rk4``, ``thruster_map`` of odin_model/kernels/generated.py): inputs ``thrust[1..8]`` (N), ``current_ned[1..3]``
 (m/s, NED) and ``disturbance[1..6]`` (N, N m, body); outputs ``eta[1..6]``, ``nu[1..6]``,
 the applied ``tau[1..6]`` and the saturated ``thrust_applied[1..8]``.
 
@@ -28,13 +28,7 @@ import numpy as np
 from odin_model import names
 from odin_model.dynamics import PlantModel
 from odin_model.fmu_support import DefaultExperiment, OdinSlave, Slot
-from odin_model.kernels.plant import (
-    LockedConstants,
-    PlantConstants,
-    ThrusterMap,
-    rk4_step,
-    rk4_step_locked,
-)
+from odin_model.kernels.generated import locked_rk4, plant_rk4, thruster_map
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
     PAPER_ETA0,
@@ -135,13 +129,12 @@ class OdinPlant(OdinSlave):
             if any(x != 0.0 for x in nu2):
                 raise ValueError(f"OdinPlant: parameter nu0[4..6] must be 0 with attitude_locked "
                                  f"(the attitude is held), got {nu2}")
-            self.constants = LockedConstants.from_model(model, self.get(self.eta0)[3:])
-            self._rk4 = rk4_step_locked
+            self.constants = model.locked_constants(self.get(self.eta0)[3:])
+            self._rk4 = locked_rk4
         else:
-            self.constants = PlantConstants.from_model(model)
-            self._rk4 = rk4_step
-        self.thrusters = ThrusterMap(thruster_matrix(thrusters.d_h, thrusters.d_v),
-                                     thrusters.max_thrust)
+            self.constants = model.constants
+            self._rk4 = plant_rk4
+        self.geometry = [thrusters.d_h, thrusters.d_v, thrusters.max_thrust]
         self._applied = (-1, None)  # (input_version, thrusters(thrust)) of applied_thrust
         self._steps = (None, 0)     # (h, internal_steps(h)) of the last step size
 
@@ -158,27 +151,32 @@ class OdinPlant(OdinSlave):
         the step and the outputs after it use the same)."""
         version, applied = self._applied
         if version != self.input_version:
-            applied = self.thrusters(self.get(self.thrust))
+            applied = self.thruster_forces(self.get(self.thrust))
             self._applied = (self.input_version, applied)
         return applied
+
+    def thruster_forces(self, thrust) -> tuple[list[float], list[float]]:
+        """(sat(thrust), T sat(thrust)) of the given commands (the kernel ``thruster_map``)."""
+        out = thruster_map(thrust, self.geometry)
+        return list(out[:8]), list(out[8:])
 
     def step(self, t: float, h: float) -> str | None:
         _, tau = self.applied_thrust()
         vc, dist = self.get(self.current_ned), self.get(self.disturbance)
-        s = self.get(self.state)
+        t0, t1, t2, t3, t4, t5 = tau
+        d0, d1, d2, d3, d4, d5 = dist
         last_h, n = self._steps
         if h != last_h:
             n = self.internal_steps(h)
             self._steps = (h, n)
-        dt, c, rk4 = h / n, self.constants, self._rk4
         try:
-            for _ in range(n):
-                s = rk4(s, dt, tau, vc, dist, c)
+            s = self._rk4(self.get(self.state), h / n, n,
+                          [t0 + d0, t1 + d1, t2 + d2, t3 + d3, t4 + d4, t5 + d5], vc, self.constants)
         except ValueError as exc:  # the Euler-angle singularity
             return str(exc)
         total = sum(s)
         if total - total != 0.0:
-            return f"the state became non-finite ({n} internal steps of {dt:g} s)"
+            return f"the state became non-finite ({n} internal steps of {h / n:g} s)"
         self.put(self.state, s)
         return None
 

@@ -1,19 +1,15 @@
-"""The FMUs' hot paths written out on Python floats.
+"""The FMUs' hot paths: kernels generated from the model's one symbolic source.
 
-Small fixed-size numpy arrays cost about a microsecond per operation; the same
-expressions on Python floats run 5-15 times faster (docs/performance.md). The
-modules here are those expressions for the inner loops of the FMUs:
+* :mod:`.generated` (GENERATED, do not edit): the plant's rates and RK4 steps (free and
+  attitude-locked), the thruster map, both control laws with the terms of tau, the region
+  error, the allocation's linear map, the current's recursions and the model's matrices, on
+  Python floats; ``c/odin_kernels.c`` holds the same functions in C, for the FMUs' native
+  layer. Both come from odin_model/symbolic/model.py (``python -m
+  odin_model.symbolic.generate``) and evaluate the same operations in the same order.
+* :mod:`.reference`: samples of the lawnmower reference (its geometry is
+  :class:`odin_model.reference.Lawnmower`'s).
 
-* :mod:`.plant`: the derivative of (A.1) with current and (1), and the RK4 step;
-* :mod:`.control`: the region function (22), e_B (8), both control laws (9)-(11) and the
-  baseline, with the terms of tau, and the unsaturated allocation;
-* :mod:`.reference`: samples of the lawnmower reference.
-
-They are not a second home of the model: the matrix forms in :mod:`odin_model.dynamics`,
-:mod:`odin_model.kinematics`, :mod:`odin_model.region`, :mod:`odin_model.control`,
-:mod:`odin_model.thrusters` and :mod:`odin_model.reference` stay the readable reference,
-and ``tests/test_kernels.py`` asserts that every kernel equals them to rounding over many
-states (random, large and wrapped angles, saturated thrusters, both signs of f). The
-constants a kernel needs are taken from those modules' objects (a ``PlantModel``, the
-thruster matrix, ...), never restated.
+``tests/test_generated.py`` regenerates the generated files and fails on a difference,
+checks that C and Python give the same doubles, and checks the kernels against properties
+of the equations (finite differences, skew symmetry, energy, the appendix's numbers).
 """
