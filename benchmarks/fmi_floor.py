@@ -4,7 +4,7 @@ Builds, in a temporary folder, two minimal pythonfmu 0.7 FMUs behind the project
 shim (:mod:`fmus.native`): ``do_step`` returns True, ``get_real`` returns a slice of a
 list, ``set_real`` stores a slice, ``get_boolean`` returns one flag. ``FloorPythonfmu``
 is called through pythonfmu's C++ library (as any pythonfmu FMU); ``FloorDirect`` offers
-itself to the shim's direct path, as the project's adapter does (odin_model/fmu_support.py,
+itself to the shim's direct path, as the project's adapter does (odin_model/fmu_support,
 fmus/native/shim_fast.h). Both are loaded with fmpy in this process and the raw calls the
 master makes are timed (``fmi2DoStep``; ``fmi2GetReal``/``fmi2SetReal`` of n values;
 ``fmi2GetBoolean`` of 1), through :mod:`orchestration.core.fmi` (ctypes on a PyDLL handle,

@@ -27,7 +27,7 @@ come from the same sources:
    ``dependencies`` attribute: they may depend on every parameter).
    FMI 3.0 gives value references instead of indices. The capabilities the adapter
    implements are declared: ``canHandleVariableCommunicationStepSize``,
-   ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` (odin_model/fmu_support.py).
+   ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` (odin_model/fmu_support).
 3. **Units and start values.** Each Real gets its ``unit`` and the FMU a
    ``UnitDefinitions`` block with SI base-unit exponents; start values are written with
    ``repr`` (exact; pythonfmu3 writes 16 digits).
@@ -180,7 +180,7 @@ def vendor_sources(script: Path, model_name: str, workdir: Path,
         f"from pythonfmu3 import Fmi3Slave\n\n"
         f"from {new_script.stem} import {model_name} as _{model_name}\n\n\n"
         f"class {model_name}(_{model_name}, Fmi3Slave):\n"
-        f'    """{model_name} (odin_model/fmu_support.py binds it to FMI 3.0)."""\n'
+        f'    """{model_name} (odin_model/fmu_support binds it to FMI 3.0)."""\n'
     )
     return entry, pkg_dir, tag
 
@@ -201,7 +201,7 @@ def _load_slave(script: Path, model_name: str):
             del sys.modules[name]
 
 
-#: Capabilities the adapter implements (odin_model/fmu_support.py), by FMI version.
+#: Capabilities the adapter implements (odin_model/fmu_support), by FMI version.
 CAPABILITIES = {
     "2": {"canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUstate": "true",
           "canSerializeFMUstate": "true", "needsExecutionTool": "true"},

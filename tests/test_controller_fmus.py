@@ -249,7 +249,7 @@ def test_remark1_violation_is_a_warning_not_an_error(fmu_paths):
      ("LawnmowerReference", "ramp_time", 1e4)],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, model, name, value):
-    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # odin_model/fmu_support: exitInitializationMode returns fmi2Error naming the
     # parameter; the instance stays in InitializationMode, so doStep is refused (Error).
     f = _open(fmu_paths, model, **{name: value})
     try:

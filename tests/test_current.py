@@ -276,7 +276,7 @@ def test_switched_off_outputs_are_zero(fmu_paths):
     ],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, params):
-    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # odin_model/fmu_support: exitInitializationMode returns fmi2Error naming the
     # parameter, and doStep is refused (Error) in the InitializationMode it stays in.
     f = open_fmu(fmu_paths, **params)
     try:
@@ -295,7 +295,7 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, params):
 )
 def test_non_finite_parameter_is_refused_when_set(fmu_paths, name, params):
     # fmi2SetReal itself refuses a non-finite value with fmi2Error, naming it; the default
-    # stays and the initialization succeeds (odin_model/fmu_support.py).
+    # stays and the initialization succeeds (odin_model/fmu_support).
     f = DirectFmu(fmu_paths["OceanCurrent"])
     try:
         std = params.pop("disturbance_std", None)

@@ -179,7 +179,7 @@ def test_libcosim_failure_is_a_runtime_error_with_the_fmu_message(tmp_path, fmu_
     with pytest.raises(RuntimeError) as exc:
         run_libcosim(tmp_path, 1.0, STEP)
     text = str(exc.value)
-    # The FMU returns fmi2Error from fmi2ExitInitializationMode (odin_model/fmu_support.py,
+    # The FMU returns fmi2Error from fmi2ExitInitializationMode (odin_model/fmu_support,
     # the loader shim of fmus/native): libcosim acts on the status, throws its "Model
     # error" (libcosimpy 0.0.6 does not catch it: the child aborts) with the FMU's message.
     assert text.startswith("libcosim failed with exit code")

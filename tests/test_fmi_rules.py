@@ -2,7 +2,7 @@
 
 Expected values: the FMI 2.0 standard (section 4.2.4, the Co-Simulation state machine; the
 allowed calls per state as in the Modelica Association's Reference FMUs) and the rules of
-odin_model/fmu_support.py: a call the FMU cannot honour returns fmi2Error (3), changes
+odin_model/fmu_support: a call the FMU cannot honour returns fmi2Error (3), changes
 nothing, and logs a message naming the variable and the rule; a step that cannot be
 completed returns fmi2Discard (2) and keeps the state. Each test drives the FMU through
 fmpy's low-level API (tests/fmi_helpers.DirectFmu.raw_*), never reading the status from the

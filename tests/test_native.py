@@ -11,7 +11,7 @@ Where the expected values come from:
 
 * today pythonfmu 0.7 returns fmi2OK from ``fmi2SetReal`` on the Integer ``seed`` of
   ``OceanCurrent`` and from ``fmi2GetReal`` on an unknown value reference, while the
-  FMU logs an fmi2Error (odin_model/fmu_support.py); through the shim both return
+  FMU logs an fmi2Error (odin_model/fmu_support); through the shim both return
   fmi2Error (3) — the status code of the raw call is checked, not the log;
 * the native host's ``eta[3]`` after 100 steps of 0.01 s is compared with the value
   fmpy's FMU2Slave computes on the same wrapped FMU and the same time grid;

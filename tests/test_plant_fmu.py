@@ -125,7 +125,7 @@ def test_rk4_converges_with_fourth_order(fmu_paths):
 
 
 def test_non_finite_input_is_refused_and_not_applied(plant):
-    # odin_model/fmu_support.py: a non-finite Real for an input is an fmi2Error naming it,
+    # odin_model/fmu_support: a non-finite Real for an input is an fmi2Error naming it,
     # and the value is not applied: the input keeps its value, the next step is normal.
     plant.init()
     plant.run(1.0, 0.1)
@@ -144,7 +144,7 @@ def test_non_finite_input_is_refused_and_not_applied(plant):
     "name, value", [("m", -1.0), ("d_t1", 248.0), ("max_thrust", 0.0), ("substeps", 0)],
 )
 def test_bad_parameter_is_an_fmi_error_naming_it(fmu_paths, name, value):
-    # odin_model/fmu_support.py: exitInitializationMode returns fmi2Error naming the
+    # odin_model/fmu_support: exitInitializationMode returns fmi2Error naming the
     # parameter, the instance stays in InitializationMode and doStep is refused (Error).
     f = DirectFmu(fmu_paths["OdinPlant"])
     try:

@@ -1,7 +1,7 @@
 """Property-based tests (hypothesis): hostile input gets a clean result or a named error.
 
 Expected values: the contract of the error boundary (orchestration/cli.py,
-orchestration/errors.py) and of the FMU adapter (odin_model/fmu_support.py): every
+orchestration/errors.py) and of the FMU adapter (odin_model/fmu_support): every
 outcome of a generated scenario, ``--set`` value or FMU input vector is either a valid
 result or an error of the project's own kind naming what was wrong (exit code 2, status
 fmi2Error) — never another exception, a traceback, a fatal status or a hang.

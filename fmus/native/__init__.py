@@ -76,7 +76,7 @@ modelIdentifier):
    it. A Python exception (the adapter never lets one out) returns Fatal with its text.
    The object is found at instantiation: before calling pythonfmu's ``fmi2Instantiate``
    the shim puts an empty list under this thread's ident in ``sys._odin_cosim_claims``;
-   the project's adapter (``OdinSlave.__init__``, odin_model/fmu_support.py) appends
+   the project's adapter (``OdinSlave.__init__``, odin_model/fmu_support) appends
    itself to it; exactly one object claimed, or the instance keeps pythonfmu's path
    (any other pythonfmu slave does). ``fmi2Reset`` (which makes a new Python object)
    claims again (a reset that fails leaves the instance on pythonfmu's path, which

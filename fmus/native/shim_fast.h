@@ -120,7 +120,7 @@ static int shim_py_resolve(void)
     return 1;
 }
 
-/* sys attribute through which the adapter (odin_model/fmu_support.py, OdinSlave.__init__)
+/* sys attribute through which the adapter (odin_model/fmu_support, OdinSlave.__init__)
  * offers its object: {thread ident: list}; the slave constructed by this thread during
  * the inner instantiate appends itself to the list. */
 #define SHIM_CLAIMS "_odin_cosim_claims"
