@@ -98,12 +98,15 @@ ALLOWED = {
                                "orchestration.studies.metrics"},
     "orchestration.interop": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
                               "orchestration.procs", "orchestration.core"},
+    "orchestration.remote": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
+                             "orchestration.procs", "orchestration.core"},
     "orchestration.jobs": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
                            "orchestration.procs", "orchestration.core", "orchestration.studies",
                            "orchestration.campaign"},
     "orchestration.cli": {"odin_model", "fmus", "orchestration.config", "orchestration.errors",
                           "orchestration.procs", "orchestration.core", "orchestration.studies",
-                          "orchestration.campaign", "orchestration.interop", "orchestration.jobs"},
+                          "orchestration.campaign", "orchestration.interop", "orchestration.jobs",
+                          "orchestration.remote"},
 }
 _EVERYTHING = set(ALLOWED) - {"orchestration"}
 ALLOWED["benchmarks"] = set(_EVERYTHING)
