@@ -449,7 +449,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", help="the campaign folder")
     p.add_argument("--quiet", action="store_true", help="do not print the Markdown report")
     p.set_defaults(func=cmd_sweep_report)
+    _add_remote_commands(sub)
     return parser
+
+
+# ---------------------------------------------------------------- remote FMUs (docs/remote.md)
+def cmd_serve(args) -> int:
+    from .remote.server import run
+
+    args.fmu = str(_fmu_file(args.fmu))
+    return run(args)
+
+
+def _fmu_file(name: str) -> Path:
+    path = Path(name)
+    if path.is_file():
+        return path
+    candidate = config.fmu_dir() / f"{name}.fmu"
+    if candidate.is_file():
+        return candidate
+    raise CliError(f"no FMU file {name!r} (nor {candidate})")
+
+
+def _add_remote_commands(sub) -> None:
+    from .remote import server
+
+    p = sub.add_parser("serve", help="host an FMU in this process and answer FMI calls over a "
+                                     "socket (for proxy FMUs); see docs/remote.md")
+    server.add_arguments(p)
+    p.set_defaults(func=cmd_serve)
 
 
 def _save_traceback(command: str) -> str:

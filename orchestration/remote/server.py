@@ -1,0 +1,394 @@
+"""``odin-cosim serve FMU --listen ADDR``: host one FMU in this process, for proxies to call.
+
+The server listens on a Unix socket (``unix:PATH``, created mode 0600) or a TCP address
+(``tcp://HOST:PORT``; port 0 picks a free one, the line printed on start says which); an
+own backend of a proxy is given its connection as an inherited socket (``fd:N``) and
+serves that one connection. Each connection gets its own thread and its own FMU
+instance (:class:`~orchestration.remote.backend.Session`); ``--once`` ends the server
+with its first connection.
+
+Security (docs/remote.md): a TCP listener on an address that is not loopback needs
+``--secret-file``; with a secret, every connection must pass the HMAC-SHA256
+challenge-response of :mod:`.protocol` (both ways) within :data:`HANDSHAKE_TIMEOUT`,
+else it is closed. At most ``--max-connections`` connections at a time (more are told
+so and closed). A frame that breaks the protocol (length out of range, a truncated or
+ill-typed field, an unknown op, bytes left over) is answered with ``ERROR`` naming the
+problem, the connection's instance is freed and the connection closed; the server
+itself goes on.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import os
+import signal
+import socket
+import stat
+import sys
+import threading
+from pathlib import Path
+
+from typing import TYPE_CHECKING
+
+from . import protocol as P
+from .protocol import Address, ProtocolError, RemoteError, parse_address
+
+if TYPE_CHECKING:  # the backend (numpy, fmpy) is imported when serving, not by the CLI's parser
+    from .backend import ServedFmu
+
+log = logging.getLogger("odin_cosim")
+
+#: Seconds a new connection has to complete the handshake.
+HANDSHAKE_TIMEOUT = 10.0
+#: Connections served at a time, by default.
+MAX_CONNECTIONS = 16
+
+
+class PeerClosed(Exception):
+    """The peer closed the connection at a frame boundary (the normal end)."""
+
+
+class FrameSocket:
+    """Frames over a connected socket (length-prefixed, :data:`protocol.MAX_FRAME` at most)."""
+
+    def __init__(self, sock: socket.socket, max_frame: int = P.MAX_FRAME):
+        self.sock = sock
+        self.max_frame = max_frame
+        self._buf = bytearray(1 << 16)
+        self._view = memoryview(self._buf)
+        self._start = self._end = 0
+
+    def _fill(self, need: int) -> None:
+        """At least ``need`` bytes between _start and _end (reading more as it comes)."""
+        while self._end - self._start < need:
+            if self._start + need > len(self._buf):  # make room: move, then grow
+                pending = self._end - self._start
+                if need > len(self._buf):
+                    new = bytearray(max(need, 2 * len(self._buf)))
+                    new[:pending] = self._buf[self._start:self._end]
+                    self._buf, self._view = new, memoryview(new)
+                else:
+                    self._buf[:pending] = self._buf[self._start:self._end]
+                self._start, self._end = 0, pending
+            k = self.sock.recv_into(self._view[self._end:], len(self._buf) - self._end)
+            if k == 0:
+                got = self._end - self._start
+                if got == 0:
+                    raise PeerClosed()
+                raise ProtocolError(f"truncated frame: the connection closed after {got} of "
+                                    f"{need} byte(s)")
+            self._end += k
+
+    def recv(self) -> memoryview:
+        """The next frame's body (valid until the next call)."""
+        self._fill(4)
+        n = P.HEADER.unpack_from(self._buf, self._start)[0]
+        if not 1 <= n <= self.max_frame:
+            self._start += 4
+            raise ProtocolError(f"a frame of {n} bytes (allowed: 1 to {self.max_frame})")
+        try:
+            self._fill(4 + n)
+        except PeerClosed:
+            raise ProtocolError(f"truncated frame: the connection closed after the length "
+                                f"(0 of {n} bytes)") from None
+        at = self._start + 4
+        self._start = at + n
+        if self._start == self._end:  # all read: the next frame goes to the start
+            self._start = self._end = 0
+        return self._view[at:at + n]
+
+    def send(self, body: bytes) -> None:
+        self.sock.sendall(P.HEADER.pack(len(body)) + body)
+
+
+def _hello(served: ServedFmu, nonce: bytes | None) -> bytes:
+    return (bytes((P.HELLO,)) + P.MAGIC + P.U16.pack(P.VERSION)
+            + (b"\1" + nonce if nonce is not None else b"\0") + b"\2"
+            + P.pack_str(served.guid) + P.pack_str(served.model_identifier))
+
+
+def error_body(text: str) -> bytes:
+    return bytes((P.ERROR,)) + P.pack_str(text.encode("utf-8", "replace").replace(b"\0", b"?"))
+
+
+def handshake(fs: FrameSocket, served: ServedFmu, secret: bytes | None) -> None:
+    """Greet a client and check its answer (and its MAC, with a secret); ProtocolError if not."""
+    nonce = os.urandom(P.NONCE) if secret is not None else None
+    fs.send(_hello(served, nonce))
+    r = P.Reader(fs.recv())
+    kind = r.u8("frame kind")
+    if kind != P.HELLO_ACK:
+        raise ProtocolError(f"expected HELLO_ACK, got frame kind 0x{kind:02x}")
+    version = r.u16("version")
+    if version != P.VERSION:
+        raise ProtocolError(f"the client speaks protocol version {version}, this server {P.VERSION}")
+    auth = r.boolean("auth")
+    if auth != (secret is not None):
+        raise ProtocolError("this server needs the shared secret" if secret is not None
+                            else "this server has no shared secret; the client offers one")
+    client_nonce = mac = b""
+    if secret is not None:
+        client_nonce = bytes(r.raw(P.NONCE, "client nonce"))
+        mac = bytes(r.raw(P.MAC, "client MAC"))
+    r.done("HELLO_ACK")
+    if secret is not None:
+        import hmac
+
+        if not hmac.compare_digest(mac, P.client_mac(secret, nonce, client_nonce)):
+            raise ProtocolError("wrong shared secret")
+        fs.send(bytes((P.WELCOME, 1)) + P.server_mac(secret, nonce, client_nonce))
+    else:
+        fs.send(bytes((P.WELCOME, 0)))
+
+
+def serve_connection(sock: socket.socket, served: ServedFmu, secret: bytes | None,
+                     peer: str, max_frame: int = P.MAX_FRAME, before_close=None) -> str:
+    """Serve one connection to its end; returns how it ended (for the log).
+
+    ``before_close()`` runs after the instance is freed and before the socket closes (so a
+    client that sees the connection end knows the server has let go of it)."""
+    from .backend import Session
+
+    fs = FrameSocket(sock, max_frame)
+    session = Session(served, peer)
+    try:
+        sock.settimeout(HANDSHAKE_TIMEOUT)
+        try:
+            handshake(fs, served, secret)
+        except (socket.timeout, TimeoutError):
+            raise ProtocolError(f"no handshake within {HANDSHAKE_TIMEOUT:g} s") from None
+        sock.settimeout(None)
+        while not session.freed:
+            body = fs.recv()
+            fs.send(session.execute(body))
+        return "freed"
+    except PeerClosed:
+        return "closed by the client"
+    except ProtocolError as exc:
+        try:
+            fs.send(error_body(str(exc)))
+        except OSError:
+            pass
+        log.warning("odin-cosim serve: %s: refused: %s", peer, exc)
+        return f"refused: {exc}"
+    except OSError as exc:
+        return f"connection error: {exc}"
+    finally:
+        session.free()
+        if before_close is not None:
+            before_close()
+        try:
+            sock.close()
+        except OSError:
+            pass
+
+
+# ------------------------------------------------------------------ listening
+def _unix_listener(path: str) -> socket.socket:
+    p = Path(path)
+    if os.path.lexists(p):
+        if not stat.S_ISSOCK(os.lstat(p).st_mode):
+            raise RemoteError(f"--listen unix:{path}: the path exists and is not a socket")
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(str(p))
+        except OSError:
+            p.unlink()  # a socket nobody listens on: left by a server that died
+        else:
+            raise RemoteError(f"--listen unix:{path}: another server listens there")
+        finally:
+            probe.close()
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    old = os.umask(0o177)  # the socket file: mode 0600, the user's own
+    try:
+        sock.bind(str(p))
+    except OSError as exc:
+        sock.close()
+        raise RemoteError(f"--listen unix:{path}: {exc.strerror}") from None
+    finally:
+        os.umask(old)
+    sock.listen(16)
+    return sock
+
+
+def _tcp_listener(addr: Address) -> socket.socket:
+    try:
+        infos = socket.getaddrinfo(addr.host, addr.port, type=socket.SOCK_STREAM,
+                                   flags=socket.AI_PASSIVE)
+    except OSError as exc:
+        raise RemoteError(f"--listen {addr}: cannot resolve {addr.host}: {exc}") from None
+    family, _, _, _, sockaddr = infos[0]
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind(sockaddr)
+    except OSError as exc:
+        sock.close()
+        raise RemoteError(f"--listen {addr}: {exc.strerror}") from None
+    sock.listen(16)
+    return sock
+
+
+def listen(address: str, secret: bytes | None) -> tuple[socket.socket, Address]:
+    """The listening socket for ``address`` and the address it really has (a TCP port 0
+    resolved). Refuses a non-loopback TCP address without a secret."""
+    addr = parse_address(address)
+    if addr.scheme == "fd":
+        raise RemoteError(f"--listen {address}: fd: is for the backend a proxy starts itself")
+    if addr.scheme == "unix":
+        return _unix_listener(addr.path), addr
+    if secret is None and not P.is_loopback(addr.host):
+        raise RemoteError(f"--listen {addr}: not a loopback address; a server reachable from "
+                          f"other machines needs --secret-file (docs/remote.md)")
+    sock = _tcp_listener(addr)
+    host, port = sock.getsockname()[:2]
+    return sock, Address("tcp", host=addr.host if addr.port else host, port=port)
+
+
+class Server:
+    """A listening server: :meth:`serve_forever` accepts connections, each in a thread."""
+
+    def __init__(self, served: ServedFmu, address: str, secret: bytes | None = None,
+                 max_connections: int = MAX_CONNECTIONS, once: bool = False):
+        self.served = served
+        self.secret = secret
+        self.once = once
+        self.sock, self.address = listen(address, secret)
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def _serve(self, conn: socket.socket, peer: str) -> None:
+        released = []
+
+        def release():
+            released.append(True)
+            self._slots.release()
+
+        try:
+            how = serve_connection(conn, self.served, self.secret, peer, before_close=release)
+            log.info("odin-cosim serve: %s: %s", peer, how)
+        finally:
+            if not released:
+                self._slots.release()
+            if self.once:
+                self.stop()
+
+    def serve_forever(self) -> None:
+        try:
+            while not self._stop.is_set():
+                try:
+                    conn, raddr = self.sock.accept()
+                except OSError as exc:
+                    if self._stop.is_set() or exc.errno in (errno.EBADF, errno.EINVAL):
+                        break
+                    if exc.errno in (errno.EINTR, errno.ECONNABORTED):
+                        continue
+                    raise
+                peer = f"{self.address} from {raddr or 'a local process'}"
+                if conn.family != socket.AF_UNIX:
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                if not self._slots.acquire(blocking=False):
+                    try:
+                        FrameSocket(conn).send(error_body("the server is busy (--max-connections)"))
+                    except OSError:
+                        pass
+                    conn.close()
+                    continue
+                t = threading.Thread(target=self._serve, args=(conn, peer), daemon=True,
+                                     name=f"odin-cosim serve {peer}")
+                self._threads = [x for x in self._threads if x.is_alive()] + [t]
+                t.start()
+                if self.once:
+                    t.join()
+                    break
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+        try:
+            self.sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+        if self.address.scheme == "unix":
+            try:
+                os.unlink(self.address.path)
+            except OSError:
+                pass
+
+
+def serve_fd(served: ServedFmu, fd: int) -> str:
+    """Serve the one connection inherited as file descriptor ``fd`` (a proxy's own backend)."""
+    try:
+        sock = socket.socket(fileno=fd)
+    except OSError as exc:
+        raise RemoteError(f"--listen fd:{fd}: not a socket ({exc.strerror})") from None
+    return serve_connection(sock, served, None, f"fd:{fd}")
+
+
+# ------------------------------------------------------------------ command
+def add_arguments(p) -> None:
+    """The arguments of ``serve`` (for ``odin-cosim serve`` and ``python -m orchestration.remote``)."""
+    p.add_argument("fmu", help="the FMU to serve, FMI 2.0 co-simulation (a file; odin-cosim "
+                               "serve also takes a model name of the FMU folder)")
+    p.add_argument("--listen", required=True, metavar="ADDR",
+                   help="unix:PATH or tcp://HOST:PORT (port 0: a free port, printed)")
+    p.add_argument("--secret-file", metavar="FILE",
+                   help="shared secret (mode 600): clients must prove they know it; required "
+                        "for a TCP address that is not loopback")
+    p.add_argument("--max-connections", type=int, default=MAX_CONNECTIONS, metavar="N",
+                   help="connections served at a time (default: %(default)s)")
+    p.add_argument("--once", action="store_true", help="stop after the first connection ends")
+
+
+def run(args) -> int:
+    """``serve``: listen, print where, serve until SIGINT/SIGTERM (or ``--once``)."""
+    if args.max_connections < 1:
+        raise RemoteError(f"--max-connections must be at least 1, got {args.max_connections}")
+    from .backend import ServedFmu
+
+    secret = P.read_secret(args.secret_file) if args.secret_file else None
+    served = ServedFmu(args.fmu)
+    addr = parse_address(args.listen)
+    if addr.scheme == "fd":
+        if secret is not None:
+            raise RemoteError("--listen fd:N is a proxy's own connection: no --secret-file")
+        serve_fd(served, addr.fd)
+        return 0
+    server = Server(served, args.listen, secret, args.max_connections, args.once)
+
+    def stop(signum, frame):
+        server.stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, stop)
+    print(f"odin-cosim serve: {served.model_identifier} (guid {served.guid}) on "
+          f"{server.address}" + (" (shared secret required)" if secret else ""), flush=True)
+    server.serve_forever()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m orchestration.remote serve ...``: the backend a proxy starts."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m orchestration.remote")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_arguments(sub.add_parser("serve", help="serve an FMU (as odin-cosim serve)"))
+    args = parser.parse_args(argv)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logging.getLogger("odin_cosim").addHandler(handler)
+    try:
+        return run(args)
+    except RemoteError as exc:
+        print(f"odin-cosim serve: {exc}", file=sys.stderr)
+        return 2
