@@ -461,6 +461,20 @@ def cmd_serve(args) -> int:
     return run(args)
 
 
+def cmd_proxy(args) -> int:
+    from .remote.proxy import build_proxy, copy_osp_description, default_out
+
+    fmu = _fmu_file(args.fmu)
+    out = Path(args.out) if args.out else default_out(fmu)
+    info = build_proxy(fmu, out, connect=args.connect, secret_file=args.secret_file,
+                       connect_timeout=args.connect_timeout, call_timeout=args.call_timeout,
+                       batch=not args.no_batch)
+    copy_osp_description(fmu, out)
+    where = f"connects to {info.connect}" if info.connect else "starts its own backend per instance"
+    print(f"wrote {info.path}  guid {info.guid}  ({where})")
+    return 0
+
+
 def _fmu_file(name: str) -> Path:
     path = Path(name)
     if path.is_file():
@@ -472,12 +486,29 @@ def _fmu_file(name: str) -> Path:
 
 
 def _add_remote_commands(sub) -> None:
-    from .remote import server
+    from .remote import proxy, server
 
     p = sub.add_parser("serve", help="host an FMU in this process and answer FMI calls over a "
                                      "socket (for proxy FMUs); see docs/remote.md")
     server.add_arguments(p)
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("proxy", help="write a proxy FMU that forwards every FMI call to a server "
+                                     "or to a backend process of its own; see docs/remote.md")
+    p.add_argument("fmu", help="the FMU (file, or model name in the FMU folder)")
+    p.add_argument("--connect", metavar="ADDR",
+                   help="the server: unix:PATH or tcp://HOST:PORT (default: each instance "
+                        "starts its own backend process)")
+    p.add_argument("--out", metavar="FILE", help="the proxy FMU to write (default: "
+                                                 "<FMU folder>/proxies/<FMU file name>)")
+    p.add_argument("--secret-file", metavar="FILE", help="shared secret for a server that asks for one")
+    p.add_argument("--connect-timeout", type=float, default=proxy.CONNECT_TIMEOUT, metavar="S",
+                   help="seconds to start or reach the backend (default: %(default)s)")
+    p.add_argument("--call-timeout", type=float, default=proxy.CALL_TIMEOUT, metavar="S",
+                   help="seconds one FMI call may take before it is an error (default: %(default)s)")
+    p.add_argument("--no-batch", action="store_true",
+                   help="one round trip per FMI call (no deferred Sets, no prefetched Gets)")
+    p.set_defaults(func=cmd_proxy)
 
 
 def _save_traceback(command: str) -> str:
