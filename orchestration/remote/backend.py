@@ -22,6 +22,7 @@ state handle it did not give out): fmi2Error with a message of its own.
 from __future__ import annotations
 
 import ctypes
+import struct
 import threading
 from ctypes import byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from functools import partial
@@ -33,6 +34,13 @@ from .protocol import OP, ProtocolError, Reader, RemoteError
 
 #: Prepared Get/Set calls kept per session (the most recent request shapes).
 PREPARED_KEEP = 256
+#: Ops a connection may send before INSTANTIATE.
+_WITHOUT_INSTANCE = frozenset((P.OP["INSTANTIATE"].code, P.OP["PING"].code))
+#: A result's op, status and "no messages", per (op, status): the common case, made once.
+_HEADS = {(op.code, st): bytes((op.code, st)) + b"\0\0\0\0" for op in P.OPS
+          for st in range(P.STATUS_MAX + 1)}
+_U32 = P.U32.unpack_from
+_STEP = struct.Struct("<ddB").unpack_from
 
 
 class ServedFmu:
@@ -142,18 +150,26 @@ class Session:
         parts = [bytes((P.RESULTS,)), b""]
         done = 0
         budget = P.MAX_FRAME // 2  # bytes of messages a reply may carry
+        handlers, messages, heads = self.handlers, self.messages, _HEADS
+        data = r.data
         for k in range(n):
-            code = r.u8(f"op of call {k}")
-            handler = self.handlers.get(code)
+            if r.pos >= r.end:
+                raise ProtocolError(f"truncated frame: call {k} of {n} is missing")
+            code = data[r.pos]
+            r.pos += 1
+            handler = handlers.get(code)
             if handler is None:
                 raise ProtocolError(f"call {k}: unknown op 0x{code:02x}")
-            if code != OP["INSTANTIATE"].code and code != OP["PING"].code:
-                self._need_instance(P.OP_BY_CODE[code].name)
-            self.messages = []
+            if self.c is None and code not in _WITHOUT_INSTANCE:
+                raise ProtocolError(f"{P.OP_BY_CODE[code].name} before INSTANTIATE")
             status, payload = handler(r)
-            parts.append(bytes((code, status)))
-            parts.append(self._encode_messages(budget))
-            budget -= len(parts[-1])
+            if messages:
+                parts.append(bytes((code, status)))
+                parts.append(self._encode_messages(budget))
+                budget -= len(parts[-1])
+                messages.clear()
+            else:
+                parts.append(heads[code, status])
             parts.append(payload)
             done += 1
             if status > P.STOP_ABOVE or self.freed:
@@ -213,6 +229,16 @@ class Session:
         return prep, n
 
     def _get(self, r: Reader, code: int, fn_name: str, ctype, size: int):
+        data, pos = r.data, r.pos
+        if pos + 4 <= r.end:  # the common case, without the Reader's calls
+            n = _U32(data, pos)[0]
+            end = pos + 4 + 4 * n
+            if 0 < n and end <= r.end:
+                key = bytes((code,)) + bytes(data[pos + 4:end])
+                prep = self.prepared.get(key)
+                if prep is not None:
+                    r.pos = end
+                    return _status(prep[0]()), P.U32.pack(n) + bytes(prep[1])
         prep, n = self._prepared_get(code, fn_name, ctype, r)
         if prep is None:
             return self._own(3, f"the FMU's library has no {fn_name}"), P.U32.pack(n) + bytes(size * n)
@@ -221,6 +247,27 @@ class Session:
         return status, P.U32.pack(n) + raw
 
     def _set(self, r: Reader, fn_name: str, ctype, fmt: str, size: int):
+        data, pos, last = r.data, r.pos, r.end
+        if pos + 4 <= last:  # the common case: a prepared call, the values copied in place
+            n = _U32(data, pos)[0]
+            b = pos + 4 + 4 * n
+            if 0 < n and b + 4 <= last and _U32(data, b)[0] == n and b + 4 + size * n <= last:
+                key = fn_name.encode() + bytes(data[pos + 4:b])
+                prep = self.prepared.get(key)
+                if prep is None:
+                    fn = self._fn(fn_name)
+                    if fn is not None:
+                        refs = (c_uint * n).from_buffer_copy(data[pos + 4:b])
+                        values = (ctype * n)()
+                        prep = (partial(fn, self.c, refs, c_size_t(n), values),
+                                memoryview(values).cast("B"))
+                        if len(self.prepared) >= PREPARED_KEEP:
+                            self.prepared.clear()
+                        self.prepared[key] = prep
+                if prep is not None:
+                    prep[1][:] = data[b + 4:b + 4 + size * n]
+                    r.pos = b + 4 + size * n
+                    return _status(prep[0]()), b""
         n, refs_raw = self._refs(r)
         m = r.count(size, "values")
         if m != n:
@@ -471,6 +518,11 @@ class Session:
         return status, P.U32.pack(n) + bytes(out)[:8 * n]
 
     def op_do_step(self, r: Reader):
+        if r.pos + 17 <= r.end:
+            t, h, no_set = _STEP(r.data, r.pos)
+            if no_set <= 1:
+                r.pos += 17
+                return self._call("fmi2DoStep", c_double(t), c_double(h), c_int(no_set)), b""
         t, h = r.f64("currentCommunicationPoint"), r.f64("communicationStepSize")
         no_set = r.boolean("noSetFMUStatePriorToCurrentPoint")
         return self._call("fmi2DoStep", c_double(t), c_double(h), c_int(no_set)), b""
