@@ -468,7 +468,7 @@ def cmd_proxy(args) -> int:
     out = Path(args.out) if args.out else default_out(fmu)
     info = build_proxy(fmu, out, connect=args.connect, secret_file=args.secret_file,
                        connect_timeout=args.connect_timeout, call_timeout=args.call_timeout,
-                       batch=not args.no_batch)
+                       batch=not args.no_batch, spin_us=args.spin_us)
     copy_osp_description(fmu, out)
     where = f"connects to {info.connect}" if info.connect else "starts its own backend per instance"
     print(f"wrote {info.path}  guid {info.guid}  ({where})")
@@ -508,6 +508,8 @@ def _add_remote_commands(sub) -> None:
                    help="seconds one FMI call may take before it is an error (default: %(default)s)")
     p.add_argument("--no-batch", action="store_true",
                    help="one round trip per FMI call (no deferred Sets, no prefetched Gets)")
+    p.add_argument("--spin-us", type=float, default=proxy.SPIN_US, metavar="US",
+                   help="microseconds to poll for a reply before sleeping (default: %(default)g)")
     p.set_defaults(func=cmd_proxy)
 
 

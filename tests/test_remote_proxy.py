@@ -406,6 +406,10 @@ def test_instantiation_fails_cleanly_with_the_reason(probe, own_proxy, tmp_path,
     monkeypatch.setenv("ODIN_COSIM_PROXY_CALL_TIMEOUT", "soon")
     comp, msgs = _instantiate_raw(own_proxy)
     assert comp is None and "call_timeout = 'soon': expected a number of seconds > 0" in msgs[-1][3]
+    monkeypatch.delenv("ODIN_COSIM_PROXY_CALL_TIMEOUT")
+    monkeypatch.setenv("ODIN_COSIM_PROXY_SPIN_US", "-1")
+    comp, msgs = _instantiate_raw(own_proxy)
+    assert comp is None and "spin_us = '-1': expected microseconds from 0 to 1000000" in msgs[-1][3]
 
 
 def test_a_proxy_only_talks_to_the_fmu_it_was_built_for(probe, tmp_path, fmu_paths):

@@ -60,9 +60,11 @@ SOURCES = ("proxy_fmi2.c", "ocp.c", "sha256.c")
 CONF = "resources/odin_cosim_proxy.conf"
 BACKEND_DIR = "resources/odin_cosim_backend"
 PLATFORM = "linux64"
-#: Defaults of the time-outs [s] (the proxy's own defaults are the same numbers).
+#: Defaults of the time-outs [s] and of the reply polling [us] (the proxy's own defaults
+#: are the same numbers).
 CONNECT_TIMEOUT = 30.0
 CALL_TIMEOUT = 60.0
+SPIN_US = 100.0
 
 
 def _compiler_and_headers() -> tuple[str, Path]:
@@ -187,13 +189,15 @@ def read_conf(text: str) -> dict[str, str]:
 def build_proxy(fmu: str | os.PathLike, out: str | os.PathLike, *, connect: str | None = None,
                 secret_file: str | os.PathLike | None = None,
                 connect_timeout: float = CONNECT_TIMEOUT, call_timeout: float = CALL_TIMEOUT,
-                batch: bool = True, python: str | None = None) -> ProxyInfo:
+                batch: bool = True, python: str | None = None,
+                spin_us: float = SPIN_US) -> ProxyInfo:
     """Write the proxy FMU of ``fmu`` to ``out`` (module docstring); returns what it wrote.
 
     ``connect``: the server's address (``unix:PATH``, ``tcp://HOST:PORT``), or None for
     an own backend per instance, started with ``python`` (default: this interpreter)
     serving a copy of ``fmu`` embedded in the proxy. ``secret_file``: the shared secret
-    for a server that asks for one. ``batch``: defer Sets and prefetch Gets (docs/remote.md).
+    for a server that asks for one. ``batch``: defer Sets and prefetch Gets; ``spin_us``:
+    microseconds to poll for a reply before sleeping (docs/remote.md).
     Refuses (:class:`RemoteError`) an FMU that is not FMI 2.0 co-simulation, an ``out``
     that is ``fmu`` itself, and time-outs that are not positive.
     """
@@ -205,6 +209,8 @@ def build_proxy(fmu: str | os.PathLike, out: str | os.PathLike, *, connect: str 
     for key, value in (("connect timeout", connect_timeout), ("call timeout", call_timeout)):
         if not (value > 0 and value < float("inf")):
             raise RemoteError(f"the {key} must be a number of seconds > 0, got {value!r}")
+    if not 0 <= spin_us <= 1e6:
+        raise RemoteError(f"spin_us must be from 0 to 1000000 microseconds, got {spin_us!r}")
     if connect is not None:
         addr = parse_address(connect)
         if addr.scheme == "fd":
@@ -233,6 +239,7 @@ def build_proxy(fmu: str | os.PathLike, out: str | os.PathLike, *, connect: str 
         "connect_timeout": repr(float(connect_timeout)),
         "call_timeout": repr(float(call_timeout)),
         "batch": bool(batch),
+        "spin_us": repr(float(spin_us)),
         "can_serialize": facts["can_serialize"],
         "original_sha256": hashlib.sha256(fmu.read_bytes()).hexdigest(),
     })

@@ -27,6 +27,7 @@ import socket
 import stat
 import sys
 import threading
+import time
 from pathlib import Path
 
 from typing import TYPE_CHECKING
@@ -49,12 +50,22 @@ class PeerClosed(Exception):
     """The peer closed the connection at a frame boundary (the normal end)."""
 
 
-class FrameSocket:
-    """Frames over a connected socket (length-prefixed, :data:`protocol.MAX_FRAME` at most)."""
+#: Seconds a server polls for the next frame before sleeping in recv (see FrameSocket).
+SPIN = 100e-6
 
-    def __init__(self, sock: socket.socket, max_frame: int = P.MAX_FRAME):
+
+class FrameSocket:
+    """Frames over a connected socket (length-prefixed, :data:`protocol.MAX_FRAME` at most).
+
+    While nothing has come, the socket is polled for ``spin`` seconds, yielding the
+    processor, before a blocking recv: a process sleeping on a virtual machine wakes tens
+    of microseconds after its data arrives, more than a whole exchange otherwise costs
+    (docs/performance.md)."""
+
+    def __init__(self, sock: socket.socket, max_frame: int = P.MAX_FRAME, spin: float = SPIN):
         self.sock = sock
         self.max_frame = max_frame
+        self.spin = spin
         self._buf = bytearray(1 << 16)
         self._view = memoryview(self._buf)
         self._start = self._end = 0
@@ -71,7 +82,7 @@ class FrameSocket:
                 else:
                     self._buf[:pending] = self._buf[self._start:self._end]
                 self._start, self._end = 0, pending
-            k = self.sock.recv_into(self._view[self._end:], len(self._buf) - self._end)
+            k = self._recv(self._view[self._end:], len(self._buf) - self._end)
             if k == 0:
                 got = self._end - self._start
                 if got == 0:
@@ -79,6 +90,19 @@ class FrameSocket:
                 raise ProtocolError(f"truncated frame: the connection closed after {got} of "
                                     f"{need} byte(s)")
             self._end += k
+
+    def _recv(self, view, n: int) -> int:
+        if self.spin > 0 and self.sock.gettimeout() is None:
+            until = time.perf_counter() + self.spin
+            recv_into, dontwait = self.sock.recv_into, socket.MSG_DONTWAIT
+            while True:
+                try:
+                    return recv_into(view, n, dontwait)
+                except BlockingIOError:
+                    if time.perf_counter() > until:
+                        break
+                    os.sched_yield()
+        return self.sock.recv_into(view, n)
 
     def recv(self) -> memoryview:
         """The next frame's body (valid until the next call)."""
@@ -143,14 +167,15 @@ def handshake(fs: FrameSocket, served: ServedFmu, secret: bytes | None) -> None:
 
 
 def serve_connection(sock: socket.socket, served: ServedFmu, secret: bytes | None,
-                     peer: str, max_frame: int = P.MAX_FRAME, before_close=None) -> str:
+                     peer: str, max_frame: int = P.MAX_FRAME, before_close=None,
+                     spin: float = SPIN) -> str:
     """Serve one connection to its end; returns how it ended (for the log).
 
     ``before_close()`` runs after the instance is freed and before the socket closes (so a
     client that sees the connection end knows the server has let go of it)."""
     from .backend import Session
 
-    fs = FrameSocket(sock, max_frame)
+    fs = FrameSocket(sock, max_frame, spin)
     session = Session(served, peer)
     try:
         sock.settimeout(HANDSHAKE_TIMEOUT)
@@ -250,8 +275,9 @@ class Server:
     """A listening server: :meth:`serve_forever` accepts connections, each in a thread."""
 
     def __init__(self, served: ServedFmu, address: str, secret: bytes | None = None,
-                 max_connections: int = MAX_CONNECTIONS, once: bool = False):
+                 max_connections: int = MAX_CONNECTIONS, once: bool = False, spin: float = SPIN):
         self.served = served
+        self.spin = spin
         self.secret = secret
         self.once = once
         self.sock, self.address = listen(address, secret)
@@ -267,7 +293,8 @@ class Server:
             self._slots.release()
 
         try:
-            how = serve_connection(conn, self.served, self.secret, peer, before_close=release)
+            how = serve_connection(conn, self.served, self.secret, peer, before_close=release,
+                                   spin=self.spin)
             log.info("odin-cosim serve: %s: %s", peer, how)
         finally:
             if not released:
@@ -325,13 +352,13 @@ class Server:
                 pass
 
 
-def serve_fd(served: ServedFmu, fd: int) -> str:
+def serve_fd(served: ServedFmu, fd: int, spin: float = SPIN) -> str:
     """Serve the one connection inherited as file descriptor ``fd`` (a proxy's own backend)."""
     try:
         sock = socket.socket(fileno=fd)
     except OSError as exc:
         raise RemoteError(f"--listen fd:{fd}: not a socket ({exc.strerror})") from None
-    return serve_connection(sock, served, None, f"fd:{fd}")
+    return serve_connection(sock, served, None, f"fd:{fd}", spin=spin)
 
 
 # ------------------------------------------------------------------ command
@@ -347,12 +374,18 @@ def add_arguments(p) -> None:
     p.add_argument("--max-connections", type=int, default=MAX_CONNECTIONS, metavar="N",
                    help="connections served at a time (default: %(default)s)")
     p.add_argument("--once", action="store_true", help="stop after the first connection ends")
+    p.add_argument("--spin-us", type=float, default=SPIN * 1e6, metavar="US",
+                   help="microseconds to poll for the next call before sleeping (default: "
+                        "%(default)g; 0: sleep at once, no CPU spent waiting)")
 
 
 def run(args) -> int:
     """``serve``: listen, print where, serve until SIGINT/SIGTERM (or ``--once``)."""
     if args.max_connections < 1:
         raise RemoteError(f"--max-connections must be at least 1, got {args.max_connections}")
+    if not 0 <= args.spin_us <= 1e6:
+        raise RemoteError(f"--spin-us must be from 0 to 1000000 microseconds, got {args.spin_us:g}")
+    spin = args.spin_us * 1e-6
     from .backend import ServedFmu
 
     secret = P.read_secret(args.secret_file) if args.secret_file else None
@@ -361,9 +394,9 @@ def run(args) -> int:
     if addr.scheme == "fd":
         if secret is not None:
             raise RemoteError("--listen fd:N is a proxy's own connection: no --secret-file")
-        serve_fd(served, addr.fd)
+        serve_fd(served, addr.fd, spin)
         return 0
-    server = Server(served, args.listen, secret, args.max_connections, args.once)
+    server = Server(served, args.listen, secret, args.max_connections, args.once, spin)
 
     def stop(signum, frame):
         server.stop()

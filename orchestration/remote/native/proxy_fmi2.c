@@ -32,6 +32,7 @@
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <spawn.h>
 #include <stdarg.h>
@@ -42,6 +43,7 @@
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
+#include <sys/uio.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <time.h>
@@ -67,6 +69,7 @@ typedef struct {
     char *connect, *python, *pythonpath, *backend_fmu, *guid, *model_identifier;
     char *secret_file, *resources;
     double connect_timeout, call_timeout;
+    double spin;                 /* s to poll for a reply before sleeping in poll() */
     int batch, can_serialize;
 } Config;
 
@@ -264,6 +267,20 @@ static int number(const char *key, const char *text, double *out, char *err, siz
     return 0;
 }
 
+static int microseconds(const char *key, const char *text, double *out, char *err, size_t errlen)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(text, &end);
+    while (*end == ' ') end++;
+    if (errno || *end || !(v >= 0) || v > 1e6) {
+        snprintf(err, errlen, "%s = '%s': expected microseconds from 0 to 1000000", key, text);
+        return -1;
+    }
+    *out = v * 1e-6;
+    return 0;
+}
+
 static int flag(const char *key, const char *text, int *out, char *err, size_t errlen)
 {
     if (!strcmp(text, "1") || !strcmp(text, "true")) *out = 1;
@@ -332,6 +349,7 @@ static int read_config(Config *c, const char *uri, char *err, size_t errlen)
     memset(c, 0, sizeof *c);
     c->connect_timeout = 30.0;
     c->call_timeout = 60.0;
+    c->spin = 100e-6;
     c->batch = 1;
     c->resources = resources_dir(uri);
     if (!c->resources) {
@@ -349,7 +367,7 @@ static int read_config(Config *c, const char *uri, char *err, size_t errlen)
         return -1;
     }
     char line[8192];
-    char timeouts[2][64] = {"", ""}, batch[16] = "", serial[16] = "";
+    char timeouts[2][64] = {"", ""}, batch[16] = "", serial[16] = "", spin[64] = "";
     while (fgets(line, sizeof line, fh)) {
         char *hash = line[0] == '#' ? line : NULL;
         if (hash) continue;
@@ -363,6 +381,7 @@ static int read_config(Config *c, const char *uri, char *err, size_t errlen)
         else if (!strcmp(key, "call_timeout")) snprintf(timeouts[1], 64, "%s", value);
         else if (!strcmp(key, "batch")) snprintf(batch, sizeof batch, "%s", value);
         else if (!strcmp(key, "can_serialize")) snprintf(serial, sizeof serial, "%s", value);
+        else if (!strcmp(key, "spin_us")) snprintf(spin, sizeof spin, "%s", value);
         else set_key(c, key, value);
     }
     fclose(fh);
@@ -377,11 +396,13 @@ static int read_config(Config *c, const char *uri, char *err, size_t errlen)
     if ((v = getenv("ODIN_COSIM_PROXY_CONNECT_TIMEOUT"))) snprintf(timeouts[0], 64, "%s", v);
     if ((v = getenv("ODIN_COSIM_PROXY_CALL_TIMEOUT"))) snprintf(timeouts[1], 64, "%s", v);
     if ((v = getenv("ODIN_COSIM_PROXY_BATCH"))) snprintf(batch, sizeof batch, "%s", v);
+    if ((v = getenv("ODIN_COSIM_PROXY_SPIN_US"))) snprintf(spin, sizeof spin, "%s", v);
     int rc = 0;
     if ((timeouts[0][0] && number("connect_timeout", timeouts[0], &c->connect_timeout, err, errlen))
         || (timeouts[1][0] && number("call_timeout", timeouts[1], &c->call_timeout, err, errlen))
         || (batch[0] && flag("batch", batch, &c->batch, err, errlen))
-        || (serial[0] && flag("can_serialize", serial, &c->can_serialize, err, errlen)))
+        || (serial[0] && flag("can_serialize", serial, &c->can_serialize, err, errlen))
+        || (spin[0] && microseconds("spin_us", spin, &c->spin, err, errlen)))
         rc = -1;
     if (!rc && (!c->guid || !c->model_identifier)) {
         snprintf(err, errlen, "%s has no guid or model_identifier", path);
@@ -459,9 +480,14 @@ static io_result send_all(int fd, const unsigned char *buf, size_t n, double dea
     return IO_OK;
 }
 
-static io_result recv_exact(int fd, unsigned char *buf, size_t n, double deadline, char *err,
-                            size_t errlen)
+/* Read n bytes. While nothing has come, poll the socket for `spin` seconds, yielding the
+ * processor, before sleeping in poll(): a sleeping process on a virtual machine wakes
+ * tens of microseconds after its data arrives, more than a whole exchange otherwise costs
+ * (docs/performance.md). */
+static io_result recv_exact(int fd, unsigned char *buf, size_t n, double deadline, double spin,
+                            char *err, size_t errlen)
 {
+    double spin_until = spin > 0 ? now_s() + spin : 0;
     while (n > 0) {
         ssize_t k = recv(fd, buf, n, 0);
         if (k > 0) {
@@ -472,6 +498,10 @@ static io_result recv_exact(int fd, unsigned char *buf, size_t n, double deadlin
         if (k == 0) return IO_CLOSED;
         if (errno == EINTR) continue;
         if (errno == EAGAIN || errno == EWOULDBLOCK) {
+            if (spin_until && now_s() < spin_until) {
+                sched_yield();
+                continue;
+            }
             int w = wait_fd(fd, POLLIN, deadline);
             if (w == 0) return IO_TIMEOUT;
             if (w < 0) {
@@ -491,7 +521,7 @@ static io_result recv_exact(int fd, unsigned char *buf, size_t n, double deadlin
 static io_result recv_frame(Proxy *p, double deadline, char *err, size_t errlen)
 {
     unsigned char head[4];
-    io_result r = recv_exact(p->fd, head, 4, deadline, err, errlen);
+    io_result r = recv_exact(p->fd, head, 4, deadline, p->cfg.spin, err, errlen);
     if (r) return r;
     uint32_t n = (uint32_t)head[0] | (uint32_t)head[1] << 8 | (uint32_t)head[2] << 16 |
                  (uint32_t)head[3] << 24;
@@ -509,19 +539,43 @@ static io_result recv_frame(Proxy *p, double deadline, char *err, size_t errlen)
         p->rx = b;
         p->rx_cap = n;
     }
-    r = recv_exact(p->fd, p->rx, n, deadline, err, errlen);
+    r = recv_exact(p->fd, p->rx, n, deadline, p->cfg.spin, err, errlen);
     if (r) return r;
     p->rx_len = n;
     return IO_OK;
 }
 
+/* The length and the body in one system call (sendmsg): two sends would wake the reader
+ * twice. A partial send (a full socket buffer) goes on with send_all. */
 static io_result send_frame(Proxy *p, const unsigned char *body, size_t n, double deadline,
                             char *err, size_t errlen)
 {
     unsigned char head[4] = {(unsigned char)n, (unsigned char)(n >> 8), (unsigned char)(n >> 16),
                              (unsigned char)(n >> 24)};
-    io_result r = send_all(p->fd, head, 4, deadline, err, errlen);
-    return r ? r : send_all(p->fd, body, n, deadline, err, errlen);
+    struct iovec iov[2] = {{head, 4}, {(void *)body, n}};
+    struct msghdr msg;
+    memset(&msg, 0, sizeof msg);
+    msg.msg_iov = iov;
+    msg.msg_iovlen = 2;
+    ssize_t k;
+    do {
+        k = sendmsg(p->fd, &msg, MSG_NOSIGNAL);
+    } while (k < 0 && errno == EINTR);
+    if (k < 0) {
+        if (errno == EAGAIN || errno == EWOULDBLOCK) k = 0;
+        else if (errno == EPIPE || errno == ECONNRESET) return IO_CLOSED;
+        else {
+            snprintf(err, errlen, "sendmsg: %s", strerror(errno));
+            return IO_ERROR;
+        }
+    }
+    size_t sent = (size_t)k;
+    if (sent < 4) {
+        io_result r = send_all(p->fd, head + sent, 4 - sent, deadline, err, errlen);
+        if (r) return r;
+        sent = 4;
+    }
+    return send_all(p->fd, body + (sent - 4), n - (sent - 4), deadline, err, errlen);
 }
 
 /* --------------------------------------------------------- own backend process */
@@ -594,8 +648,10 @@ static int spawn_backend(Proxy *p, char *err, size_t errlen)
     }
     if (fmu_rel[0] == '/') snprintf(fmu, n, "%s", fmu_rel);
     else snprintf(fmu, n, "%s/%s", p->cfg.resources, fmu_rel);
+    char spin[32];
+    snprintf(spin, sizeof spin, "%.17g", p->cfg.spin * 1e6);  /* the backend polls as long */
     char *argv[] = {p->cfg.python, "-m", "orchestration.remote", "serve", fmu,
-                    "--listen", "fd:3", NULL};
+                    "--listen", "fd:3", "--spin-us", spin, NULL};
     /* the host's environment without what would make the project's Python another one */
     size_t ne = 0;
     while (environ && environ[ne]) ne++;
