@@ -155,3 +155,19 @@ def test_random_bytes_decode_or_raise_protocol_error(data):
             P.read_field(Reader(data), kind, kind)
         except ProtocolError:
             pass
+
+
+def test_docs_remote_md_lists_exactly_the_protocols_calls():
+    # docs/remote.md is the readers' copy of the op table: it must be the protocol's
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "remote.md").read_text()
+    rows = [line.split("|")[1:-1] for line in text.splitlines()
+            if line.startswith("| 0x") and line.count("|") == 6]
+    doc = [(int(c.strip(), 16), n.strip(), f.strip(), fi.strip(), r.strip())
+           for c, n, f, fi, r in rows]
+    want = [(op.code, op.name, op.function or "(none)", ", ".join(op.fields) or "-", op.result)
+            for op in P.OPS]
+    assert doc == want
+    for name, code in P.KINDS.items():
+        assert f"`0x{code:02x} {name}`" in text
