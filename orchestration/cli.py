@@ -466,6 +466,9 @@ def cmd_proxy(args) -> int:
 
     fmu = _fmu_file(args.fmu)
     out = Path(args.out) if args.out else default_out(fmu)
+    if out.resolve().parent == config.fmu_dir().resolve() and out.stem in config.FMUS:
+        raise CliError(f"--out {out}: the FMU folder's {out.name} is the project's FMU (a proxy "
+                       f"there would be taken for a stale build and rebuilt); write it elsewhere")
     info = build_proxy(fmu, out, connect=args.connect, secret_file=args.secret_file,
                        connect_timeout=args.connect_timeout, call_timeout=args.call_timeout,
                        batch=not args.no_batch, spin_us=args.spin_us)

@@ -99,3 +99,24 @@ def test_every_shipped_scenario_with_a_controller_is_bit_identical(name, tmp_pat
     with start_backend(component_fmu(scenario, "controller"), "tcp://127.0.0.1:0") as server:
         remote = with_proxies(scenario, ["controller"], tmp_path / "t", {"controller": server.address})
         assert _run(remote, tmp_path / "tcp") == want
+
+
+def test_every_project_fmus_proxy_passes_fmpys_and_our_checks(fmu_paths, tmp_path):
+    # odin-cosim validate: fmpy's validation and the project's own checks (units, model
+    # structure, the registry's interface) find nothing in a proxy of any of our FMUs
+    from orchestration.core.checks import check_fmu
+    from orchestration.remote.proxy import build_proxy
+
+    for name, fmu in fmu_paths.items():
+        proxy = build_proxy(fmu, tmp_path / name / fmu.name).path
+        assert check_fmu(proxy) == [], name
+
+
+def test_odin_cosim_proxy_will_not_write_over_a_project_fmu(fmu_paths, capsys):
+    from orchestration import cli
+
+    target = fmu_paths["OdinPlant"]
+    before = target.read_bytes()
+    assert cli.main(["proxy", "OdinPlant", "--out", str(target.parent / "OdinPlant.fmu")]) == 2
+    assert "is the project's FMU" in capsys.readouterr().err
+    assert target.read_bytes() == before

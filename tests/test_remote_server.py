@@ -393,3 +393,39 @@ def test_a_silent_client_and_a_full_server(probe_fmu, tmp_path, monkeypatch):
     finally:
         server.stop()
         t.join(60)
+
+
+def test_restart_from_state_into_a_fresh_backend_continues_exactly(probe_fmu):
+    # The seam for a master that restarts backends (docs/remote.md): state bytes saved from
+    # one backend, the backend killed, restart_from_state on a new one; the continuation
+    # equals the uninterrupted run (x(t + h) = x(t) + u h with u changing every step).
+    from orchestration.remote.client import RemoteFmu, restart_from_state
+    from orchestration.remote.launcher import start_backend
+
+    def steps(f, ks):
+        out = []
+        for k in ks:
+            res = f.calls(("SET_REAL", [0], [0.5 + k]), ("DO_STEP", 0.1 * k, 0.1, True),
+                          ("GET_REAL", [2, 3]))
+            out.append(res[-1].value)
+        return out
+
+    with start_backend(probe_fmu) as b:
+        with RemoteFmu(b.address) as f:
+            f.instantiate("r")
+            f.initialize()
+            want = steps(f, range(8))
+    b1 = start_backend(probe_fmu)
+    f = RemoteFmu(b1.address)
+    f.instantiate("r")
+    f.initialize()
+    got = steps(f, range(3))
+    state = f.save_state()
+    steps(f, range(3, 5))
+    assert b1.kill() == -9
+    with start_backend(probe_fmu) as b2:
+        g, results = restart_from_state(b2.address, "r", state)
+        assert [r.status for r in results] == [0, 0, 0, 0, 0]
+        got += steps(g, range(3, 8))
+        g.close()
+    assert got == want
