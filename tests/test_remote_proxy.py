@@ -451,40 +451,32 @@ def test_a_state_restored_into_a_fresh_backend_gives_the_same_continuation(own_p
     # state, 2 more steps, SIGKILL, the next call fails; ProxyInstance.restore(state)
     # starts a new backend, replays instantiate/setup/initialization and sets the state;
     # steps 5..10 give the reference's values bit for bit.
-    def inputs(k):
-        return [math.sin(k) + 0.3]
+    def steps(f, ks):
+        out = []
+        for k in ks:
+            f.set_real([VR["u"]], [math.sin(k) + 0.3])
+            f.step(0.1 * k, 0.1)
+            out.append(f.get_real([VR["x"], VR["y"]]))
+        return out
 
     ref = Raw(own_proxy)
     ref.init()
-    want = []
-    for k in range(10):
-        ref.set_real([VR["u"]], inputs(k))
-        ref.step(0.1 * k, 0.1)
-        want.append(ref.get_real([VR["x"], VR["y"]]))
+    want = steps(ref, range(10))
     ref.free()
 
     f = Raw(own_proxy)
     f.init()
-    got = []
-    for k in range(4):
-        f.set_real([VR["u"]], inputs(k))
-        f.step(0.1 * k, 0.1)
-        got.append(f.get_real([VR["x"], VR["y"]]))
+    got = steps(f, range(4))
     st, state = f.state_bytes()
     assert st == 0
-    for k in range(4, 6):
-        f.set_real([VR["u"]], inputs(k))
-        f.step(0.1 * k, 0.1)
+    steps(f, range(4, 6))
     ctl = f.control
     old = ctl.backend_pid
     os.kill(old, signal.SIGKILL)
     assert f.step(0.6, 0.1) == 3 and ctl.broken
     assert ctl.restore(state) == 0
     assert not ctl.broken and ctl.backend_pid not in (0, old)
-    for k in range(4, 10):
-        f.set_real([VR["u"]], inputs(k))
-        f.step(0.1 * k, 0.1)
-        got.append(f.get_real([VR["x"], VR["y"]]))
+    got += steps(f, range(4, 10))
     assert got == want
     f.free()
 
