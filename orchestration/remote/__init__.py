@@ -8,4 +8,5 @@
   ``native/``) forwards every FMI call to a server, or to a backend process of its own.
 * :mod:`.launcher`, :mod:`.client`: backend processes and the protocol from Python (the
   handles a master needs to watch and restart backends).
+* :mod:`.scenarios`: a scenario with some of its instances behind proxies.
 """

@@ -40,6 +40,7 @@ _WITHOUT_INSTANCE = frozenset((P.OP["INSTANTIATE"].code, P.OP["PING"].code))
 _HEADS = {(op.code, st): bytes((op.code, st)) + b"\0\0\0\0" for op in P.OPS
           for st in range(P.STATUS_MAX + 1)}
 _U32 = P.U32.unpack_from
+_CALLBACKS_LOCK = threading.Lock()
 _STEP = struct.Struct("<ddB").unpack_from
 
 
@@ -304,7 +305,8 @@ class Session:
             return self._own(3, f"cannot load the FMU's library: {exc}"), b""
         dll = self._slave.dll
         self.lib = ctypes.PyDLL(dll._name, handle=dll._handle)
-        self._callbacks = logging_callbacks(self._sink)
+        with _CALLBACKS_LOCK:  # logging_callbacks numbers its sinks: one thread at a time
+            self._callbacks = logging_callbacks(self._sink)
         inst = self._fn("fmi2Instantiate")
         inst.restype = c_void_p
         comp = inst(name, c_int(1), guid, served.resource_uri, byref(self._callbacks),

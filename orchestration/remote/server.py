@@ -195,7 +195,7 @@ def serve_connection(sock: socket.socket, served: ServedFmu, secret: bytes | Non
             fs.send(error_body(str(exc)))
         except OSError:
             pass
-        log.warning("odin-cosim serve: %s: refused: %s", peer, exc)
+        log.warning("%s: refused: %s", peer, exc)
         return f"refused: {exc}"
     except OSError as exc:
         return f"connection error: {exc}"
@@ -295,7 +295,7 @@ class Server:
         try:
             how = serve_connection(conn, self.served, self.secret, peer, before_close=release,
                                    spin=self.spin)
-            log.info("odin-cosim serve: %s: %s", peer, how)
+            log.info("%s: %s", peer, how)
         finally:
             if not released:
                 self._slots.release()
@@ -418,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(sub.add_parser("serve", help="serve an FMU (as odin-cosim serve)"))
     args = parser.parse_args(argv)
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setFormatter(logging.Formatter("odin-cosim serve: %(message)s"))
     logging.getLogger("odin_cosim").addHandler(handler)
     try:
         return run(args)
