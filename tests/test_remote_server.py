@@ -41,8 +41,7 @@ def _results(body: bytes, names: list[str]):
     return RemoteFmu._results(body, [OP[n] for n in names])
 
 
-@pytest.fixture
-def session(probe_fmu):
+def _new_session(probe_fmu):
     from orchestration.remote.backend import ServedFmu, Session
     from tests.remote_probe import GUID
 
@@ -53,6 +52,12 @@ def session(probe_fmu):
     assert [r.status for r in _results(body, ["INSTANTIATE", "SETUP_EXPERIMENT",
                                               "ENTER_INITIALIZATION_MODE",
                                               "EXIT_INITIALIZATION_MODE"])] == [0, 0, 0, 0]
+    return s
+
+
+@pytest.fixture
+def session(probe_fmu):
+    s = _new_session(probe_fmu)
     yield s
     s.free()
 
@@ -158,16 +163,21 @@ def _mutated_batch(draw):
 
 @given(_mutated_batch())
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-def test_mutated_batches_give_results_or_a_protocol_error(session, body):
+def test_mutated_batches_give_results_or_a_protocol_error(probe_fmu, body):
     # The session answers a valid batch with a RESULTS frame whose structure the client
-    # parser accepts; anything else is a ProtocolError. The probe stays usable.
+    # parser accepts; anything else is a ProtocolError. The probe stays usable, unless a
+    # mutation made a FREE_INSTANCE (then the session is over, as its connection would be).
+    session = _new_session(probe_fmu)
     try:
         reply = session.execute(body)
     except ProtocolError:
         pass
     else:
         assert reply[0] == P.RESULTS and 1 <= P.U16.unpack_from(reply, 1)[0]
-    session.execute(_calls(("SET_REAL", [0], [0.0])))  # still alive
+    if not session.freed:
+        assert _results(session.execute(_calls(("PING",), ("SET_REAL", [0], [0.0]))),
+                        ["PING", "SET_REAL"])[1].status == 0  # still alive
+    session.free()
 
 
 # ------------------------------------------------------------- over sockets
