@@ -499,3 +499,57 @@ def test_free_ends_the_own_backend(own_proxy):
     pid = f.control.backend_pid
     f.free()
     assert _gone(pid)
+
+
+def _without_serialization(proxy: Path, out: Path) -> Path:
+    """A copy of ``proxy`` whose configuration says the FMU cannot serialize its state: the
+    proxy then keeps FMU states as handles of the backend (the other path of docs/remote.md)."""
+    with zipfile.ZipFile(proxy) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "resources/odin_cosim_proxy.conf":
+                data = data.replace(b"can_serialize = 1", b"can_serialize = 0")
+            zout.writestr(item, data)
+    return out
+
+
+def test_states_as_backend_handles_when_the_fmu_cannot_serialize(own_proxy, probe, tmp_path):
+    handles = _without_serialization(own_proxy, tmp_path / "RemoteProbe.fmu")
+
+    def run(path):
+        f = Raw(path)
+        f.init()
+        f.set_real([VR["u"]], [2.0])
+        f.step(0.0, 0.5)
+        s = c_void_p()
+        out = [f("fmi2GetFMUstate", byref(s))]
+        f.step(0.5, 0.5)
+        out.append(f.get_real([VR["x"]]))                       # 2.0
+        out.append(f("fmi2SetFMUstate", s))
+        out.append(f.get_real([VR["x"]]))                       # back to 1.0
+        size = c_size_t()
+        out.append(f("fmi2SerializedFMUstateSize", s, byref(size)))
+        buf = ctypes.create_string_buffer(size.value)
+        out.append(f("fmi2SerializeFMUstate", s, buf, size))
+        again = c_void_p()
+        out.append(f("fmi2DeSerializeFMUstate", buf, size, byref(again)))
+        f.step(0.5, 0.5)
+        out.append(f("fmi2SetFMUstate", again))
+        out.append(f.get_real([VR["x"]]))                       # 1.0 again
+        out.append(f("fmi2GetFMUstate", byref(s)))              # overwrite the first state
+        out += [f("fmi2FreeFMUstate", byref(s)), f("fmi2FreeFMUstate", byref(again))]
+        f.free()
+        return out, buf.raw
+
+    got, want = run(handles), run(probe)
+    assert got == want
+    assert got[0][1] == (0, [2.0]) and got[0][3] == (0, [1.0])
+    f = Raw(handles)  # a handle lives in its backend: gone with it
+    f.init()
+    s = c_void_p()
+    assert f("fmi2GetFMUstate", byref(s)) == 0
+    os.kill(f.control.backend_pid, signal.SIGKILL)
+    assert f.step(0.0, 0.1) == 3
+    assert f("fmi2SetFMUstate", s) == 3 and "the backend is gone" in f.msgs[-1][3]
+    assert f("fmi2FreeFMUstate", byref(s)) == 0 and s.value is None  # freed locally
+    f.free()
