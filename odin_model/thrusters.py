@@ -14,21 +14,15 @@ N_THRUSTERS = 8
 
 
 def thruster_matrix(d_h: float, d_v: float) -> np.ndarray:
-    """The 6 x 8 thruster configuration matrix T (docs/design.md section 2).
+    """The 6 x 8 thruster configuration matrix T (docs/design.md section 2; written once in
+    odin_model/symbolic/model.py, ``thruster_matrix``).
 
     Rows X, Y, Z, K, M, N; columns thrusters 1..8. Positive vertical thrust
     pushes the vehicle up (towards negative z in NED).
     """
-    return np.array(
-        [
-            [1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            [0.0, -1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, -1.0, -1.0, -1.0, -1.0],
-            [0.0, 0.0, 0.0, 0.0, d_v, 0.0, -d_v, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, -d_v, 0.0, d_v],
-            [d_h, d_h, -d_h, -d_h, 0.0, 0.0, 0.0, 0.0],
-        ]
-    )
+    from .kernels.generated import thruster_matrix as entries
+
+    return np.array(entries([float(d_h), float(d_v)]), dtype=float).reshape(6, 8)
 
 
 def saturate(thrust: np.ndarray, max_thrust: float) -> np.ndarray:

@@ -280,6 +280,8 @@ _PI = 3.141592653589793
 _TWO_PI = 6.283185307179586
 #: Nonzero entries of T_W^+ that ``allocation`` takes, in its order (row, column).
 ALLOCATION_PATTERN = {pattern}
+#: What a kernel's guard says at the Euler-angle singularity (the C kernels return -1).
+GIMBAL_MESSAGE = {gimbal!r}
 
 
 def _wrap(a):
@@ -312,7 +314,7 @@ static double odin_wrap(double a)
 def render() -> dict[Path, str]:
     """The text of every generated file."""
     ks = kernels()
-    py = [_header("#"), PY_PRELUDE.format(pattern=repr(ALLOCATION_PATTERN))]
+    py = [_header("#"), PY_PRELUDE.format(pattern=repr(ALLOCATION_PATTERN), gimbal=GIMBAL_MESSAGE)]
     for k in ks:
         if k.python:
             py += ["", k.python_source()]

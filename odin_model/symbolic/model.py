@@ -116,8 +116,9 @@ def M_matrix(m, zG, I, a) -> sp.Matrix:
 
 def matrices():
     """(name, inputs, outputs) of the model's matrices, entry by entry (row-major), for the
-    numeric forms of odin_model.kinematics and odin_model.dynamics: J1, J2, J2^-1,
-    d/dt(J^-1) (1), M (A.2), C_RB(nu), C_A(nu), the diagonal of D(nu) and g(eta) (A.3)."""
+    numeric forms of odin_model.kinematics, .dynamics and .thrusters: J1, J2, J2^-1,
+    d/dt(J^-1) (1), M (A.2), C_RB(nu), C_A(nu), the diagonal of D(nu) and g(eta) (A.3), and
+    the thruster matrix T (6 x 8)."""
     a = vec("a", 3)
     eta, nu = vec("e", 6), vec("n", 6)
     r, m, zG, rho_v, rho, g, fossen = sp.symbols("r m z_G rho_v rho g fossen", real=True)
@@ -136,6 +137,8 @@ def matrices():
         ("coriolis_a", [nu, [r, m, rho, fossen]], list(C_a_full(nu, ka))),
         ("damping", [nu, [d_t1, d_r1, d_r2]], D_diag(nu, -d_t1, -d_r1, -d_r2)),
         ("restoring", [a, [r, m, zG, rho, g]], list(g_vec(a[0], a[1], W - B, zG * W))),
+        ("thruster_matrix", [list(sp.symbols("d_h d_v", real=True))],
+         list(thruster_matrix(*sp.symbols("d_h d_v", real=True)))),
     ]
 
 #: The plant's constants, as the kernels take them (:func:`plant_constants` computes them).
