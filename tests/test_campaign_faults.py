@@ -401,7 +401,7 @@ def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
 def test_timeout_is_crashed_with_the_reason(tmp_path, client):
     p = write(tmp_path, """
     base = "station-hinf"
-    duration = 600.0
+    duration = 100000.0
     timeout = 3.0
     [grid]
     seed = [61]
@@ -415,7 +415,8 @@ def test_timeout_is_crashed_with_the_reason(tmp_path, client):
     assert row["status"] == "crashed" and row["error"].startswith("timeout after 3 s"), row["error"]
     assert "the run said: interrupted: received SIGTERM" in row["error"]
     meta = json.loads((out / "runs" / rid / "run.json").read_text())
-    assert meta["status"] == "interrupted" and 0 < meta["rows"] < 60001  # its rows so far are readable
+    # (1e5 s: no machine finishes it inside the 3 s time-out) its rows so far are readable
+    assert meta["status"] == "interrupted" and 0 < meta["rows"] < 10000001
     assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
     assert not entry_path(out, rid).exists()
     assert plan_resume(load_sweep(p), out).reasons[rid].startswith("was crashed: timeout after 3 s")
