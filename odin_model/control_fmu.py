@@ -26,6 +26,8 @@ Subclasses add their own parameters, set :attr:`hinf`, and implement
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import names
@@ -308,6 +310,13 @@ class RegionControllerSlave(OdinSlave):
 
     def hidden_state(self) -> dict:
         return {"integral": list(self.integral)}
+
+    def hidden_state_problem(self, state: dict) -> str:
+        x = state.get("integral")
+        if set(state) != {"integral"} or not (isinstance(x, list) and len(x) == 6 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in x)):
+            return "expected {'integral': six finite numbers}"
+        return ""
 
     def restore_hidden_state(self, state: dict) -> None:
         self.integral = [float(x) for x in state["integral"]]

@@ -123,5 +123,12 @@ class OdinSlave(Lifecycle, FmuState, Store, Registry, _PySlave):
         """State that is not in a variable (integrals, random generators), as JSON types."""
         return {}
 
+    def hidden_state_problem(self, state: dict[str, Any]) -> str:
+        """What makes ``state`` not a hidden state this slave can restore ("" if nothing);
+        checked before ``fmi2SetFMUstate`` changes anything. Default: the keys of
+        :meth:`hidden_state` (a state that still fails to restore is rolled back)."""
+        want = set(self.hidden_state()) if self._configured else set()
+        return "" if not want or set(state) == want else f"keys {sorted(state)}, expected {sorted(want)}"
+
     def restore_hidden_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`hidden_state` returned (after :meth:`configure`)."""
