@@ -27,6 +27,7 @@ Subclasses add their own parameters, set :attr:`hinf`, and implement
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from .control import (
     nominal_model,
 )
 from .fmu_support import InputError, OdinSlave
+from .fmu_support.native import doubles, ints
 from .params import (
     ODIN_PARAMETER_TABLE,
     THRUSTER_PARAMETER_TABLE,
@@ -295,6 +297,26 @@ class RegionControllerSlave(OdinSlave):
                        float(g["k_p"]), float(g["kappa_r"]),
                        *law_switches(bool(p["damping_compensation"]), p["restoring_compensation"])]
         self._off_inside = p["inside_region_control"] == "off"
+        self._native_step = self._native_outputs = None
+        if self.native is not None:  # the same kernels in C, on the native store
+            self.integral = doubles(self.integral)  # updated in place from now on
+            point = bool(p["setpoint_mode"])
+            integral_out = self.e_B_integral.start if self.hinf else -1
+            at = ints([self.eta.start, self.nu.start, self.eta_d.start, self.eta_d_dot.start,
+                       self.eta_d_ddot.start, self.region_scale.start, self.thrust.start,
+                       self.tau.start, self.tau_terms[0].start, self.e_B.start, self.r.start,
+                       integral_out, self._vr_by_name["region_f"], self._vr_by_name["potential"],
+                       self._vr_by_name["inside_region"]])
+            alloc = doubles(self.allocation.entries + [self.allocation.max_thrust])
+            nom, gains = doubles(self._nominal), doubles(self._gains)
+            v = self.store_address()
+            self._native_args = (at, alloc, nom, gains)  # alive as long as the calls
+            self._native_outputs = partial(
+                self.native.controller_outputs, v, at, nom, gains, alloc, len(self.allocation.entries),
+                self.integral, (0 if self.hinf else 2) + int(point), int(self._off_inside))
+            if self.hinf:
+                self._native_step = partial(self.native.controller_step, v, at, self.integral,
+                                            float(g["kappa_r"]), int(point))
 
     def configure_gains(self, p: dict) -> None:  # pragma: no cover - abstract
         """Build and validate the gains from the parameters ``p``; ``ValueError`` naming one."""
@@ -306,7 +328,7 @@ class RegionControllerSlave(OdinSlave):
         raise NotImplementedError  # pragma: no cover - abstract
 
     def initialize_state(self) -> None:
-        self.integral = [0.0] * 6
+        self.integral[:] = [0.0] * 6
 
     def hidden_state(self) -> dict:
         return {"integral": list(self.integral)}
@@ -319,7 +341,7 @@ class RegionControllerSlave(OdinSlave):
         return ""
 
     def restore_hidden_state(self, state: dict) -> None:
-        self.integral = [float(x) for x in state["integral"]]
+        self.integral[:] = [float(x) for x in state["integral"]]
 
     # ------------------------------------------------------------------- law
     def inputs(self) -> tuple[list[float], ...]:
@@ -335,13 +357,17 @@ class RegionControllerSlave(OdinSlave):
         the region scale s given); none by default."""
 
     def step(self, t: float, h: float) -> str | None:
-        eta, _, eta_d, _, _, s = self.inputs()
+        if self._native_step is not None and self._native_step(h) == 0:
+            return None  # (-3: a region scale not > 0, which the Python path names)
+        r = self._real
+        s = r[self.region_scale.start:self.region_scale.stop]
         if not min(s) > 0.0:
             try:
                 validate_scale(s)
             except ValueError as exc:
                 raise InputError(str(exc)) from None
-        self.advance(h, eta, eta_d, s)
+        if self.hinf:
+            self.advance(h, r[self.eta.start:self.eta.stop], r[self.eta_d.start:self.eta_d.stop], s)
         return None
 
     def evaluate_law(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot, s, integral=None) -> tuple:

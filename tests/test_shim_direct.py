@@ -1,12 +1,17 @@
-"""The loader shim's direct path against pythonfmu's own path (fmus/native, shim_fast.h).
+"""The loader shim's three paths against each other (fmus/native, shim_fast.h).
 
-For the calls of a step the shim calls the FMU's Python object itself instead of going
-through pythonfmu's C++ library; ``ODIN_COSIM_SHIM_DIRECT=0`` switches that off. The two
-are independent implementations of the same calls, so the expected value of every check
-here is the other path: the same statuses (and the statuses the FMI 2.0 standard asks
+* ``native`` (the default): the shim serves fmi2GetReal, fmi2SetReal and fmi2GetBoolean of
+  a step from the slave's native store and the FMUs step with the C kernels;
+* ``direct`` (``ODIN_COSIM_NATIVE=0``): the shim calls the FMU's Python object itself for the
+  calls of a step, the values and kernels in Python;
+* ``pythonfmu`` (``ODIN_COSIM_SHIM_DIRECT=0``): every call through pythonfmu's C++ library.
+
+They are independent implementations of the same calls, so the expected value of every
+check here is another path: the same statuses (and the statuses the FMI 2.0 standard asks
 for, section 2.1.3: Error for a call that cannot be honoured), the same values, the same
-number of logged errors, and a closed-loop run identical bit for bit. The switch is read
-once per process, so each path runs in a subprocess of its own.
+number of logged errors, and a closed-loop run identical bit for bit. The switches are read
+when an FMU is instantiated (the shim's once per process), so each path runs in a
+subprocess of its own.
 """
 
 from __future__ import annotations
@@ -25,14 +30,18 @@ ROOT = Path(__file__).resolve().parent.parent
 #: Run in a subprocess: a fixed sequence of calls on every FMU, through fmpy and the raw
 #: C functions (tests/fmi_helpers.py), printed as JSON.
 PROBE = r'''
-import json, math, sys
+import gc, json, math, sys
 sys.path.insert(0, sys.argv[2])
 from pathlib import Path
 from tests.fmi_helpers import DirectFmu
 
-out = {}
+out, native = {}, 0
 for path in sorted(Path(sys.argv[1]).glob("*.fmu")):
     f = DirectFmu(path)
+    slave = next(o for o in gc.get_objects() if any(k.__name__ == "OdinSlave" for k in type(o).__mro__)
+                 and o.modelName == path.stem)
+    native += slave._block is not None
+    del slave
     rec = []
     reals = [v for v in f.md.modelVariables if v.type == "Real"]
     outs = [v.valueReference for v in reals if v.causality == "output"]
@@ -71,21 +80,28 @@ for path in sorted(Path(sys.argv[1]).glob("*.fmu")):
     out[path.stem] = rec
     f.close()
 out["direct path on"] = hasattr(sys, "_odin_cosim_claims")
+out["native stores"] = native
 print(json.dumps(out))
 '''
 
 
-def _env(direct: bool) -> dict:
+PATHS = ("native", "direct", "pythonfmu")
+META = ("direct path on", "native stores")
+
+
+def _env(path: str) -> dict:
     env = dict(os.environ)
-    if direct:
-        env.pop("ODIN_COSIM_SHIM_DIRECT", None)
-    else:
+    env.pop("ODIN_COSIM_SHIM_DIRECT", None)
+    env.pop("ODIN_COSIM_NATIVE", None)
+    if path == "direct":
+        env["ODIN_COSIM_NATIVE"] = "0"
+    elif path == "pythonfmu":
         env["ODIN_COSIM_SHIM_DIRECT"] = "0"
     return env
 
 
-def _probe(fmu_dir: Path, direct: bool) -> dict:
-    proc = subprocess.run([sys.executable, "-c", PROBE, str(fmu_dir), str(ROOT)], env=_env(direct),
+def _probe(fmu_dir: Path, path: str) -> dict:
+    proc = subprocess.run([sys.executable, "-c", PROBE, str(fmu_dir), str(ROOT)], env=_env(path),
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -93,28 +109,28 @@ def _probe(fmu_dir: Path, direct: bool) -> dict:
 
 @pytest.fixture(scope="module")
 def probes(fmu_dir):
-    return _probe(fmu_dir, True), _probe(fmu_dir, False)
+    return {path: _probe(fmu_dir, path) for path in PATHS}
 
 
-def test_the_switch_selects_the_path(probes):
-    direct, pythonfmu = probes
-    assert direct["direct path on"] is True
-    assert pythonfmu["direct path on"] is False
+def test_the_switches_select_the_path(probes):
+    assert probes["native"]["direct path on"] is True and probes["native"]["native stores"] == 5
+    assert probes["direct"]["direct path on"] is True and probes["direct"]["native stores"] == 0
+    assert probes["pythonfmu"]["direct path on"] is False and probes["pythonfmu"]["native stores"] == 0
 
 
-def test_both_paths_give_the_same_statuses_values_and_errors(probes):
-    direct, pythonfmu = probes
-    for fmu in pythonfmu:
-        if fmu == "direct path on":
+@pytest.mark.parametrize("path", ["native", "direct"])
+def test_every_path_gives_the_same_statuses_values_and_errors(probes, path):
+    for fmu in probes["pythonfmu"]:
+        if fmu in META:
             continue
-        assert direct[fmu] == pythonfmu[fmu], fmu
+        assert probes[path][fmu] == probes["pythonfmu"][fmu], fmu
 
 
-def test_the_direct_path_returns_the_statuses_the_standard_asks_for(probes):
+@pytest.mark.parametrize("path", ["native", "direct"])
+def test_the_shims_paths_return_the_statuses_the_standard_asks_for(probes, path):
     # FMI 2.0 section 4.2.4 (state machine) and 2.1.3: 0 = OK, 3 = Error.
-    direct, _ = probes
-    for fmu, rec in direct.items():
-        if fmu == "direct path on":
+    for fmu, rec in probes[path].items():
+        if fmu in META:
             continue
         by = {r[0]: r[1:] for r in rec}
         assert by["step before init"][0] == 3, fmu
@@ -130,15 +146,17 @@ def test_the_direct_path_returns_the_statuses_the_standard_asks_for(probes):
 
 
 @pytest.mark.slow
-def test_a_closed_loop_run_is_identical_on_both_paths(tmp_path, fmu_dir):
+@pytest.mark.parametrize("scenario", ["lawnmower-hinf", "station-setpoint", "lawnmower-region"])
+def test_a_closed_loop_run_is_identical_on_every_path(tmp_path, fmu_dir, scenario):
     frames = []
-    for direct in (True, False):
-        out = tmp_path / ("direct" if direct else "pythonfmu")
+    for path in PATHS:
+        out = tmp_path / path
         proc = subprocess.run(
-            [sys.executable, "-m", "orchestration.cli", "run", "lawnmower-hinf", "--duration", "5",
-             "--quiet", "--out", str(out)], env=_env(direct), cwd=ROOT,
+            [sys.executable, "-m", "orchestration.cli", "run", scenario, "--duration", "5",
+             "--quiet", "--out", str(out)], env=_env(path), cwd=ROOT,
             capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]
         frames.append(pd.read_parquet(out / "timeseries.parquet"))
     assert len(frames[0]) == 501
-    pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)
+    for df in frames[1:]:
+        pd.testing.assert_frame_equal(frames[0], df, check_exact=True)

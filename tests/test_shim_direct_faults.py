@@ -8,6 +8,11 @@ and, where pythonfmu's own path behaves well, the same as that path
 (``ODIN_COSIM_SHIM_DIRECT=0``). These were found by a review of the direct path; five of
 the six failed (a wrong status, a wrong value, or a crashed process) before their fix, the
 sixth (a value that is not a number) guards what already held.
+
+They test the direct path's calls into the slave's Python methods and the conversion of
+what those return, so they run with the values kept in Python (``ODIN_COSIM_NATIVE=0``):
+with the native store the shim answers a Get of Reals from the store and never calls the
+replaced method (tests/test_native_store.py covers that path).
 """
 
 from __future__ import annotations
@@ -96,6 +101,7 @@ os._exit(0)
 def _case(fmu: Path, case: str, direct: bool) -> dict:
     env = dict(os.environ)
     env.pop("ODIN_COSIM_SHIM_DIRECT", None)
+    env["ODIN_COSIM_NATIVE"] = "0"  # the Python methods these cases replace are called
     if not direct:
         env["ODIN_COSIM_SHIM_DIRECT"] = "0"
     proc = subprocess.run([sys.executable, "-c", CASE, str(fmu), case, str(ROOT)], env=env,

@@ -75,5 +75,5 @@ class RegionHinfController(RegionControllerSlave):
         else:
             _, e0, e1, e2, e3, e4, e5 = region_error(eta, eta_d, s, self.gains.kappa_r)
         i0, i1, i2, i3, i4, i5 = self.integral
-        self.integral = [i0 + h * e0, i1 + h * e1, i2 + h * e2, i3 + h * e3, i4 + h * e4,
+        self.integral[:] = [i0 + h * e0, i1 + h * e1, i2 + h * e2, i3 + h * e3, i4 + h * e4,
                          i5 + h * e5]

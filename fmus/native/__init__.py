@@ -131,7 +131,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+import odin_model
+
 HERE = Path(__file__).resolve().parent
+#: The model's C kernels (generated, odin_model/symbolic) and their plumbing on the native
+#: store, compiled into the FMI 2.0 shim: the adapter calls them through ctypes.
+KERNELS_DIR = Path(odin_model.__file__).resolve().parent / "kernels" / "c"
+KERNEL_SOURCES = ("odin_kernels.c", "odin_store.c")
 
 #: File name suffix of pythonfmu's library beside the shim: ``<id>_pythonfmu.so``.
 INNER_SUFFIX = "_pythonfmu.so"
@@ -487,10 +493,12 @@ def compile_shim(fmi_version: str = "2", dest: Path | None = None, *,
         src = tmp / f"shim_fmi{spec.version}.c"
         src.write_text(source)
         out = tmp / "shim.so"
+        kernels = [str(KERNELS_DIR / name) for name in KERNEL_SOURCES] if spec.version == "2" else []
         cmd = [cc, "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-std=gnu11", "-Wall",
-               "-Wextra", "-Wno-unused-parameter", *extra_flags, f"-I{tmp}", f"-I{HERE}",
-               f"-I{header_dir}", "-o", str(out), str(src), "-ldl", "-lpthread",
-               "-Wl,-z,nodelete", "-Wl,--no-undefined"]
+               "-Wextra", "-Wno-unused-parameter", "-ffp-contract=off", *extra_flags,
+               '-DODIN_KERNEL=__attribute__((visibility("default")))', f"-I{tmp}", f"-I{HERE}",
+               f"-I{header_dir}", f"-I{KERNELS_DIR}", "-o", str(out), str(src), *kernels, "-lm",
+               "-ldl", "-lpthread", "-Wl,-z,nodelete", "-Wl,--no-undefined"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise NativeBuildError(f"compiling the FMI {spec.version} shim failed "

@@ -37,6 +37,8 @@ typedef struct {
     int (*List_SetSlice)(PyObj *, intptr_t, intptr_t, PyObj *);
     int (*List_Append)(PyObj *, PyObj *);
     PyObj *(*Long_FromUnsignedLong)(unsigned long);
+    unsigned long long (*Long_AsUnsignedLongLong)(PyObj *);
+    PyObj *(*Unicode_FromString)(const char *);
     long (*Long_AsLong)(PyObj *);
     PyObj *(*Float_FromDouble)(double);
     double (*Float_AsDouble)(PyObj *);
@@ -84,6 +86,8 @@ static int shim_py_resolve(void)
         {(void **)&shim_py.List_SetSlice, "List_SetSlice"},
         {(void **)&shim_py.List_Append, "List_Append"},
         {(void **)&shim_py.Long_FromUnsignedLong, "Long_FromUnsignedLong"},
+        {(void **)&shim_py.Long_AsUnsignedLongLong, "Long_AsUnsignedLongLong"},
+        {(void **)&shim_py.Unicode_FromString, "Unicode_FromString"},
         {(void **)&shim_py.Long_AsLong, "Long_AsLong"},
         {(void **)&shim_py.Float_FromDouble, "Float_FromDouble"},
         {(void **)&shim_py.Float_AsDouble, "Float_AsDouble"},
@@ -182,8 +186,40 @@ typedef struct {
                      * changed is not passed again */
 } ShimVrList;
 
+/* The native store: the slave's values in one array that the shim reads and writes
+ * itself, so fmi2GetReal, fmi2SetReal and fmi2GetBoolean of a step do not enter Python.
+ * Made by the adapter (odin_model/fmu_support/native.py, which mirrors this layout with
+ * ctypes and owns the memory) when the shim offers it (shim_direct_attach): the slave
+ * object, which the shim holds, keeps it alive. The adapter keeps every field current:
+ * the state of its state machine, whether the outputs need refreshing (dirty: set here by
+ * every SetReal, cleared by the adapter's refresh), whether a Get must go to Python
+ * (blocked: outputs that would not be finite, whose error only Python can say). A call
+ * this path cannot serve exactly as Python would (a reference of another kind, a state
+ * that refuses it, a value that is not finite, outputs to refresh) goes to Python, which
+ * logs what is wrong: the statuses and messages are Python's, always. */
+#define ODIN_BLOCK_MAGIC 0x424E444Fu /* "ODNB" */
+#define ODIN_BLOCK_VERSION 1u
+#define ODIN_KIND_REAL 0
+#define ODIN_KIND_BOOLEAN 2
+typedef struct {
+    uint32_t magic, version, size, pad0;
+    int32_t state;          /* the adapter's state bit (odin_model/fmu_support/binding.py) */
+    int32_t dirty;          /* outputs are stale: a Get goes to Python, which refreshes */
+    int32_t configured;
+    int32_t blocked;        /* every Get goes to Python (non-finite outputs to report) */
+    int32_t readable;       /* the states in which a Get is allowed (bit mask) */
+    int32_t settable;       /* the states in which a Set is allowed at all */
+    int64_t input_version;  /* incremented by every Set that wrote a value */
+    uint64_t n;             /* variables, by value reference 0 .. n-1 */
+    double *values;         /* [n]: Reals, and the Boolean outputs as 0.0 / 1.0 */
+    const uint8_t *kind;    /* [n]: 0 Real, 1 Integer, 2 Boolean, 3 String */
+    const uint8_t *set_in;  /* [n]: the states (bit mask) in which it may be set */
+    const uint8_t *served;  /* [n]: 1 if a Get of it may be answered from values */
+} OdinBlock;
+
 /* The Python side of one instance on the direct path. */
 typedef struct {
+    OdinBlock *block;                 /* the native store, or NULL (Python serves Get/Set) */
     PyObj *obj;                       /* the slave (strong reference) */
     PyObj *do_step, *get_real, *set_real, *get_integer, *get_boolean; /* bound methods */
     PyObj *log_queue_name;            /* interned "log_queue" */
@@ -216,6 +252,7 @@ static int shim_vr_intact(const ShimVrList *c)
 /* Drop the Python side (with the GIL held). */
 static void shim_direct_clear(ShimDirect *d)
 {
+    d->block = NULL; /* the slave owns it: it goes with the object */
     PyObj **refs[] = {&d->obj, &d->do_step, &d->get_real, &d->set_real, &d->get_integer,
                       &d->get_boolean, &d->log_queue_name};
     for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
@@ -226,6 +263,75 @@ static void shim_direct_clear(ShimDirect *d)
         shim_vr_clear(&d->get[i]);
         shim_vr_clear(&d->set[i]);
     }
+}
+
+static PyObj *shim_call(PyObj *method, PyObj *a, PyObj *b);
+
+/* Offer the slave the native store: obj._odin_native_attach(version, path of this
+ * library) returns the block's address (or 0: it keeps its values in Python). A block of
+ * another layout is not used. With the GIL held. */
+static OdinBlock *shim_direct_attach(PyObj *obj)
+{
+    PyObj *method = shim_py.Object_GetAttrString(obj, "_odin_native_attach");
+    if (!method) {
+        shim_py.Err_Clear();
+        return NULL;
+    }
+    Dl_info info;
+    const char *self = dladdr((void *)&shim_anchor, &info) && info.dli_fname ? info.dli_fname : "";
+    PyObj *version = shim_py.Long_FromUnsignedLong(ODIN_BLOCK_VERSION);
+    PyObj *path = shim_py.Unicode_FromString(self);
+    PyObj *r = version && path ? shim_call(method, version, path) : NULL;
+    OdinBlock *b = NULL;
+    if (r) {
+        unsigned long long address = shim_py.Long_AsUnsignedLongLong(r);
+        if (!shim_py.Err_Occurred() && address) b = (OdinBlock *)(uintptr_t)address;
+        shim_py.DecRef(r);
+    }
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    if (version) shim_py.DecRef(version);
+    if (path) shim_py.DecRef(path);
+    shim_py.DecRef(method);
+    if (b && (b->magic != ODIN_BLOCK_MAGIC || b->version != ODIN_BLOCK_VERSION ||
+              b->size != sizeof(OdinBlock) || !b->values || !b->kind || !b->set_in || !b->served))
+        b = NULL;
+    return b;
+}
+
+/* fmi2GetReal / fmi3GetFloat64 from the native store: 1 if served (values written). */
+static int shim_block_get_real(const OdinBlock *b, const unsigned int *vr, size_t nvr, double *value)
+{
+    if (!b || b->blocked || !(b->state & b->readable) || (b->dirty && b->configured)) return 0;
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] >= b->n || b->kind[vr[i]] != ODIN_KIND_REAL || !b->served[vr[i]]) return 0;
+    for (size_t i = 0; i < nvr; i++) value[i] = b->values[vr[i]];
+    return 1;
+}
+
+/* fmi2GetBoolean of Boolean outputs (as int values, fmi2True = 1): 1 if served. */
+static int shim_block_get_boolean(const OdinBlock *b, const unsigned int *vr, size_t nvr, int *value)
+{
+    if (!b || b->blocked || !(b->state & b->readable) || (b->dirty && b->configured)) return 0;
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] >= b->n || b->kind[vr[i]] != ODIN_KIND_BOOLEAN || !b->served[vr[i]]) return 0;
+    for (size_t i = 0; i < nvr; i++) value[i] = b->values[vr[i]] != 0.0;
+    return 1;
+}
+
+/* fmi2SetReal into the native store: all values, or (0) none and Python says why. */
+static int shim_block_set_real(OdinBlock *b, const unsigned int *vr, size_t nvr, const double *value)
+{
+    if (!b || !(b->state & b->settable)) return 0;
+    for (size_t i = 0; i < nvr; i++) {
+        unsigned int v = vr[i];
+        if (v >= b->n || b->kind[v] != ODIN_KIND_REAL || !(b->set_in[v] & b->state) ||
+            !isfinite(value[i]))
+            return 0;
+    }
+    for (size_t i = 0; i < nvr; i++) b->values[vr[i]] = value[i];
+    b->dirty = 1;
+    b->input_version++;
+    return 1;
 }
 
 /* Make the direct path of an instance from the claimed object (steals obj). 0 if the
@@ -246,6 +352,7 @@ static int shim_direct_open(ShimDirect *d, PyObj *obj)
     int ok = d->do_step && d->get_real && d->set_real && d->get_integer && d->get_boolean &&
              d->log_queue_name;
     if (!ok) shim_direct_clear(d);
+    if (ok) d->block = shim_direct_attach(obj);
     if (shim_py.Err_Occurred()) shim_py.Err_Clear();
     shim_py.GILState_Release(g);
     return ok;

@@ -22,13 +22,15 @@ eta(0) = [1.5, 0, -1.2, 0, 0, 0] and, with no thrust, sinks slowly because W > B
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
 from odin_model import names
 from odin_model.dynamics import PlantModel
 from odin_model.fmu_support import DefaultExperiment, OdinSlave, Slot
-from odin_model.kernels.generated import locked_rk4, plant_rk4, thruster_map
+from odin_model.fmu_support.native import doubles, ints
+from odin_model.kernels.generated import GIMBAL_MESSAGE, locked_rk4, plant_rk4, thruster_map
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
     PAPER_ETA0,
@@ -135,6 +137,15 @@ class OdinPlant(OdinSlave):
             self.constants = model.constants
             self._rk4 = plant_rk4
         self.geometry = [thrusters.d_h, thrusters.d_v, thrusters.max_thrust]
+        self._native_step = self._native_outputs = None
+        if self.native is not None:  # the same kernels in C, on the native store
+            at = ints([self.thrust.start, self.current_ned.start, self.disturbance.start,
+                       self.state.start, self.tau.start, self.thrust_applied.start])
+            consts = doubles(self.geometry + list(self.constants))
+            v = self.store_address()
+            self._native_args = (at, consts)  # alive as long as the calls
+            self._native_step = partial(self.native.plant_step, v, at, consts, int(model.attitude_locked))
+            self._native_outputs = partial(self.native.plant_outputs, v, at, consts)
         self._applied = (-1, None)  # (input_version, thrusters(thrust)) of applied_thrust
         self._steps = (None, 0)     # (h, internal_steps(h)) of the last step size
 
@@ -161,14 +172,20 @@ class OdinPlant(OdinSlave):
         return list(out[:8]), list(out[8:])
 
     def step(self, t: float, h: float) -> str | None:
-        _, tau = self.applied_thrust()
-        vc, dist = self.get(self.current_ned), self.get(self.disturbance)
-        t0, t1, t2, t3, t4, t5 = tau
-        d0, d1, d2, d3, d4, d5 = dist
         last_h, n = self._steps
         if h != last_h:
             n = self.internal_steps(h)
             self._steps = (h, n)
+        if self._native_step is not None:
+            code = self._native_step(h / n, n)
+            if code == 0:
+                return None
+            return GIMBAL_MESSAGE if code == -1 else \
+                f"the state became non-finite ({n} internal steps of {h / n:g} s)"
+        _, tau = self.applied_thrust()
+        vc, dist = self.get(self.current_ned), self.get(self.disturbance)
+        t0, t1, t2, t3, t4, t5 = tau
+        d0, d1, d2, d3, d4, d5 = dist
         try:
             s = self._rk4(self.get(self.state), h / n, n,
                           [t0 + d0, t1 + d1, t2 + d2, t3 + d3, t4 + d4, t5 + d5], vc, self.constants)

@@ -85,9 +85,20 @@ class Lifecycle:
 
         The values :meth:`compute_outputs` returns are committed to the store if there are
         as many as Real outputs and every one is finite, else the previous outputs stay and
-        the next Get* returns Error naming the culprits.
+        the next Get* returns Error naming the culprits. With a native store, the FMU's
+        native outputs (``_native_outputs``, the same kernels in C writing the same values)
+        go first; any code but 0 (a saturated allocation, a value that is not finite) takes
+        the Python path, which computes the same values and says what is wrong.
         """
         self._dirty = False
+        native = self._native_outputs
+        if native is not None and native() == 0:
+            if self._boolean_outputs:
+                real, other = self._real, self._other
+                for vr, _ in self._boolean_outputs:
+                    other[vr] = real[vr] != 0.0
+            self._nonfinite_outputs = ""
+            return
         runs = self._out_runs or self._output_runs()
         try:
             values = self.compute_outputs()
@@ -116,6 +127,7 @@ class Lifecycle:
         if self._boolean_outputs:
             for (vr, _), x in zip(self._boolean_outputs, flags):
                 self._other[vr] = bool(x)
+            self.mirror_booleans()
         self._nonfinite_outputs = ""
 
     # ------------------------------------------------------------ life cycle
@@ -208,6 +220,10 @@ class Lifecycle:
         if self._time_vr is not None:
             self._real[self._time_vr] = t + h
         self._dirty = True
+        if self._block is not None:
+            # the outputs now, so the Get after the step is served by the shim (the same
+            # values a Get would compute: the inputs and the state are those of now)
+            self._refresh()
         return True
 
     def terminate(self):

@@ -1,14 +1,51 @@
-"""The handshake with the loader shim's direct path (fmus/native/shim_fast.h).
+"""The handshake with the loader shim (fmus/native): the direct path and the native store.
 
-The shim that is instantiating an FMU in this thread waits for the slave object under this
-thread's ident in ``sys._odin_cosim_claims``; :func:`offer_to_shim` appends the new object
-there (exactly one object must claim, or the instance keeps pythonfmu's path).
+**The claim.** The shim that is instantiating an FMU in this thread waits for the slave
+object under this thread's ident in ``sys._odin_cosim_claims``; :func:`offer_to_shim`
+appends the new object there (exactly one object must claim, or the instance keeps
+pythonfmu's path).
+
+**The native store.** Once the shim has the object it calls ``_odin_native_attach(version,
+library)`` (:meth:`NativeStore._odin_native_attach`): the slave moves its values into one
+C array (:class:`Block`, the layout of ``OdinBlock`` in fmus/native/shim_fast.h, checked by
+both sides: magic, version, size) and returns its address. From then on the shim serves
+``fmi2GetReal``, ``fmi2SetReal`` and ``fmi2GetBoolean`` (of Boolean outputs) from that
+array itself, without entering Python, whenever it can do exactly what Python would;
+everything else (a reference of another kind, a state that refuses the call, a value that
+is not finite, outputs to refresh) still goes to Python, which keeps every rule and every
+message. The instance's class becomes a subclass whose ``_state``, ``_dirty``,
+``_configured``, ``input_version`` and ``_nonfinite_outputs`` live in the block, so both
+sides see one truth; ``_real`` becomes the array (a ctypes array: slices are lists, as
+before). The library the shim names is loaded with ctypes (it is already loaded: the same
+handle), and its kernels (odin_model/kernels/c, compiled into the shim by ``odin-cosim
+build``) become :attr:`NativeStore.native`, which the FMU classes use for their steps and
+outputs (:class:`Kernels`).
+
+``ODIN_COSIM_NATIVE=0`` keeps the values in Python (the direct path still calls the
+slave's methods); ``ODIN_COSIM_SHIM_DIRECT=0`` (read by the shim) keeps pythonfmu's path.
+All three give the same doubles (tests/test_native_store.py).
+
+What the direct path relies on in pythonfmu 0.7 (docs/architecture.md; tests/test_native.py
+fails when a pythonfmu version breaks one): the slave's methods ``do_step``, ``get_real``,
+``set_real``, ``get_integer``, ``get_boolean`` with pythonfmu's signatures; its
+``log_queue`` of ``LogMsg`` (``status``, ``category``, ``msg``); that ``fmi2Instantiate``
+constructs the slave in the calling thread; that the C++ object keeps the Python object for
+the instance's life and makes a new one on ``fmi2Reset``.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
 import sys
 import threading
+
+#: What :func:`NativeStore._odin_native_attach` must be offered (OdinBlock in shim_fast.h).
+BLOCK_MAGIC = 0x424E444F
+BLOCK_VERSION = 1
+KIND_CODE = {"real": 0, "integer": 1, "boolean": 2, "string": 3}
+#: Environment switch: "0" keeps the values in Python.
+ENV_NATIVE = "ODIN_COSIM_NATIVE"
 
 
 def offer_to_shim(slave) -> None:
@@ -18,3 +55,174 @@ def offer_to_shim(slave) -> None:
         waiting = claims.get(threading.get_ident())
         if waiting is not None:
             waiting.append(slave)
+
+
+class Block(ctypes.Structure):
+    """``OdinBlock`` of fmus/native/shim_fast.h, field by field."""
+
+    _fields_ = [("magic", ctypes.c_uint32), ("version", ctypes.c_uint32), ("size", ctypes.c_uint32),
+                ("pad0", ctypes.c_uint32), ("state", ctypes.c_int32), ("dirty", ctypes.c_int32),
+                ("configured", ctypes.c_int32), ("blocked", ctypes.c_int32),
+                ("readable", ctypes.c_int32), ("settable", ctypes.c_int32),
+                ("input_version", ctypes.c_int64), ("n", ctypes.c_uint64),
+                ("values", ctypes.POINTER(ctypes.c_double)), ("kind", ctypes.POINTER(ctypes.c_uint8)),
+                ("set_in", ctypes.POINTER(ctypes.c_uint8)), ("served", ctypes.POINTER(ctypes.c_uint8))]
+
+
+_I32 = ctypes.POINTER(ctypes.c_int32)
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+class Kernels:
+    """The native kernels of the shim's library (odin_model/kernels/c/odin_store.c), typed."""
+
+    def __init__(self, lib: ctypes.CDLL):
+        i32, d = ctypes.c_int32, ctypes.c_double
+        self.plant_step = self._fn(lib, "odin_plant_step", _D, _I32, _D, i32, d, i32)
+        self.plant_outputs = self._fn(lib, "odin_plant_outputs", _D, _I32, _D)
+        self.controller_outputs = self._fn(lib, "odin_controller_outputs", _D, _I32, _D, _D, _D, i32, _D,
+                                           i32, i32)
+        self.controller_step = self._fn(lib, "odin_controller_step", _D, _I32, _D, d, i32, d)
+
+    @staticmethod
+    def _fn(lib, name, *argtypes):
+        fn = getattr(lib, name)
+        fn.argtypes = list(argtypes)
+        fn.restype = ctypes.c_int
+        return fn
+
+
+_KERNELS: dict[str, Kernels] = {}
+
+
+def load_kernels(path: str) -> Kernels | None:
+    """The kernels of the library at ``path`` (loaded once per path), or None if it has none."""
+    if path in _KERNELS:
+        return _KERNELS[path]
+    try:
+        lib = ctypes.CDLL(path)
+        k = Kernels(lib)
+    except (OSError, AttributeError):
+        k = None
+    _KERNELS[path] = k
+    return k
+
+
+def ints(values) -> ctypes.Array:
+    """A C array of int32 (the offsets a native kernel reads)."""
+    values = list(values)
+    return (ctypes.c_int32 * len(values))(*values)
+
+
+def doubles(values) -> ctypes.Array:
+    """A C array of doubles."""
+    values = [float(v) for v in values]
+    return (ctypes.c_double * len(values))(*values)
+
+
+def _block_field(name: str, cast=int):
+    """A property of the native subclass kept in the block (so the shim sees it)."""
+
+    def get(self):
+        return cast(getattr(self._block, name))
+
+    def set_(self, value):
+        setattr(self._block, name, int(value))
+
+    return property(get, set_)
+
+
+def _nonfinite_get(self):
+    return self._nonfinite_text
+
+
+def _nonfinite_set(self, text):
+    self._nonfinite_text = text
+    self._block.blocked = 1 if text else 0
+
+
+_NATIVE_CLASSES: dict[type, type] = {}
+
+
+def _native_class(cls: type) -> type:
+    """``cls`` with the fields the shim reads moved into the block (made once per class)."""
+    sub = _NATIVE_CLASSES.get(cls)
+    if sub is None:
+        sub = type(cls.__name__, (cls,), {
+            "__module__": cls.__module__, "__doc__": cls.__doc__,
+            "_state": _block_field("state"), "_dirty": _block_field("dirty", bool),
+            "_configured": _block_field("configured", bool),
+            "input_version": _block_field("input_version"),
+            "_nonfinite_outputs": property(_nonfinite_get, _nonfinite_set),
+        })
+        _NATIVE_CLASSES[cls] = sub
+    return sub
+
+
+class NativeStore:
+    """The native side of an instance (a mixin of :class:`~.slave.OdinSlave`)."""
+
+    #: the native kernels (:class:`Kernels`) once the shim attached a native store, else None
+    native: Kernels | None = None
+    _block: Block | None = None
+    #: set by an FMU class (in ``configure``) that computes its outputs with the native
+    #: kernels: a call that writes them into the store and returns 0 (anything else: the
+    #: Python path, :meth:`~.lifecycle.Lifecycle._refresh`)
+    _native_outputs = None
+
+    def _odin_native_attach(self, version, library):
+        """Called by the shim (module docstring): move the values into a native block and
+        return its address; 0 to keep them in Python. Never raises."""
+        try:
+            if version != BLOCK_VERSION or os.environ.get(ENV_NATIVE, "1") == "0" or self._block is not None:
+                return 0
+            kernels = load_kernels(str(library)) if library else None
+            if kernels is None:
+                return 0
+            return self._move_into_block(kernels)
+        except Exception:  # stay on the Python store: nothing changed before the switch
+            return 0
+
+    def _move_into_block(self, kernels: Kernels) -> int:
+        from .binding import _READABLE, _SETTABLE
+
+        n = len(self._real)
+        kinds = [KIND_CODE[k] for k in self._kind]
+        booleans = {vr for vr, _ in self._boolean_outputs}
+        values = (ctypes.c_double * n)(*[(x if x is not None else
+                                          (1.0 if vr in booleans and self._other[vr] else 0.0))
+                                         for vr, x in enumerate(self._real)])
+        kind = (ctypes.c_uint8 * n)(*kinds)
+        set_in = (ctypes.c_uint8 * n)(*self._settable_in)
+        served = (ctypes.c_uint8 * n)(*[1 if (k == "real" or vr in booleans) else 0
+                                        for vr, k in enumerate(self._kind)])
+        block = Block(magic=BLOCK_MAGIC, version=BLOCK_VERSION, size=ctypes.sizeof(Block),
+                      state=self._state, dirty=int(self._dirty), configured=int(self._configured),
+                      blocked=1 if self._nonfinite_outputs else 0, readable=_READABLE,
+                      settable=_SETTABLE, input_version=self.input_version, n=n,
+                      values=ctypes.cast(values, _D), kind=ctypes.cast(kind, ctypes.POINTER(ctypes.c_uint8)),
+                      set_in=ctypes.cast(set_in, ctypes.POINTER(ctypes.c_uint8)),
+                      served=ctypes.cast(served, ctypes.POINTER(ctypes.c_uint8)))
+        text = self._nonfinite_outputs
+        for name in ("_state", "_dirty", "_configured", "input_version", "_nonfinite_outputs"):
+            self.__dict__.pop(name, None)
+        self._block_arrays = (values, kind, set_in, served)  # they live as long as the slave
+        self._block = block
+        self._nonfinite_text = text
+        self._real = values
+        self._recent_gets, self._recent_sets = [], []
+        self.native = kernels
+        self.__class__ = _native_class(type(self))
+        return ctypes.addressof(block)
+
+    def mirror_booleans(self) -> None:
+        """Write the Boolean outputs of ``_other`` into the block (the shim answers
+        fmi2GetBoolean of them from there)."""
+        if self._block is not None:
+            real, other = self._real, self._other
+            for vr, _ in self._boolean_outputs:
+                real[vr] = 1.0 if other[vr] else 0.0
+
+    def store_address(self):
+        """The value array as the native kernels take it (a ``double *``)."""
+        return ctypes.cast(self._real, _D)

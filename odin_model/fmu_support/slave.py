@@ -7,8 +7,8 @@ implements the hooks :meth:`OdinSlave.configure`, :meth:`~OdinSlave.initialize_s
 variables, :meth:`~OdinSlave.hidden_state` / :meth:`~OdinSlave.restore_hidden_state`.
 Everything an importer can see is implemented once, in the parts: the registry
 (:mod:`.registry`), the value store and Get/Set (:mod:`.store`), the state machine
-(:mod:`.lifecycle`), the FMU state (:mod:`.state`) and the handshake with the loader shim
-(:mod:`.native`). No Python exception ever reaches pythonfmu (it would turn it into
+(:mod:`.lifecycle`), the FMU state (:mod:`.state`) and the handshake with the loader shim,
+with the native store it can serve Get and Set from (:mod:`.native`). No Python exception ever reaches pythonfmu (it would turn it into
 fmi2Fatal and can corrupt the host's heap): every entry point is guarded, and may not be
 overridden (``__init_subclass__`` refuses an override).
 """
@@ -20,13 +20,13 @@ from typing import Any, Callable, Sequence
 from .. import __version__
 from .binding import FMI_VERSION, INSTANTIATED, _ENTRY_POINTS, _PySlave
 from .lifecycle import Lifecycle
-from .native import offer_to_shim
+from .native import NativeStore, offer_to_shim
 from .registry import Registry
 from .state import FmuState
 from .store import Store
 
 
-class OdinSlave(Lifecycle, FmuState, Store, Registry, _PySlave):
+class OdinSlave(Lifecycle, FmuState, NativeStore, Store, Registry, _PySlave):
     """Base class of the project's FMUs (see the module docstring)."""
 
     #: The FMU's ``version`` attribute: the project version (odin_model.__version__).

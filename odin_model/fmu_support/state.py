@@ -15,7 +15,8 @@ state, the times, and the hidden state through the slave's
 :meth:`~.slave.OdinSlave.hidden_state_problem`); a state that passes and still fails while
 it is applied (a hidden part the slave cannot rebuild from) is rolled back to the state the
 instance had, so a refused call leaves the instance exactly as it was. The value lists are
-stored with ``None`` where a value reference is of another kind.
+stored with ``None`` where a value reference is of another kind, whichever store (Python or
+native) made them, so a state taken on one path restores on another.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class FmuState:
 
     def _apply_state(self, state) -> None:
         kinds = self._kind
-        self._real[:] = [x if k == "real" else None
+        self._real[:] = [x if k == "real" else (0.0 if self._block is not None else None)
                          for x, k in zip(state["real"], kinds)]
         self._other[:] = state["other"]
         self.start_time, self.stop_time = float(state["start_time"]), state["stop_time"]
@@ -88,6 +89,7 @@ class FmuState:
         self._dirty = True
         self.input_version += 1
         self._nonfinite_outputs = ""
+        self.mirror_booleans()
 
     def _state_problem(self, state) -> str:
         """What makes ``state`` not a state of this instance ("" if nothing)."""

@@ -1,0 +1,123 @@
+/* The FMUs' steps and outputs on the slave's value array: the plumbing between the native
+ * store (fmus/native/shim_fast.h, OdinBlock.values) and the generated kernels
+ * (odin_kernels.c). Hand-written, no equation: it reads the inputs at the offsets the
+ * adapter gives (its Slots), calls the kernels, checks the results and writes them back,
+ * exactly as the Python hooks of fmus/plant/odin_plant.py and odin_model/control_fmu.py
+ * do with the Python kernels (the same kernels, the same operations: the same doubles).
+ *
+ * Each function returns 0, or a code the Python hook turns into its message:
+ *   -1  the Euler-angle singularity (a kernel's guard)
+ *   -2  a result that is not finite (nothing written)
+ *   -3  a region scale that is not > 0 (nothing written)
+ *    1  the allocation would saturate (nothing written: Python redistributes)
+ */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "odin_kernels.h"
+
+#ifndef ODIN_KERNEL
+#define ODIN_KERNEL
+#endif
+
+static int all_finite(const double *x, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* The plant's offsets (start of each vector in the value array). */
+enum { P_THRUST, P_CURRENT, P_DIST, P_STATE, P_TAU, P_APPLIED };
+
+/* One communication step: tau = T sat(thrust) (thruster_map, c[0..2] the geometry), then
+ * n RK4 steps of size step (plant_rk4 or locked_rk4, c[3..] their constants) of the state
+ * [eta, nu] with x = tau + disturbance held; the state is written only if finite. */
+ODIN_KERNEL int odin_plant_step(double *v, const int32_t *at, const double *c, int32_t locked,
+                                double step, int32_t n)
+{
+    double map[14], x[6], s[12];
+    odin_thruster_map(v + at[P_THRUST], c, map);
+    for (int i = 0; i < 6; i++) x[i] = map[8 + i] + v[at[P_DIST] + i];
+    memcpy(s, v + at[P_STATE], sizeof s);
+    int r = locked ? odin_locked_rk4(s, step, n, x, v + at[P_CURRENT], c + 3)
+                   : odin_plant_rk4(s, step, n, x, v + at[P_CURRENT], c + 3);
+    if (r != 0) return -1;
+    if (!all_finite(s, 12)) return -2;
+    memcpy(v + at[P_STATE], s, sizeof s);
+    return 0;
+}
+
+/* The plant's feedthrough outputs: tau = T sat(thrust), thrust_applied = sat(thrust). */
+ODIN_KERNEL int odin_plant_outputs(double *v, const int32_t *at, const double *c)
+{
+    double map[14];
+    odin_thruster_map(v + at[P_THRUST], c, map);
+    if (!all_finite(map, 14)) return -2;
+    memcpy(v + at[P_TAU], map + 8, 6 * sizeof(double));
+    memcpy(v + at[P_APPLIED], map, 8 * sizeof(double));
+    return 0;
+}
+
+/* The controllers' offsets: the six inputs, then the outputs (-1: the FMU has none). */
+enum { C_ETA, C_NU, C_ETA_D, C_ETA_D_DOT, C_ETA_D_DDOT, C_SCALE, C_THRUST, C_TAU, C_TERMS, C_E,
+       C_R, C_INTEGRAL, C_F, C_P, C_INSIDE };
+
+typedef int (*odin_law_fn)(const double *, const double *, const double *, const double *,
+                           const double *, const double *, const double *, const double *,
+                           const double *, double *);
+
+static const odin_law_fn laws[4] = {odin_law_hinf_region, odin_law_hinf_point, odin_law_track_region,
+                                    odin_law_track_point};
+
+/* The controller's outputs: the law (law: 0 hinf/region, 1 hinf/point, 2 track/region,
+ * 3 track/point) with the nominal model nom and the gains, tau and its terms zero inside
+ * the region when off_inside, the allocation thrust = P tau (alloc: the entries of T_W^+,
+ * then max_thrust; 1 if a thruster would saturate), e, r, the integral, f, P and the
+ * inside flag (0.0 / 1.0). Written only if every value is finite. */
+ODIN_KERNEL int odin_controller_outputs(double *v, const int32_t *at, const double *nom, const double *gains,
+                                        const double *alloc, int32_t n_alloc, const double *integral,
+                                        int32_t law, int32_t off_inside)
+{
+    for (int i = 0; i < 6; i++)
+        if (!(v[at[C_SCALE] + i] > 0.0)) return -3;
+    double out[69], thrust[8];
+    if (laws[law & 3](v + at[C_ETA], v + at[C_NU], v + at[C_ETA_D], v + at[C_ETA_D_DOT],
+                      v + at[C_ETA_D_DDOT], v + at[C_SCALE], integral, nom, gains, out) != 0)
+        return -1;
+    int inside = out[50] != 0.0;
+    if (inside && off_inside) memset(out, 0, 36 * sizeof(double)); /* tau and its terms */
+    odin_allocation(out, alloc, thrust);
+    const double mt = alloc[n_alloc];
+    for (int i = 0; i < 8; i++)
+        if (thrust[i] > mt || thrust[i] < -mt) return 1;
+    if (!all_finite(out, 50) || !all_finite(thrust, 8) || (at[C_INTEGRAL] >= 0 && !all_finite(integral, 6)))
+        return -2;
+    memcpy(v + at[C_THRUST], thrust, sizeof thrust);
+    memcpy(v + at[C_TAU], out, 6 * sizeof(double));
+    memcpy(v + at[C_TERMS], out + 6, 30 * sizeof(double));
+    memcpy(v + at[C_E], out + 36, 6 * sizeof(double));
+    memcpy(v + at[C_R], out + 42, 6 * sizeof(double));
+    if (at[C_INTEGRAL] >= 0) memcpy(v + at[C_INTEGRAL], integral, 6 * sizeof(double));
+    v[at[C_F]] = out[48];
+    v[at[C_P]] = out[49];
+    if (at[C_INSIDE] >= 0) v[at[C_INSIDE]] = inside ? 1.0 : 0.0;
+    return 0;
+}
+
+/* The H-infinity controller's step: integral += h e, e = e_B (region_error, point = 0) or
+ * delta_eta (point_error), from the inputs held. */
+ODIN_KERNEL int odin_controller_step(const double *v, const int32_t *at, double *integral, double kappa_r,
+                                     int32_t point, double h)
+{
+    for (int i = 0; i < 6; i++)
+        if (!(v[at[C_SCALE] + i] > 0.0)) return -3;
+    double e[7];
+    if (point)
+        odin_point_error(v + at[C_ETA], v + at[C_ETA_D], e + 1);
+    else
+        odin_region_error(v + at[C_ETA], v + at[C_ETA_D], v + at[C_SCALE], kappa_r, e);
+    for (int i = 0; i < 6; i++) integral[i] = integral[i] + h * e[1 + i];
+    return 0;
+}

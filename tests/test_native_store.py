@@ -1,0 +1,288 @@
+"""The native store (odin_model/fmu_support/native.py, fmus/native/shim_fast.h) and the FMU state.
+
+Expected values, each from another path or from the standard:
+
+* the FMI rules and the FMU-state tests (tests/test_fmi_rules.py) pass on every path: they
+  run here again, unchanged, with the values in Python (``ODIN_COSIM_NATIVE=0``) and through
+  pythonfmu (``ODIN_COSIM_SHIM_DIRECT=0``); the default run of that file is the native path;
+* a Get or Set the native store serves does not enter Python (a profile hook sees no call),
+  and one it cannot serve does, with Python's status and message;
+* a Get after a Set and no step (direct feedthrough) gives what the Python path gives;
+* an FMU state taken on the native path continues on the Python path bit for bit, and back;
+* a state with a bad field is refused before anything changes (FMI 2.0 2.1.8: the call
+  returns Error; the instance stays as it was), whatever field it is;
+* what the direct path relies on in pythonfmu (docs/architecture.md) is there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.fmi_helpers import DirectFmu
+
+ROOT = Path(__file__).resolve().parents[1]
+OK, ERROR = 0, 3
+
+
+def _env(**set_):
+    env = dict(os.environ)
+    env.pop("ODIN_COSIM_NATIVE", None)
+    env.pop("ODIN_COSIM_SHIM_DIRECT", None)
+    env.update(set_)
+    return env
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("switch", ["ODIN_COSIM_NATIVE", "ODIN_COSIM_SHIM_DIRECT"])
+def test_the_fmi_rules_hold_on_every_path(switch, fmu_dir):
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "tests/test_fmi_rules.py"], cwd=ROOT, env=_env(**{switch: "0"}),
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert " passed" in proc.stdout and "failed" not in proc.stdout
+
+
+def _slave(model_name):
+    import gc
+
+    return next(o for o in gc.get_objects()
+                if any(k.__name__ == "OdinSlave" for k in type(o).__mro__) and o.modelName == model_name)
+
+
+def _python_calls(fn):
+    """(fn(), the names of the adapter's Python functions called while it ran)."""
+    seen = []
+
+    def prof(frame, event, arg):
+        if event == "call" and "fmu_support" in frame.f_code.co_filename:
+            seen.append(frame.f_code.co_name)
+
+    sys.setprofile(prof)
+    try:
+        result = fn()
+    finally:
+        sys.setprofile(None)
+    return result, seen
+
+
+def test_the_native_store_serves_get_and_set_without_python(fmu_paths):
+    f = DirectFmu(fmu_paths["RegionHinfController"])
+    try:
+        f.init()
+        slave = _slave("RegionHinfController")
+        assert slave._block is not None and slave.native is not None
+        eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
+        thrust = [f.vr[f"thrust[{i}]"] for i in range(1, 9)]
+        inside = [f.vr["inside_region"]]
+        assert f.raw_step(0.0, 0.01) == OK  # refreshes the outputs: a Get is clean
+        (status, values), calls = _python_calls(lambda: f.raw_get("Real", thrust))
+        assert status == OK and calls == [], calls
+        (status, flags), calls = _python_calls(lambda: f.raw_get("Boolean", inside))
+        assert status == OK and calls == [], calls
+        status, calls = _python_calls(lambda: f.raw_set("Real", eta, [1.6, 0.1, -1.1, 0.0, 0.0, 0.05]))
+        assert status == OK and calls == [], calls
+        # what the store cannot serve goes to Python, with its status and message
+        status, calls = _python_calls(lambda: f.raw_set("Real", eta[:1], [math.nan]))
+        assert status == ERROR and any("set" in c for c in calls)
+        assert "must be finite" in f.errors()[-1]
+        (status, _), calls = _python_calls(lambda: f.raw_get("Real", thrust))  # dirty: Python refreshes
+        assert status == OK and "_refresh" in calls
+    finally:
+        f.close()
+
+
+PROBE = r'''
+import json, sys
+sys.path.insert(0, sys.argv[2])
+from tests.fmi_helpers import DirectFmu
+f = DirectFmu(sys.argv[1])
+f.init()
+eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
+eta_d = [f.vr[f"eta_d[{i}]"] for i in range(1, 7)]
+outs = [v.valueReference for v in f.md.modelVariables if v.causality == "output" and v.type == "Real"]
+rec = []
+for k, (e, d) in enumerate([([1.6, 0.1, -1.1, 0.02, -0.01, 0.05], [1.5, 0, -1.2, 0, 0, 0]),
+                            ([1.9, -0.3, -1.0, 0.1, 0.05, 3.1], [1.5, 0.2, -1.2, 0, 0, -3.1]),
+                            ([1.5, 0.0, -1.2, 0.0, 0.0, 0.0], [1.5, 0.0, -1.2, 0.0, 0.0, 0.0])]):
+    f.raw_set("Real", eta, e)
+    rec.append(f.raw_get("Real", outs))          # after a Set, no step: direct feedthrough
+    f.raw_set("Real", eta_d, d)
+    rec.append(f.raw_get("Real", outs))
+    rec.append(f.raw_step(k * 0.1, 0.1))
+    rec.append(f.raw_get("Real", outs))
+print(json.dumps([repr(x) for x in rec]))
+'''
+
+
+@pytest.mark.parametrize("model", ["RegionHinfController", "RegionTrackingController"])
+def test_a_get_after_a_set_is_the_python_paths(fmu_paths, model):
+    runs = {}
+    for name, env in (("native", _env()), ("python", _env(ODIN_COSIM_NATIVE="0"))):
+        proc = subprocess.run([sys.executable, "-c", PROBE, str(fmu_paths[model]), str(ROOT)], env=env,
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        runs[name] = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert runs["native"] == runs["python"]
+    assert len(set(runs["native"])) > 4  # the outputs do change with the inputs
+
+
+STATE_PROBE = r'''
+import base64, json, sys
+sys.path.insert(0, sys.argv[2])
+from tests.fmi_helpers import DirectFmu
+f = DirectFmu(sys.argv[1])
+f.set(**json.loads(sys.argv[4]))
+f.init()
+outs = [v.valueReference for v in f.md.modelVariables if v.causality == "output" and v.type == "Real"]
+if sys.argv[3] == "save":
+    for k in range(5):
+        f.raw_step(k * 0.1, 0.1)
+    data = f.slave.serializeFMUstate(f.slave.getFMUstate())
+    print(json.dumps(base64.b64encode(bytes(data)).decode()))
+else:
+    f.slave.setFMUstate(f.slave.deSerializeFMUstate(base64.b64decode(sys.argv[3])))
+    rows = []
+    for k in range(5, 12):
+        assert f.raw_step(k * 0.1, 0.1) == 0
+        rows.append([repr(x) for x in f.raw_get("Real", outs)[1]])
+    print(json.dumps(rows))
+'''
+
+
+@pytest.mark.parametrize("model, params", [
+    ("OdinPlant", {"nu0[1]": 0.2, "nu0[4]": 0.3, "thrust[1]": 5.0, "thrust[6]": 2.0}),
+    ("RegionHinfController", {"eta[1]": 1.8, "eta[2]": 0.3, "eta_d[1]": 1.5}),
+])
+def test_a_state_taken_on_one_path_continues_on_another(fmu_paths, model, params):
+    def run(env, what):
+        proc = subprocess.run([sys.executable, "-c", STATE_PROBE, str(fmu_paths[model]), str(ROOT), what,
+                               json.dumps(params)], env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+    native, python = _env(), _env(ODIN_COSIM_NATIVE="0")
+    # (the two states differ in outputs no one read: the native path refreshes them after
+    # each step, the Python path when they are read; a restored state refreshes them anew)
+    from_native, from_python = run(native, "save"), run(python, "save")
+    rows = [run(native, from_native), run(python, from_native), run(native, from_python)]
+    assert rows[0] == rows[1] == rows[2]
+    assert len({tuple(r) for r in rows[0]}) > 1
+
+
+# ------------------------------------------------------------------ bad states
+
+def _state(f) -> dict:
+    return json.loads(bytes(f.slave.serializeFMUstate(f.slave.getFMUstate())))
+
+
+def _set(f, state: dict) -> int:
+    handle = f.slave.deSerializeFMUstate(json.dumps(state).encode())
+    return f.slave.dll.fmi2SetFMUstate(f.slave.component, handle)
+
+
+BAD_FIELDS = [("state", 999), ("state", "StepComplete"), ("next_time", "abc"), ("next_time", math.inf),
+              ("start_time", None), ("stop_time", "x"), ("configured", 1), ("hidden", []),
+              ("hidden", {"integral": [1.0, 2.0]}), ("hidden", {"integral": ["a"] * 6}),
+              ("variables", 3), ("model", "OdinPlant"), ("version", 2), ("extra", 1)]
+
+
+@pytest.mark.parametrize("field, value", BAD_FIELDS, ids=[f"{f}={v!r}" for f, v in BAD_FIELDS])
+def test_a_state_with_a_bad_field_is_refused_and_changes_nothing(fmu_paths, field, value):
+    f = DirectFmu(fmu_paths["RegionHinfController"])
+    try:
+        f.set(**{"eta[1]": 1.8, "eta_d[1]": 1.5, "alpha": 0.7})
+        f.init()
+        for k in range(3):
+            assert f.raw_step(k * 0.1, 0.1) == OK
+        before = _state(f)
+        bad = dict(before, **{field: value})
+        bad["other"] = list(before["other"])
+        # a parameter changed in the same state: a refused state must not apply it either
+        bad["real"] = list(before["real"])
+        bad["real"][f.vr["alpha"]] = 5.0
+        assert _set(f, bad) == ERROR
+        assert _state(f) == before
+        assert f.raw_step(0.3, 0.1) == OK  # still usable, from where it was
+    finally:
+        f.close()
+
+
+def _bad_values(state, f):
+    """Strategies for one bad entry of 'real' or 'other' (by the kind of the variable)."""
+    kinds = {v.valueReference: v.type for v in f.md.modelVariables}
+    vr = st.sampled_from(sorted(kinds))
+    junk = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.integers(-2 ** 40, 2 ** 40),
+                     st.floats(allow_nan=True, allow_infinity=True), st.lists(st.integers(), max_size=2))
+    return st.tuples(vr, st.sampled_from(["real", "other"]), junk)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_no_malformed_value_in_a_state_is_applied(fmu_paths, data):
+    f = DirectFmu(fmu_paths["OdinPlant"])
+    try:
+        f.init()
+        before = _state(f)
+        vr, part, value = data.draw(_bad_values(before, f))
+        bad = json.loads(json.dumps(before))
+        bad[part][vr] = value
+        kind = next(v.type for v in f.md.modelVariables if v.valueReference == vr)
+        name = next(v.name for v in f.md.modelVariables if v.valueReference == vr)
+        status = _set(f, bad)
+        if not _valid(kind, part, value):
+            assert status == ERROR, (name, kind, part, value)
+        # a well-typed value the model refuses (m < 0, substeps 0) is rolled back: Error too
+        assert status in (OK, ERROR)
+        if status == ERROR:
+            assert _state(f) == before, (name, part, value)
+    finally:
+        f.close()
+
+
+def _valid(kind, part, value):
+    """Whether ``value`` is a well-typed entry of ``part`` for a variable of ``kind`` (the FMI
+    types: a finite Real, a 32-bit Integer, a Boolean, a String; None in the other list)."""
+    if part == "real":
+        if kind != "Real":
+            return value is None
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if kind == "Real":
+        return value is None
+    if kind == "Integer":
+        return isinstance(value, int) and not isinstance(value, bool) and -2 ** 31 <= value < 2 ** 31
+    if kind == "Boolean":
+        return isinstance(value, bool)
+    return isinstance(value, str)  # the plant has no String with choices
+
+
+# ------------------------------------------------------------------ pythonfmu
+
+def test_what_the_direct_path_relies_on_in_pythonfmu():
+    # docs/architecture.md ("The loader shim and pythonfmu"): a pythonfmu release that
+    # changes one of these breaks the direct path; this test says which.
+    import pythonfmu
+    from pythonfmu import Fmi2Slave
+    from pythonfmu.logmsg import LogMsg
+
+    assert pythonfmu.__version__ == "0.7.0"  # pinned in pyproject.toml
+    for method in ("do_step", "get_real", "set_real", "get_integer", "get_boolean"):
+        assert callable(getattr(Fmi2Slave, method, None)), method
+    msg = LogMsg(3, "logStatusError", "text")
+    assert (msg.status, msg.category, msg.msg) == (3, "logStatusError", "text")
+    slave_init = Fmi2Slave.__init__.__code__.co_varnames
+    assert "instance_name" in slave_init or "kwargs" in slave_init
+    import inspect
+
+    assert "log_queue" in inspect.getsource(Fmi2Slave.__init__)
+    lib = next(Path(pythonfmu.__file__).parent.glob("resources/binaries/linux64/*.so"))
+    symbols = subprocess.run(["nm", "-C", str(lib)], capture_output=True, text=True).stdout
+    assert "finalizePythonInterpreter" in symbols  # the shim's atexit hook calls it (shim_common.h)
