@@ -32,7 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def _main(argv: list[str]) -> int:
     stop_after = int(argv[0])
     from orchestration import cli
+    from orchestration.core import results
     from orchestration.core.master import Master
+
+    if argv[1].startswith("--block-rows="):  # rows per part, for tests that count parts
+        results.BLOCK_BYTES, results.MIN_BLOCK_ROWS = 0, int(argv.pop(1).split("=", 1)[1])
 
     real_step = Master.step
 
@@ -45,10 +49,13 @@ def _main(argv: list[str]) -> int:
     return cli.main(argv[1:])
 
 
-def start_held(stop_after: int, args: list[str], cwd: Path = ROOT) -> subprocess.Popen:
+def start_held(stop_after: int, args: list[str], cwd: Path = ROOT,
+               block_rows: int | None = None) -> subprocess.Popen:
     """Start ``odin-cosim ARGS`` in a process that stops itself after step ``stop_after``;
-    return it once it is stopped (AssertionError with its output if it exited instead)."""
-    proc = subprocess.Popen([sys.executable, "-m", "tests.held_run", str(stop_after), *args],
+    return it once it is stopped (AssertionError with its output if it exited instead).
+    ``block_rows``: the recorder's rows per part (default: its own, by memory)."""
+    block = [f"--block-rows={block_rows}"] if block_rows else []
+    proc = subprocess.Popen([sys.executable, "-m", "tests.held_run", str(stop_after), *block, *args],
                             cwd=str(cwd), env=dict(os.environ), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     _, status = os.waitpid(proc.pid, os.WUNTRACED)

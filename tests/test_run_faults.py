@@ -30,7 +30,14 @@ from orchestration.core.scenario import load_scenario
 from tests.held_run import resume_held, start_held
 
 ROOT = Path(__file__).resolve().parents[1]
-BLOCK = 2048  # rows per part (TimeSeriesWriter's default block)
+BLOCK = 2048  # rows per part, set by the tests that count parts (the default is by memory)
+
+
+@pytest.fixture
+def small_blocks(monkeypatch):
+    """The recorder writes a part every BLOCK rows (the default block holds a short run whole)."""
+    monkeypatch.setattr(results, "BLOCK_BYTES", 0)
+    monkeypatch.setattr(results, "MIN_BLOCK_ROWS", BLOCK)
 
 
 def _open_loop(duration):
@@ -51,7 +58,8 @@ def _enospc_at(n, monkeypatch, target="write_part"):
     monkeypatch.setattr(results, target, full)
 
 
-def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, monkeypatch):
+def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, monkeypatch,
+                                                             small_blocks):
     _enospc_at(3, monkeypatch)  # parts 1 and 2 written, the third finds the disk full
     res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
     assert res.status == "failed" and "No space left on device" in res.error
@@ -62,7 +70,8 @@ def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, 
     assert not part_files(tmp_path / "run")
 
 
-def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path, fmu_dir, monkeypatch):
+def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path, fmu_dir, monkeypatch,
+                                                                       small_blocks):
     _enospc_at(3, monkeypatch)
     _enospc_at(1, monkeypatch, target="assemble")
     res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
@@ -76,6 +85,45 @@ def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path,
     assert len(pd.read_parquet(tmp_path / "run" / "timeseries.parquet")) == 2 * BLOCK
 
 
+def test_a_run_shorter_than_a_block_writes_the_series_once_and_the_same(tmp_path, fmu_dir, monkeypatch):
+    # expected: the same rows as the parts path (one part per 2048 rows, then assembled),
+    # bit for bit, and no parts folder left behind
+    writes = []
+    real = results.write_part
+    monkeypatch.setattr(results, "write_part", lambda *a: writes.append(a) or real(*a))
+    once = run_scenario(_open_loop(30.0), tmp_path / "once", progress=False)
+    assert once.status == "complete" and not writes and not (tmp_path / "once" / ".parts").exists()
+    monkeypatch.setattr(results, "BLOCK_BYTES", 0)
+    monkeypatch.setattr(results, "MIN_BLOCK_ROWS", BLOCK)
+    parts = run_scenario(_open_loop(30.0), tmp_path / "parts", progress=False)
+    assert parts.status == "complete" and len(writes) == 2  # 3001 rows: 2048 + 953
+    a, b = (pd.read_parquet(tmp_path / d / "timeseries.parquet") for d in ("once", "parts"))
+    assert len(a) == 3001 and a.equals(b)
+
+
+def test_a_full_disk_at_the_single_write_keeps_the_rows_as_a_part(tmp_path, fmu_dir, monkeypatch):
+    # expected (docs/guarantees.md): no row computed is lost; the error names the file and
+    # says how to get the series back
+    real = results.pq.ParquetWriter
+    calls = [0]
+
+    def full(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == 1:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(results.pq, "ParquetWriter", full)
+    res = run_scenario(_open_loop(10.0), tmp_path / "run", progress=False)
+    assert res.status == "failed" and "timeseries.parquet" in res.error
+    assert "No space left" in res.error and "odin-cosim recover" in res.error
+    parts = part_files(tmp_path / "run")
+    assert len(parts) == 1 and pq.read_table(parts[0]).num_rows == 1001
+    monkeypatch.undo()  # space freed
+    meta = recover(tmp_path / "run")
+    assert meta["rows"] == 1001 and len(pd.read_parquet(tmp_path / "run" / "timeseries.parquet")) == 1001
+
+
 def _kill(proc) -> None:
     """SIGKILL a (possibly stopped) process and reap it."""
     proc.send_signal(signal.SIGKILL)
@@ -86,7 +134,8 @@ def _kill(proc) -> None:
 def test_sigkill_then_recover_keeps_the_rows_up_to_the_last_flush(tmp_path, fmu_dir):
     out = tmp_path / "run"
     # held after step 5000: 5001 rows, so at least two full blocks of 2048 were flushed
-    proc = start_held(5000, ["run", "open-loop", "--duration", "3000", "--quiet", "--out", str(out)])
+    proc = start_held(5000, ["run", "open-loop", "--duration", "3000", "--quiet", "--out", str(out)],
+                      block_rows=BLOCK)
     _kill(proc)
     assert len(part_files(out)) >= 2
     kept = sum(pq.read_table(p).num_rows for p in part_files(out))

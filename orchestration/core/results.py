@@ -12,12 +12,16 @@ A run directory holds::
     .parts/              while the run goes on: the rows, one complete parquet file per flush
     .lock                held by the process that writes the directory
 
-**Nothing computed is lost.** Rows are buffered in a block of fixed size and written as
-one small *complete* parquet file ``.parts/part-NNNNN.parquet`` (written to a temporary
-name, synced, renamed) whenever the block is full or ``flush_seconds`` of wall time have
-passed: a run killed with SIGKILL keeps every row up to its last flush, about a second. At
-the end the parts are assembled into ``timeseries.parquet`` (one row group per part, the
-same temporary-name-and-rename) and removed. If that fails (a full disk), the parts stay,
+**Nothing computed is lost.** Rows are buffered and written as small *complete* parquet
+files ``.parts/part-NNNNN.parquet`` of at most ``block`` rows (2048; each written to a
+temporary name, synced, renamed) whenever ``flush_seconds`` of wall time have passed or the
+buffer is full: a run killed with SIGKILL keeps every row up to its last flush, about a
+second. At the end the parts are assembled into ``timeseries.parquet`` (one row group per
+part, the same temporary-name-and-rename) and removed. Until the first flush the buffer
+holds up to :data:`BLOCK_BYTES` of rows (its pages are touched only as rows arrive), so a
+run that ends within a second, as most single runs do, writes ``timeseries.parquet`` from
+it directly, once, with no parts; after the first flush it is ``block`` rows.
+If that fails (a full disk), the parts stay,
 readable, and :func:`recover` assembles them later; :func:`recover` also repairs a
 ``run.json`` left at "running" by a killed process. Memory stays constant however long the
 run; the row groups are built with pyarrow directly and the parts are read back through
@@ -43,6 +47,11 @@ from ..errors import ConfigError, OdinCosimError
 
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
 PARTS = ".parts"
+#: The rows a writer may hold before its first flush [bytes] (docs/performance.md: a run
+#: that fits is written once; pages are touched only as rows arrive).
+BLOCK_BYTES = 16 << 20
+#: Rows per part (and per row group of timeseries.parquet).
+MIN_BLOCK_ROWS = 2048
 TIMESERIES = "timeseries.parquet"
 LOCK = ".lock"
 #: Files of a run that a new run into the same directory replaces (never mixes).
@@ -129,8 +138,9 @@ class TimeSeriesWriter:
         Per column, written into the field metadata (``time`` is in s).
     csv : bool
         Also write ``timeseries.csv``.
-    block : int
-        Rows per part (row group).
+    block : int, optional
+        Rows per part (row group); default :data:`MIN_BLOCK_ROWS`. Before the first flush
+        the buffer holds up to :data:`BLOCK_BYTES` of rows (at least ``block``).
     flush_seconds : float
         A part is also written when this much wall time has passed since the last one.
     first_part : int
@@ -139,7 +149,7 @@ class TimeSeriesWriter:
 
     def __init__(self, directory: Path, columns: list[str], types: list[str],
                  sources: list[np.ndarray], select: np.ndarray, *, units=None,
-                 descriptions=None, csv: bool = False, block: int = 2048,
+                 descriptions=None, csv: bool = False, block: int | None = None,
                  flush_seconds: float = 1.0, first_part: int = 0):
         self.directory = Path(directory)
         self.parts_dir = self.directory / PARTS
@@ -154,14 +164,12 @@ class TimeSeriesWriter:
         if self.csv_path is not None and not self.csv_path.exists():
             self.csv_path.write_text(",".join(self.columns) + "\n")
         self._sources = list(sources)
-        self._copies = []  # (slice of a row, live source array)
-        start = 1
-        for src in self._sources:
-            self._copies.append((slice(start, start + len(src)), src))
-            start += len(src)
+        start = 1 + sum(len(src) for src in self._sources)
         self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
-        self._buf = np.empty((block, start))
-        self._block = block
+        self._block = block = block or MIN_BLOCK_ROWS
+        self._width = start
+        self._set_buffer(max(block, BLOCK_BYTES // (8 * start)))
+        self._first_part = first_part
         self._n = 0
         self.rows = 0            # rows appended by this writer
         self.parts = first_part  # parts written so far (the next part's index)
@@ -171,13 +179,12 @@ class TimeSeriesWriter:
 
     def append(self, t: float) -> None:
         """Record one row: the time and the sources' present values."""
-        buf, n = self._buf, self._n
-        buf[n, 0] = t
-        for columns, src in self._copies:
-            buf[n, columns] = src
+        n = self._n
+        self._buf[n, 0] = t
+        np.concatenate(self._sources, out=self._row[n])  # one copy, cast to float
         self._n = n = n + 1
         self.rows += 1
-        if n == self._block or (
+        if n == self._capacity or (
                 not n & 127 and time.monotonic() - self._last_flush > self.flush_seconds):
             self.flush()
 
@@ -185,22 +192,41 @@ class TimeSeriesWriter:
         """Write the buffered rows as the next part (a complete parquet file)."""
         if self._n == 0:
             return
-        # one copy: the selected columns, each contiguous (a row of the transposed block)
-        columns = self._buf[: self._n].T[self._select]
+        n, done = self._n, 0
+        while done < n:  # parts of at most `block` rows
+            end = min(n, done + self._block)
+            columns, table = self._table(done, end)
+            write_part(self.parts_dir / f"part-{self.parts:05d}.parquet", table)
+            self._write_csv(columns)
+            self.parts += 1
+            done = end
+        self._n = 0
+        self._last_flush = time.monotonic()
+        if self._capacity > self._block:  # from now on a part's worth (the rest is freed)
+            self._set_buffer(self._block)
+
+    def _set_buffer(self, rows: int) -> None:
+        self._buf = np.empty((rows, self._width))
+        self._row = self._buf[:, 1:]
+        self._capacity = rows
+
+    def _table(self, start: int = 0, end: int | None = None) -> tuple[np.ndarray, pa.Table]:
+        """Buffered rows [start, end): (the selected columns, each contiguous; as an arrow
+        table)."""
+        columns = self._buf[start:self._n if end is None else end].T[self._select]  # one copy
         arrays = [_arrow_column(columns[j], field.type) for j, field in enumerate(self.schema)]
-        table = pa.Table.from_arrays(arrays, schema=self.schema)
-        write_part(self.parts_dir / f"part-{self.parts:05d}.parquet", table)
+        return columns, pa.Table.from_arrays(arrays, schema=self.schema)
+
+    def _write_csv(self, columns: np.ndarray) -> None:
         if self.csv_path is not None:
             with self.csv_path.open("a") as f:
                 np.savetxt(f, columns.T, delimiter=",", fmt="%.17g")
                 f.flush()
                 os.fsync(f.fileno())
-        self.parts += 1
-        self._n = 0
-        self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Flush and assemble ``timeseries.parquet`` from the parts; the parts go away.
+        """Flush and assemble ``timeseries.parquet`` from the parts; the parts go away (if
+        nothing was flushed yet, the block is written as ``timeseries.parquet`` directly).
 
         Raises :class:`ResultsError` if the rows cannot be written (the parts written so far
         stay, readable; :func:`recover` assembles them). A second call does nothing.
@@ -208,10 +234,33 @@ class TimeSeriesWriter:
         if self._closed:
             return
         self._closed = True
+        if self._n and self.parts == self._first_part == 0 and not part_files(self.directory):
+            # nothing flushed yet: the block is the whole series, written once
+            columns, table = self._table()
+            try:
+                write_series(self.directory, [table], self.schema)
+            except ResultsError as exc:
+                try:  # keep the rows as a part if the disk allows it
+                    self.flush()
+                except OSError as again:
+                    raise ResultsError(f"{exc}; keeping them as a part failed too ({again})") from None
+                raise ResultsError(f"{exc}; the {self.rows} rows are kept in "
+                                   f"{self.parts_dir}, 'odin-cosim recover {self.directory}' "
+                                   f"assembles them") from None
+            self._write_csv(columns)
+            self._n = 0
+            self._remove_parts_dir()
+            return
         try:
             self.flush()
         finally:
             assemble(self.directory, self.schema)
+
+    def _remove_parts_dir(self) -> None:
+        try:
+            self.parts_dir.rmdir()
+        except OSError:
+            pass
 
 
 def write_part(path: Path, table: pa.Table) -> None:
@@ -257,13 +306,29 @@ def assemble(directory: Path, schema: pa.Schema | None = None) -> int:
             return pq.ParquetFile(target).metadata.num_rows
         if schema is None:
             return 0
+    rows = write_series(directory, (_read_parquet(part) for part in parts), schema, len(parts))
+    for part in parts:
+        part.unlink(missing_ok=True)
+    try:
+        (directory / PARTS).rmdir()
+    except OSError:
+        pass
+    return rows
+
+
+def write_series(directory: Path, tables, schema: pa.Schema | None = None, parts: int = 0) -> int:
+    """Write ``timeseries.parquet`` of ``directory`` from ``tables`` (one row group each; the
+    schema of the first if ``schema`` is None), via a synced temporary file and a rename;
+    returns the rows. On failure the partial file is removed and :class:`ResultsError` says
+    why (and where the ``parts`` that keep the rows are, if any)."""
+    directory = Path(directory)
+    target = directory / TIMESERIES
     tmp = directory / f".{TIMESERIES}.tmp"
     rows = 0
     try:
         writer = None
         try:
-            for part in parts:
-                table = _read_parquet(part)
+            for table in tables:
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, schema or table.schema, use_dictionary=False)
                 writer.write_table(table)
@@ -279,15 +344,9 @@ def assemble(directory: Path, schema: pa.Schema | None = None) -> int:
         _fsync_dir(directory)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise ResultsError(f"{target}: the time series could not be written ({exc}); the "
-                           f"{len(parts)} parts in {directory / PARTS} keep the rows, "
-                           f"'odin-cosim recover {directory}' assembles them") from None
-    for part in parts:
-        part.unlink(missing_ok=True)
-    try:
-        (directory / PARTS).rmdir()
-    except OSError:
-        pass
+        kept = (f"; the {parts} parts in {directory / PARTS} keep the rows, 'odin-cosim recover "
+                f"{directory}' assembles them") if parts else ""
+        raise ResultsError(f"{target}: the time series could not be written ({exc}){kept}") from None
     return rows
 
 
