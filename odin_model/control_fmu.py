@@ -26,6 +26,7 @@ Subclasses add their own parameters, set :attr:`hinf`, and implement
 
 from __future__ import annotations
 
+import ctypes
 import math
 from functools import partial
 
@@ -42,7 +43,7 @@ from .control import (
     nominal_model,
 )
 from .fmu_support import InputError, OdinSlave
-from .fmu_support.native import doubles, ints
+from .fmu_support.native import ControllerCall, doubles, ints
 from .params import (
     ODIN_PARAMETER_TABLE,
     THRUSTER_PARAMETER_TABLE,
@@ -309,14 +310,16 @@ class RegionControllerSlave(OdinSlave):
                        self._vr_by_name["inside_region"]])
             alloc = doubles(self.allocation.entries + [self.allocation.max_thrust])
             nom, gains = doubles(self._nominal), doubles(self._gains)
-            v = self.store_address()
-            self._native_args = (at, alloc, nom, gains)  # alive as long as the calls
-            self._native_outputs = partial(
-                self.native.controller_outputs, v, at, nom, gains, alloc, len(self.allocation.entries),
-                self.integral, (0 if self.hinf else 2) + int(point), int(self._off_inside))
-            if self.hinf:
-                self._native_step = partial(self.native.controller_step, v, at, self.integral,
-                                            float(g["kappa_r"]), int(point))
+            call = ControllerCall(v=self.store_address(), at=at, nom=nom, gains=gains, alloc=alloc,
+                                  integral=self.integral, n_alloc=len(self.allocation.entries),
+                                  law=(0 if self.hinf else 2) + int(point),
+                                  off_inside=int(self._off_inside), point=int(point),
+                                  integrate=int(self.hinf), kappa_r=float(g["kappa_r"]))
+            self._native_call = (call, at, alloc, nom, gains)  # alive as long as the calls
+            k = self.native
+            self._native_outputs = partial(k.controller_outputs_call, ctypes.addressof(call))
+            self._native_step = partial(k.controller_step_call, ctypes.addressof(call))
+            self.native_calls(k.controller_step_call, k.controller_outputs_call, call, 0.0)
 
     def configure_gains(self, p: dict) -> None:  # pragma: no cover - abstract
         """Build and validate the gains from the parameters ``p``; ``ValueError`` naming one."""

@@ -7,6 +7,12 @@ Expected values, each from another path or from the standard:
   pythonfmu (``ODIN_COSIM_SHIM_DIRECT=0``); the default run of that file is the native path;
 * a Get or Set the native store serves does not enter Python (a profile hook sees no call),
   and one it cannot serve does, with Python's status and message;
+* a DoStep of an FMU whose step and outputs are native kernels (the plant, both
+  controllers) is made by the shim without entering Python once its step size is prepared;
+  one it cannot make as Python would (another step size of the plant, a time off the grid,
+  a refused input, outputs the kernels refuse) goes to Python, with Python's status and
+  message, and the values are those of the Python path (tests/test_shim_direct.py compares
+  whole closed loops bit for bit);
 * a Get after a Set and no step (direct feedthrough) gives what the Python path gives;
 * an FMU state taken on the native path continues on the Python path bit for bit, and back;
 * a state with a bad field is refused before anything changes (FMI 2.0 2.1.8: the call
@@ -51,11 +57,14 @@ def test_the_fmi_rules_hold_on_every_path(switch, fmu_dir):
     assert " passed" in proc.stdout and "failed" not in proc.stdout
 
 
-def _slave(model_name):
+def _slave(instance_name):
+    """The slave object of the instance of this name (instances of earlier tests may linger)."""
     import gc
 
-    return next(o for o in gc.get_objects()
-                if any(k.__name__ == "OdinSlave" for k in type(o).__mro__) and o.modelName == model_name)
+    found = [o for o in gc.get_objects()
+             if any(k.__name__ == "OdinSlave" for k in type(o).__mro__) and o.instance_name == instance_name]
+    assert len(found) == 1, f"{len(found)} slaves named {instance_name}"
+    return found[0]
 
 
 def _python_calls(fn):
@@ -63,7 +72,8 @@ def _python_calls(fn):
     seen = []
 
     def prof(frame, event, arg):
-        if event == "call" and "fmu_support" in frame.f_code.co_filename:
+        # any Python but this test's own (the lambda, DirectFmu.raw_*): the FMU's
+        if event == "call" and not frame.f_code.co_filename.startswith(str(ROOT / "tests")):
             seen.append(frame.f_code.co_name)
 
     sys.setprofile(prof)
@@ -75,10 +85,10 @@ def _python_calls(fn):
 
 
 def test_the_native_store_serves_get_and_set_without_python(fmu_paths):
-    f = DirectFmu(fmu_paths["RegionHinfController"])
+    f = DirectFmu(fmu_paths["RegionHinfController"], instance="serves")
     try:
         f.init()
-        slave = _slave("RegionHinfController")
+        slave = _slave("serves")
         assert slave._block is not None and slave.native is not None
         eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
         thrust = [f.vr[f"thrust[{i}]"] for i in range(1, 9)]
@@ -96,6 +106,102 @@ def test_the_native_store_serves_get_and_set_without_python(fmu_paths):
         assert "must be finite" in f.errors()[-1]
         (status, _), calls = _python_calls(lambda: f.raw_get("Real", thrust))  # dirty: Python refreshes
         assert status == OK and "_refresh" in calls
+    finally:
+        f.close()
+
+
+def test_a_dostep_with_native_kernels_is_made_without_python(fmu_paths):
+    f = DirectFmu(fmu_paths["OdinPlant"], instance="plant-step")
+    try:
+        f.init()
+        slave = _slave("plant-step")
+        thrust = [f.vr[f"thrust[{i}]"] for i in range(1, 9)]
+        eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
+        assert f.raw_set("Real", thrust, [5.0, -3.0, 2.0, 1.0, 4.0, 4.0, 4.0, 4.0]) == OK
+        status, calls = _python_calls(lambda: f.raw_step(0.0, 0.01))  # prepares h = 0.01
+        assert status == OK and "prepare_step" in calls
+        t = 0.01
+        for _ in range(3):
+            status, calls = _python_calls(lambda: f.raw_step(t, 0.01))
+            assert status == OK and calls == [], calls
+            t += 0.01
+        (status, e), calls = _python_calls(lambda: f.raw_get("Real", eta))
+        assert status == OK and calls == [] and e != [1.5, 0.0, -1.2, 0.0, 0.0, 0.0]
+        assert slave._next_time == t  # the adapter sees where the C step ended
+        status, calls = _python_calls(lambda: f.raw_step(t, 0.02))  # another size: Python prepares
+        assert status == OK and "prepare_step" in calls
+        t += 0.02
+        status, calls = _python_calls(lambda: f.raw_step(t + 1.0, 0.02))  # a gap: Python refuses
+        assert status == ERROR and "do_step" in calls and "gaps and rewinds are refused" in f.errors()[-1]
+        status, calls = _python_calls(lambda: f.raw_step(t, 0.02))  # and the grid goes on in C
+        assert status == OK and calls == []
+    finally:
+        f.close()
+
+
+def test_a_controller_dostep_in_c_keeps_the_python_rules(fmu_paths):
+    f = DirectFmu(fmu_paths["RegionHinfController"], instance="controller-step")
+    try:
+        f.init()
+        slave = _slave("controller-step")
+        eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
+        scale = [f.vr[f"region_scale[{i}]"] for i in range(1, 7)]
+        inside = [f.vr["inside_region"]]
+        eta_d = [f.vr[f"eta_d[{i}]"] for i in range(1, 7)]
+        assert f.raw_set("Real", eta_d, [1.5, 0.0, -1.2, 0.0, 0.0, 0.0]) == OK
+        assert f.raw_set("Real", eta, [1.5, 0.0, -1.2, 0.0, 0.0, 0.0]) == OK  # at the set-point
+        assert f.raw_get("Real", scale)[0] == OK  # the outputs of these inputs (no saturation)
+        status, calls = _python_calls(lambda: f.raw_step(0.0, 0.01))  # any step size, from the first
+        assert status == OK and calls == [], calls
+        (status, flag), calls = _python_calls(lambda: f.raw_get("Boolean", inside))
+        assert status == OK and calls == [] and flag == [1]
+        # the Boolean the C step wrote is the one an FMU state holds (Python's copy was stale)
+        assert slave._snapshot()["other"][inside[0]] is True
+        assert f.raw_set("Real", eta, [3.0, 2.0, -1.2, 0.0, 0.0, 1.0]) == OK  # far: outside
+        status, calls = _python_calls(lambda: f.raw_step(0.01, 0.01))
+        assert status == OK
+        assert f.raw_get("Boolean", inside) == (OK, [0]) and slave._snapshot()["other"][inside[0]] is False
+        integral = list(slave.integral)
+        assert f.raw_set("Real", scale[:1], [-1.0]) == OK  # a scale the step refuses: Python names it
+        status, calls = _python_calls(lambda: f.raw_step(0.02, 0.01))
+        assert status == ERROR and "do_step" in calls and "region_scale" in f.errors()[-1]
+        assert list(slave.integral) == integral and slave._next_time == 0.02  # nothing changed
+    finally:
+        f.close()
+
+
+def test_the_c_dostep_accepts_the_communication_points_python_accepts(fmu_paths):
+    # expected: the adapter's own decision (lifecycle.do_step, |t - end| <= rtol max(1, |t|)
+    # + htol h), taken with the C path switched off, at and around the tolerance's edge
+    from odin_model.fmu_support.binding import COMM_POINT_HTOL, COMM_POINT_RTOL
+
+    f = DirectFmu(fmu_paths["RegionTrackingController"], instance="tolerance")
+    try:
+        f.init()
+        slave = _slave("tolerance")
+        step = slave._block.step
+        assert step  # the controller's DoStep is native
+        seen = set()
+        for start, h in ((0.0, 0.01), (0.75, 0.25), (4.0e5, 0.01)):
+            slave._next_time = start
+            state = f.slave.getFMUstate()
+            tol = COMM_POINT_RTOL * max(1.0, abs(start)) + COMM_POINT_HTOL * h
+            for factor in (0.0, 0.5, -0.999, 0.999, 1.001, -1.001, 3.0, -3.0):
+                t = start + factor * tol
+                decisions = []
+                for c_path in (True, False):
+                    f.slave.setFMUstate(state)
+                    slave._block.step = step if c_path else None
+                    try:
+                        status, calls = _python_calls(lambda: f.raw_step(t, h))
+                    finally:
+                        slave._block.step = step
+                    assert (calls == []) == (c_path and status == OK), (t, calls)
+                    decisions.append(status)
+                assert decisions[0] == decisions[1], (start, h, factor, decisions)
+                seen.add(decisions[0])
+            f.slave.freeFMUstate(state)
+        assert seen == {OK, ERROR}  # the edge was on both sides
     finally:
         f.close()
 

@@ -198,7 +198,7 @@ typedef struct {
  * that refuses it, a value that is not finite, outputs to refresh) goes to Python, which
  * logs what is wrong: the statuses and messages are Python's, always. */
 #define ODIN_BLOCK_MAGIC 0x424E444Fu /* "ODNB" */
-#define ODIN_BLOCK_VERSION 1u
+#define ODIN_BLOCK_VERSION 2u
 #define ODIN_KIND_REAL 0
 #define ODIN_KIND_BOOLEAN 2
 typedef struct {
@@ -215,6 +215,19 @@ typedef struct {
     const uint8_t *kind;    /* [n]: 0 Real, 1 Integer, 2 Boolean, 3 String */
     const uint8_t *set_in;  /* [n]: the states (bit mask) in which it may be set */
     const uint8_t *served;  /* [n]: 1 if a Get of it may be answered from values */
+    /* fmi2DoStep in C (shim_block_do_step), for an FMU whose step and outputs are native
+     * kernels (odin_model/kernels/c/odin_store.c): */
+    double next_time;       /* the end of the last step (the next currentCommunicationPoint) */
+    double comm_rtol, comm_htol; /* its tolerance (odin_model/fmu_support/binding.py) */
+    double step_h;          /* the step size the step function is prepared for; 0: any */
+    int32_t step_state;     /* the state bit in which DoStep is allowed (StepComplete) */
+    int32_t time_vr;        /* the Real holding the time (-1: none) */
+    int32_t has_booleans;   /* the FMU has Boolean outputs (their Python copy goes stale) */
+    int32_t booleans_stale; /* set here after the outputs were computed in C */
+    int (*step)(const void *args, double h); /* NULL: every DoStep goes to Python */
+    const void *step_args;
+    int (*outputs)(const void *args);        /* 0: written; else Python refreshes */
+    const void *outputs_args;
 } OdinBlock;
 
 /* The Python side of one instance on the direct path. */
@@ -222,6 +235,7 @@ typedef struct {
     OdinBlock *block;                 /* the native store, or NULL (Python serves Get/Set) */
     PyObj *obj;                       /* the slave (strong reference) */
     PyObj *do_step, *get_real, *set_real, *get_integer, *get_boolean; /* bound methods */
+    PyObj *refresh;                   /* _odin_native_refresh (after a C step), or NULL */
     PyObj *log_queue_name;            /* interned "log_queue" */
     ShimVrList get[SHIM_VR_CACHE], set[SHIM_VR_CACHE];
     size_t get_next, set_next;        /* slot replaced next when a cache is full */
@@ -254,7 +268,7 @@ static void shim_direct_clear(ShimDirect *d)
 {
     d->block = NULL; /* the slave owns it: it goes with the object */
     PyObj **refs[] = {&d->obj, &d->do_step, &d->get_real, &d->set_real, &d->get_integer,
-                      &d->get_boolean, &d->log_queue_name};
+                      &d->get_boolean, &d->refresh, &d->log_queue_name};
     for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
         if (*refs[i]) shim_py.DecRef(*refs[i]);
         *refs[i] = NULL;
@@ -334,6 +348,36 @@ static int shim_block_set_real(OdinBlock *b, const unsigned int *vr, size_t nvr,
     return 1;
 }
 
+/* fmi2DoStep in C: the checks of the adapter's do_step (odin_model/fmu_support/lifecycle.py:
+ * the state, a finite h > 0, t within the tolerance of the end of the previous step), then
+ * the native step and the native outputs. Returns 1 if the step was made (the outputs: 1
+ * written, or *refresh = 1: Python must compute them); 0 if nothing was done and Python
+ * must make the call (it says why, or handles what this path does not: a step size the
+ * step is not prepared for, a kernel's refusal: the kernels write nothing then). */
+static int shim_block_do_step(OdinBlock *b, double t, double h, int *refresh)
+{
+    *refresh = 0;
+    if (!b || !b->step || b->state != b->step_state || !(h > 0.0) || !isfinite(h) || !isfinite(t) ||
+        (b->step_h != 0.0 && h != b->step_h))
+        return 0;
+    double at = fabs(t);
+    double tol = b->comm_rtol * (at > 1.0 ? at : 1.0) + b->comm_htol * h;
+    double gap = t - b->next_time;
+    if (!(-tol <= gap && gap <= tol)) return 0;
+    if (b->step(b->step_args, h) != 0) return 0;
+    b->next_time = t + h;
+    if (b->time_vr >= 0) b->values[b->time_vr] = t + h;
+    if (b->outputs && b->outputs(b->outputs_args) == 0) {
+        b->dirty = 0;
+        b->blocked = 0;
+        b->booleans_stale = b->has_booleans;
+    } else {
+        b->dirty = 1;
+        *refresh = 1;
+    }
+    return 1;
+}
+
 /* Make the direct path of an instance from the claimed object (steals obj). 0 if the
  * object lacks a method (then obj is released and the instance uses pythonfmu). */
 static int shim_direct_open(ShimDirect *d, PyObj *obj)
@@ -353,6 +397,8 @@ static int shim_direct_open(ShimDirect *d, PyObj *obj)
              d->log_queue_name;
     if (!ok) shim_direct_clear(d);
     if (ok) d->block = shim_direct_attach(obj);
+    if (d->block) /* without it no DoStep in C (shim2_direct_do_step) */
+        d->refresh = shim_py.Object_GetAttrString(obj, "_odin_native_refresh");
     if (shim_py.Err_Occurred()) shim_py.Err_Clear();
     shim_py.GILState_Release(g);
     return ok;
@@ -406,11 +452,13 @@ static PyObj *shim_vr_list(ShimVrList *cache, size_t *next, const unsigned int *
     return list;
 }
 
-/* Call a bound method with 1 or 2 arguments: a new reference, or NULL with an error. */
+/* Call a bound method with 0, 1 or 2 arguments (a NULL a: none; a NULL b: one): a new
+ * reference, or NULL with an error. */
 static PyObj *shim_call(PyObj *method, PyObj *a, PyObj *b)
 {
     PyObj *argv[3] = {NULL, a, b};
-    return shim_py.Object_Vectorcall(method, argv + 1, (b ? 2 : 1) | SHIM_VECTORCALL_OFFSET, NULL);
+    size_t nargs = a ? (b ? 2 : 1) : 0;
+    return shim_py.Object_Vectorcall(method, argv + 1, nargs | SHIM_VECTORCALL_OFFSET, NULL);
 }
 
 /* The text of the pending Python exception (cleared), into buf. */

@@ -21,6 +21,7 @@ eta(0) = [1.5, 0, -1.2, 0, 0, 0] and, with no thrust, sinks slowly because W > B
 
 from __future__ import annotations
 
+import ctypes
 import math
 from functools import partial
 
@@ -29,7 +30,7 @@ import numpy as np
 from odin_model import names
 from odin_model.dynamics import PlantModel
 from odin_model.fmu_support import DefaultExperiment, OdinSlave, Slot
-from odin_model.fmu_support.native import doubles, ints
+from odin_model.fmu_support.native import PlantCall, doubles, ints
 from odin_model.kernels.generated import GIMBAL_MESSAGE, locked_rk4, plant_rk4, thruster_map
 from odin_model.params import (
     ODIN_PARAMETER_TABLE,
@@ -142,10 +143,14 @@ class OdinPlant(OdinSlave):
             at = ints([self.thrust.start, self.current_ned.start, self.disturbance.start,
                        self.state.start, self.tau.start, self.thrust_applied.start])
             consts = doubles(self.geometry + list(self.constants))
-            v = self.store_address()
-            self._native_args = (at, consts)  # alive as long as the calls
-            self._native_step = partial(self.native.plant_step, v, at, consts, int(model.attitude_locked))
-            self._native_outputs = partial(self.native.plant_outputs, v, at, consts)
+            call = PlantCall(v=self.store_address(), at=at, c=consts,
+                             locked=int(model.attitude_locked), n=0, step=0.0)
+            self._native_call = (call, at, consts)  # alive as long as the calls
+            k = self.native
+            self._native_step = partial(k.plant_step_call, ctypes.addressof(call))
+            self._native_outputs = partial(k.plant_outputs_call, ctypes.addressof(call))
+            # the shim's DoStep in C, once a step size is prepared (step)
+            self.native_calls(k.plant_step_call, k.plant_outputs_call, call, float("nan"))
         self._applied = (-1, None)  # (input_version, thrusters(thrust)) of applied_thrust
         self._steps = (None, 0)     # (h, internal_steps(h)) of the last step size
 
@@ -176,8 +181,12 @@ class OdinPlant(OdinSlave):
         if h != last_h:
             n = self.internal_steps(h)
             self._steps = (h, n)
+            if self._native_step is not None:
+                call = self._native_call[0]
+                call.n, call.step = n, h / n
+                self.prepare_step(h)
         if self._native_step is not None:
-            code = self._native_step(h / n, n)
+            code = self._native_step(h)
             if code == 0:
                 return None
             return GIMBAL_MESSAGE if code == -1 else \

@@ -42,7 +42,7 @@ import threading
 
 #: What :func:`NativeStore._odin_native_attach` must be offered (OdinBlock in shim_fast.h).
 BLOCK_MAGIC = 0x424E444F
-BLOCK_VERSION = 1
+BLOCK_VERSION = 2
 KIND_CODE = {"real": 0, "integer": 1, "boolean": 2, "string": 3}
 #: Environment switch: "0" keeps the values in Python.
 ENV_NATIVE = "ODIN_COSIM_NATIVE"
@@ -66,11 +66,34 @@ class Block(ctypes.Structure):
                 ("readable", ctypes.c_int32), ("settable", ctypes.c_int32),
                 ("input_version", ctypes.c_int64), ("n", ctypes.c_uint64),
                 ("values", ctypes.POINTER(ctypes.c_double)), ("kind", ctypes.POINTER(ctypes.c_uint8)),
-                ("set_in", ctypes.POINTER(ctypes.c_uint8)), ("served", ctypes.POINTER(ctypes.c_uint8))]
+                ("set_in", ctypes.POINTER(ctypes.c_uint8)), ("served", ctypes.POINTER(ctypes.c_uint8)),
+                ("next_time", ctypes.c_double), ("comm_rtol", ctypes.c_double),
+                ("comm_htol", ctypes.c_double), ("step_h", ctypes.c_double),
+                ("step_state", ctypes.c_int32), ("time_vr", ctypes.c_int32),
+                ("has_booleans", ctypes.c_int32), ("booleans_stale", ctypes.c_int32),
+                ("step", ctypes.c_void_p), ("step_args", ctypes.c_void_p),
+                ("outputs", ctypes.c_void_p), ("outputs_args", ctypes.c_void_p)]
 
 
 _I32 = ctypes.POINTER(ctypes.c_int32)
 _D = ctypes.POINTER(ctypes.c_double)
+
+
+class PlantCall(ctypes.Structure):
+    """``OdinPlantCall`` of odin_model/kernels/c/odin_store.c: the plant's step and outputs."""
+
+    _fields_ = [("v", _D), ("at", _I32), ("c", _D), ("locked", ctypes.c_int32),
+                ("n", ctypes.c_int32), ("step", ctypes.c_double)]
+
+
+class ControllerCall(ctypes.Structure):
+    """``OdinControllerCall`` of odin_model/kernels/c/odin_store.c: a controller's step and
+    outputs."""
+
+    _fields_ = [("v", _D), ("at", _I32), ("nom", _D), ("gains", _D), ("alloc", _D),
+                ("integral", _D), ("n_alloc", ctypes.c_int32), ("law", ctypes.c_int32),
+                ("off_inside", ctypes.c_int32), ("point", ctypes.c_int32),
+                ("integrate", ctypes.c_int32), ("pad", ctypes.c_int32), ("kappa_r", ctypes.c_double)]
 
 
 class Kernels:
@@ -83,6 +106,13 @@ class Kernels:
         self.controller_outputs = self._fn(lib, "odin_controller_outputs", _D, _I32, _D, _D, _D, i32, _D,
                                            i32, i32)
         self.controller_step = self._fn(lib, "odin_controller_step", _D, _I32, _D, d, i32, d)
+        # the packed calls (a pointer to PlantCall / ControllerCall): from Python, and their
+        # addresses for the native store's DoStep in C (NativeStore.native_calls)
+        vp = ctypes.c_void_p
+        self.plant_step_call = self._fn(lib, "odin_plant_step_call", vp, d)
+        self.plant_outputs_call = self._fn(lib, "odin_plant_outputs_call", vp)
+        self.controller_step_call = self._fn(lib, "odin_controller_step_call", vp, d)
+        self.controller_outputs_call = self._fn(lib, "odin_controller_outputs_call", vp)
 
     @staticmethod
     def _fn(lib, name, *argtypes):
@@ -90,6 +120,11 @@ class Kernels:
         fn.argtypes = list(argtypes)
         fn.restype = ctypes.c_int
         return fn
+
+    @staticmethod
+    def address(fn) -> int:
+        """The C address of a kernel function."""
+        return ctypes.cast(fn, ctypes.c_void_p).value
 
 
 _KERNELS: dict[str, Kernels] = {}
@@ -127,13 +162,14 @@ def _block_field(name: str, cast=int):
         return cast(getattr(self._block, name))
 
     def set_(self, value):
-        setattr(self._block, name, int(value))
+        setattr(self._block, name, cast(value))
 
     return property(get, set_)
 
 
 def _nonfinite_get(self):
-    return self._nonfinite_text
+    # the shim clears ``blocked`` after a DoStep in C whose outputs were finite
+    return self._nonfinite_text if self._block.blocked else ""
 
 
 def _nonfinite_set(self, text):
@@ -153,6 +189,7 @@ def _native_class(cls: type) -> type:
             "_state": _block_field("state"), "_dirty": _block_field("dirty", bool),
             "_configured": _block_field("configured", bool),
             "input_version": _block_field("input_version"),
+            "_next_time": _block_field("next_time", float),
             "_nonfinite_outputs": property(_nonfinite_get, _nonfinite_set),
         })
         _NATIVE_CLASSES[cls] = sub
@@ -184,7 +221,7 @@ class NativeStore:
             return 0
 
     def _move_into_block(self, kernels: Kernels) -> int:
-        from .binding import _READABLE, _SETTABLE
+        from .binding import _READABLE, _SETTABLE, COMM_POINT_HTOL, COMM_POINT_RTOL, STEP_COMPLETE
 
         n = len(self._real)
         kinds = [KIND_CODE[k] for k in self._kind]
@@ -202,9 +239,14 @@ class NativeStore:
                       settable=_SETTABLE, input_version=self.input_version, n=n,
                       values=ctypes.cast(values, _D), kind=ctypes.cast(kind, ctypes.POINTER(ctypes.c_uint8)),
                       set_in=ctypes.cast(set_in, ctypes.POINTER(ctypes.c_uint8)),
-                      served=ctypes.cast(served, ctypes.POINTER(ctypes.c_uint8)))
+                      served=ctypes.cast(served, ctypes.POINTER(ctypes.c_uint8)),
+                      next_time=self._next_time, comm_rtol=COMM_POINT_RTOL, comm_htol=COMM_POINT_HTOL,
+                      step_h=float("nan"), step_state=STEP_COMPLETE,
+                      time_vr=-1 if self._time_vr is None else self._time_vr,
+                      has_booleans=1 if booleans else 0, booleans_stale=0)
         text = self._nonfinite_outputs
-        for name in ("_state", "_dirty", "_configured", "input_version", "_nonfinite_outputs"):
+        for name in ("_state", "_dirty", "_configured", "input_version", "_nonfinite_outputs",
+                     "_next_time"):
             self.__dict__.pop(name, None)
         self._block_arrays = (values, kind, set_in, served)  # they live as long as the slave
         self._block = block
@@ -222,6 +264,45 @@ class NativeStore:
             real, other = self._real, self._other
             for vr, _ in self._boolean_outputs:
                 real[vr] = 1.0 if other[vr] else 0.0
+            self._block.booleans_stale = 0
+
+    def pull_booleans(self) -> None:
+        """The other way: the Boolean outputs the shim's DoStep in C wrote into the block,
+        into ``_other`` (before Python reads them: a Get of Python's, an FMU state)."""
+        block = self._block
+        if block is not None and block.booleans_stale:
+            real, other = self._real, self._other
+            for vr, _ in self._boolean_outputs:
+                other[vr] = real[vr] != 0.0
+            block.booleans_stale = 0
+
+    def native_calls(self, step, outputs, args, step_h: float = 0.0) -> None:
+        """Let the shim make DoStep in C: ``step(args, h)`` and ``outputs(args)`` (kernel
+        functions of :attr:`native` taking a packed call, ``args`` a ctypes structure the
+        caller keeps alive), for steps of size ``step_h`` (0: any; NaN: none yet, see
+        :meth:`prepare_step`). ``step`` None: every DoStep goes to Python."""
+        block = self._block
+        if block is None:
+            return
+        block.step = Kernels.address(step) if step is not None else None
+        block.outputs = Kernels.address(outputs) if outputs is not None else None
+        block.step_args = block.outputs_args = ctypes.addressof(args)
+        block.step_h = step_h
+
+    def prepare_step(self, h: float) -> None:
+        """The step function of :meth:`native_calls` is now prepared for steps of size h."""
+        if self._block is not None:
+            self._block.step_h = h
+
+    def _odin_native_refresh(self):
+        """Called by the shim after a DoStep it made in C whose native outputs refused (a
+        saturated allocation, a value that is not finite): the outputs the Python way, as
+        the adapter's DoStep does (:meth:`~.lifecycle.Lifecycle._refresh`). Never raises."""
+        try:
+            self._refresh()
+        except Exception as exc:  # pragma: no cover - _refresh catches what compute_outputs raises
+            self._bug("fmi2DoStep", exc)
+        return None
 
     def store_address(self):
         """The value array as the native kernels take it (a ``double *``)."""

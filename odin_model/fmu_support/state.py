@@ -39,6 +39,7 @@ class FmuState:
 
     # ------------------------------------------------------------- FMU state
     def _snapshot(self) -> dict:
+        self.pull_booleans()
         kinds = self._kind
         return {
             "format": STATE_FORMAT, "version": STATE_FORMAT_VERSION,

@@ -78,6 +78,8 @@ class Store:
                 return [bad_value] * len(vrs)
             if self._dirty and self._configured:
                 self._refresh()
+            elif kind == "boolean" and self._block is not None:
+                self.pull_booleans()
             key = (kind, *vrs)
             runs = self._read_plans.get(key)
             if runs is None:

@@ -121,3 +121,55 @@ ODIN_KERNEL int odin_controller_step(const double *v, const int32_t *at, double 
     for (int i = 0; i < 6; i++) integral[i] = integral[i] + h * e[1 + i];
     return 0;
 }
+
+/* ------------------------------------------------------------------ the calls
+ * The functions above with their arguments packed, as the native store calls them for a
+ * DoStep made in C (OdinBlock.step and .outputs in fmus/native/shim_fast.h) and as the
+ * adapters call them from Python (fmus/plant/odin_plant.py, odin_model/control_fmu.py,
+ * which fill the structs; odin_model/fmu_support/native.py mirrors them with ctypes). */
+
+typedef struct {
+    double *v;
+    const int32_t *at;
+    const double *c;
+    int32_t locked, n; /* n internal steps of size step: the communication step OdinBlock.step_h */
+    double step;
+} OdinPlantCall;
+
+ODIN_KERNEL int odin_plant_step_call(const void *args, double h)
+{
+    const OdinPlantCall *p = (const OdinPlantCall *)args;
+    (void)h; /* prepared for OdinBlock.step_h: p->n steps of p->step */
+    return odin_plant_step(p->v, p->at, p->c, p->locked, p->step, p->n);
+}
+
+ODIN_KERNEL int odin_plant_outputs_call(const void *args)
+{
+    const OdinPlantCall *p = (const OdinPlantCall *)args;
+    return odin_plant_outputs(p->v, p->at, p->c);
+}
+
+typedef struct {
+    double *v;
+    const int32_t *at;
+    const double *nom, *gains, *alloc;
+    double *integral; /* the H-infinity law's integral (updated in place by the step) */
+    int32_t n_alloc, law, off_inside, point, integrate, pad;
+    double kappa_r;
+} OdinControllerCall;
+
+ODIN_KERNEL int odin_controller_step_call(const void *args, double h)
+{
+    const OdinControllerCall *p = (const OdinControllerCall *)args;
+    if (p->integrate) return odin_controller_step(p->v, p->at, p->integral, p->kappa_r, p->point, h);
+    for (int i = 0; i < 6; i++) /* the tracking law has no state: the step checks the input */
+        if (!(p->v[p->at[C_SCALE] + i] > 0.0)) return -3;
+    return 0;
+}
+
+ODIN_KERNEL int odin_controller_outputs_call(const void *args)
+{
+    const OdinControllerCall *p = (const OdinControllerCall *)args;
+    return odin_controller_outputs(p->v, p->at, p->nom, p->gains, p->alloc, p->n_alloc, p->integral,
+                                   p->law, p->off_inside);
+}
