@@ -74,19 +74,17 @@ def child_calls(scenario_name: str, duration: float) -> dict:
     from ..core.scenario import load_scenario
 
     clock = time.thread_time_ns
-    reps, reads = 20000, []
-    for _ in range(5):  # the cost of "t = clock(); ...; clock() - t" around nothing
-        c = clock()
-        for _ in range(reps):
-            t = clock()
-            clock() - t
-        reads.append((clock() - c) / reps)
-    overhead = statistics.median(reads)
+    reps = 20000
     acc: dict[str, float] = {}
     calls = [0]
+    overhead = [0.0]
+    intervals: list[float] = []
 
     def logger(instance: str, function: str, ns: float) -> None:
-        acc[instance] = acc.get(instance, 0.0) + ns - overhead
+        if not instance:  # the calibration's no-op
+            intervals.append(ns)
+            return
+        acc[instance] = acc.get(instance, 0.0) + ns - overhead[0]
         calls[0] += 1
 
     sc = load_scenario(scenario_name).with_overrides(duration=duration)
@@ -95,12 +93,16 @@ def child_calls(scenario_name: str, duration: float) -> dict:
     master.setup()
     for _ in range(min(WARMUP_STEPS, sc.n_steps)):
         master.step()
-    # what the hook adds per call outside the interval it measures (closure, logger)
+    # the hook around a no-op (a builtin of about 40 ns): what it measures of itself inside
+    # the interval (the clock reading, the call through the closure), subtracted from every
+    # call, and what it adds outside the interval (the logger), subtracted from the master
     noop = timed("", "", int)
     c = clock()
     for _ in range(reps):
         noop()
-    hook_ns = (clock() - c) / reps
+    per_noop = (clock() - c) / reps
+    overhead[0] = statistics.median(intervals)
+    hook_ns = per_noop - overhead[0]
     acc.clear()
     calls[0] = 0
     n = max(1, sc.n_steps - WARMUP_STEPS)
@@ -110,7 +112,7 @@ def child_calls(scenario_name: str, duration: float) -> dict:
     total = clock() - c
     per_step = calls[0] / n
     inside = sum(acc.values()) / n
-    return {"steps": n, "calls_per_step": per_step, "clock_read_ns": overhead,
+    return {"steps": n, "calls_per_step": per_step, "clock_read_ns": overhead[0],
             "hook_ns": hook_ns, "timed_loop_us": total / n / 1e3,
             # the loop less the calls less the hook: the master's own time per step
             "master_us": max(0.0, total / n - inside - per_step * hook_ns) / 1e3,
