@@ -359,14 +359,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override every scenario's duration [s]")
     p.add_argument("--quick", action="store_true",
                    help="the five paper runs and their report only: no seed, lawnmower or grid campaign")
-    from . import jobs
-
-    p.add_argument("--seeds", type=int, default=jobs.TABLE1_SEEDS, metavar="N",
+    p.add_argument("--seeds", type=int, default=config.TABLE1_SEEDS, metavar="N",
                    help="seeds of the Table-1 seed table (default: %(default)s)")
     p.add_argument("--sensitivity-seeds", type=int, default=None, metavar="N",
                    help="seeds of each variant of the grid (default: the grid file's, "
                         "orchestration/data/studies/readings.toml)")
-    p.add_argument("--lawnmower-seeds", type=int, default=jobs.LAWNMOWER_SEEDS, metavar="N",
+    p.add_argument("--lawnmower-seeds", type=int, default=config.LAWNMOWER_SEEDS, metavar="N",
                    help="seeds of the lawnmower comparisons (default: %(default)s)")
     p.add_argument("--workers", type=int, metavar="N", help="campaign worker processes (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

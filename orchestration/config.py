@@ -6,7 +6,10 @@
   package, the current working directory;
 * :data:`SCENARIO_DIR`, :data:`SYSTEM_DIR`, :data:`SWEEP_DIR`: the shipped data,
   all under ``orchestration/data/``;
-* :func:`version`: the package version from its metadata;
+* :func:`version`: the package version (``odin_model.__version__``);
+* :data:`TABLE1_SEEDS`, :data:`LAWNMOWER_SEEDS`: the seeds of ``odin-cosim paper``'s
+  studies (here, not in :mod:`orchestration.jobs`, so that the command line is built
+  without importing the studies);
 * :data:`FMUS`: the FMU registry (defined in :mod:`fmus`, the one list of FMUs), and
   :func:`fmu_file`, which resolves a model name to its built file or says how to build it.
 """
@@ -25,6 +28,11 @@ DATA_DIR = PACKAGE_DIR / "data"
 SCENARIO_DIR = DATA_DIR / "scenarios"
 SYSTEM_DIR = DATA_DIR / "systems"
 SWEEP_DIR = DATA_DIR / "sweeps"
+
+#: Seeds of the paper's seed table (1..N) and of its lawnmower study (1..S); the grid's per
+#: variant are the grid file's (``seeds``).
+TABLE1_SEEDS = 32
+LAWNMOWER_SEEDS = 8
 
 #: Environment variables that override the defaults.
 FMU_DIR_ENV = "ODIN_COSIM_FMU_DIR"
@@ -64,12 +72,9 @@ def fmu_file(model_name: str) -> Path:
 
 
 def version() -> str:
-    """The installed package's version (package metadata; the source's if not installed)."""
-    from importlib import metadata
+    """The version of the code that runs: ``odin_model.__version__``, the one source of the
+    version (pyproject.toml reads it; every FMU carries it). Not the package metadata, whose
+    lookup costs 20 ms and can be stale in an editable install."""
+    from odin_model import __version__
 
-    try:
-        return metadata.version("odin-cosim")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        from odin_model import __version__
-
-        return __version__
+    return __version__

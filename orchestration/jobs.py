@@ -38,14 +38,11 @@ from pathlib import Path
 from typing import Any
 
 from . import config
+from .config import LAWNMOWER_SEEDS, TABLE1_SEEDS  # noqa: F401  (the paper job's defaults)
 from .studies import assumptions
 from .studies.comparison import GRID_FOLDER, grid_labels
 from .studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
 
-#: Seeds of the seed table (1..N) and of the lawnmower study (1..S); the grid's per variant
-#: are the grid file's (``seeds``).
-TABLE1_SEEDS = 32
-LAWNMOWER_SEEDS = 8
 #: Keep every n-th communication point in the grid and lawnmower campaigns.
 SUBSAMPLE = 10
 #: Columns the report reads from campaign runs (run.json says what each run recorded).
