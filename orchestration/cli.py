@@ -111,7 +111,8 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
                           checkpoint_every=args.checkpoint_every, on_message=log_fmu_message,
-                          inputs=inputs, rebuild_stale=True)
+                          inputs=inputs, rebuild_stale=True, real_time=args.real_time,
+                          real_time_policy=args.real_time_policy)
     return _report_run(args, result, out)
 
 
@@ -125,6 +126,11 @@ def _report_run(args, result, out: Path) -> int:
         rtf = result.simulated / result.wall_time if result.wall_time else float("inf")
         print(f"{out.name}: {result.steps} steps to t = {result.end_time:g} s in "
               f"{result.wall_time:.2f} s ({rtf:.1f}x real time) -> {out}")
+        if result.real_time is not None:
+            r = result.real_time
+            print(f"  paced at {r['target_factor']:g}x real time: {r['missed_deadlines']} of "
+                  f"{r['steps']} deadlines missed, lateness p50 {r['lateness_ms']['p50']:.3f} ms, "
+                  f"p99 {r['lateness_ms']['p99']:.3f} ms, max {r['lateness_ms']['max']:.3f} ms")
     return 0
 
 
@@ -338,6 +344,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
                    help="save every FMU's state every SECONDS of simulated time (resume with "
                         "'odin-cosim resume RUN_DIR')")
+    p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
+                   help="pace the steps to the wall clock, FACTOR simulated seconds per second "
+                        "(default 1: real time); run.json says how well (real_time)")
+    p.add_argument("--real-time-policy", choices=["fifo", "normal"], default="fifo",
+                   help="scheduling while paced: SCHED_FIFO priority 1 where permitted (default), "
+                        "or normal priority")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=cmd_run)
 

@@ -145,12 +145,16 @@ class TimeSeriesWriter:
         A part is also written when this much wall time has passed since the last one.
     first_part : int
         Index of the first part this writer writes (a resumed run continues the count).
+    background : bool
+        Write the parts in a thread of their own, so that a flush (its write and its sync,
+        milliseconds on a busy disk) does not hold up the step loop: for paced runs. A
+        failed write is raised by the next :meth:`flush`, :meth:`mark` or :meth:`close`.
     """
 
     def __init__(self, directory: Path, columns: list[str], types: list[str],
                  sources: list[np.ndarray], select: np.ndarray, *, units=None,
                  descriptions=None, csv: bool = False, block: int | None = None,
-                 flush_seconds: float = 1.0, first_part: int = 0):
+                 flush_seconds: float = 1.0, first_part: int = 0, background: bool = False):
         self.directory = Path(directory)
         self.parts_dir = self.directory / PARTS
         self.parts_dir.mkdir(parents=True, exist_ok=True)
@@ -176,6 +180,11 @@ class TimeSeriesWriter:
         self.flush_seconds = float(flush_seconds)
         self._last_flush = time.monotonic()
         self._closed = False
+        self._pool = self._pending = None
+        if background:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="odin-cosim-recorder")
 
     def append(self, t: float) -> None:
         """Record one row: the time and the sources' present values."""
@@ -192,18 +201,38 @@ class TimeSeriesWriter:
         """Write the buffered rows as the next part (a complete parquet file)."""
         if self._n == 0:
             return
-        n, done = self._n, 0
+        n, done, jobs = self._n, 0, []
         while done < n:  # parts of at most `block` rows
             end = min(n, done + self._block)
             columns, table = self._table(done, end)
-            write_part(self.parts_dir / f"part-{self.parts:05d}.parquet", table)
-            self._write_csv(columns)
+            jobs.append((self.parts_dir / f"part-{self.parts:05d}.parquet", table, columns))
             self.parts += 1
             done = end
         self._n = 0
         self._last_flush = time.monotonic()
         if self._capacity > self._block:  # from now on a part's worth (the rest is freed)
             self._set_buffer(self._block)
+        if self._pool is None:
+            self._write(jobs)
+        else:
+            self._wait()  # a failed write before this one is raised here
+            self._pending = self._pool.submit(self._write, jobs)
+
+    def _write(self, jobs) -> None:
+        for path, table, columns in jobs:
+            write_part(path, table)
+            self._write_csv(columns)
+
+    def _shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def _wait(self) -> None:
+        """Wait for the part being written in the background; raise its error."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def _set_buffer(self, rows: int) -> None:
         self._buf = np.empty((rows, self._width))
@@ -234,6 +263,13 @@ class TimeSeriesWriter:
         if self._closed:
             return
         self._closed = True
+        try:
+            self._wait()
+        except BaseException:  # a part failed: the rows written so far still become the series
+            self._shutdown()
+            assemble(self.directory, self.schema)
+            raise
+        self._shutdown()
         if self._n and self.parts == self._first_part == 0 and not part_files(self.directory):
             # nothing flushed yet: the block is the whole series, written once
             columns, table = self._table()

@@ -11,7 +11,9 @@ docs/guarantees.md says what survives which fault; in short:
   time it stopped at) or ``interrupted`` (SIGINT, SIGTERM, SIGHUP);
 * with ``checkpoint_every`` the FMU states are saved every that many simulated seconds
   (``checkpoint.json``), and :func:`resume_run` continues a run that was killed or
-  interrupted from its last checkpoint, with results identical to an uninterrupted run.
+  interrupted from its last checkpoint, with results identical to an uninterrupted run;
+* with ``real_time`` the steps are paced to the wall clock (:mod:`.realtime`;
+  ``run.json``: ``real_time``).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ import tomli_w
 from ..errors import ConfigError, OdinCosimError, ScenarioError
 from .files import file_sha256
 from .master import Master
+from .realtime import Pacer
 from .plan import Plan, json_value, plan_scenario
 from .results import (
     RunLock,
@@ -81,6 +84,8 @@ class RunResult:
     error: str | None = None
     #: simulated seconds computed by this call (a resumed run: since the checkpoint)
     simulated: float = 0.0
+    #: a paced run's figures (run.json's ``real_time``), else None
+    real_time: dict | None = None
 
 
 @functools.lru_cache(maxsize=1)
@@ -208,7 +213,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                  checkpoint_every: float | None = None, on_message=None,
                  resume: bool = False, inputs=None,
                  unzip_dirs: dict[str, str] | None = None,
-                 rebuild_stale: bool = False) -> RunResult:
+                 rebuild_stale: bool = False, real_time: float | None = None,
+                 real_time_policy: str = "fifo") -> RunResult:
     """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
 
     ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
@@ -217,7 +223,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     ``resume``: continue the run in ``out_dir`` from its checkpoint (:func:`resume_run`);
     ``inputs``: an input file driving unconnected inputs (:mod:`orchestration.core.inputs`);
     ``unzip_dirs``: ``{FMU file: folder}`` already unzipped (a campaign's shared copies);
-    ``rebuild_stale``: rebuild the missing or stale project FMUs first (the CLI's run).
+    ``rebuild_stale``: rebuild the missing or stale project FMUs first (the CLI's run);
+    ``real_time``: pace the steps to the wall clock at this real-time factor (:mod:`.realtime`;
+    ``real_time_policy``: its scheduling, "fifo" or "normal").
 
     The run reads the scenario's system once, checks it and plans it
     (:func:`~orchestration.core.plan.plan_scenario`) before anything is written.
@@ -230,6 +238,11 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         raise ScenarioError(f"--checkpoint-every {checkpoint_every:g}: no checkpoint would be "
                             f"written (the run is {scenario.duration:g} s long, and none is "
                             f"kept at its end); give fewer seconds than the duration")
+    if real_time is not None:
+        try:
+            Pacer(scenario.step, real_time, policy=real_time_policy)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
     master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs,
                           unzip_dirs=unzip_dirs, rebuild_stale=rebuild_stale)  # checks
     try:
@@ -240,12 +253,15 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
         master.plan.close()
         raise
     try:
-        return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume)
+        pacing = (real_time, real_time_policy) if real_time is not None else None
+        return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume,
+                           pacing)
     finally:
         lock.release()
 
 
-def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume) -> RunResult:
+def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume,
+                pacing=None) -> RunResult:
     plan = master.plan
     cp = _load_checkpoint(out_dir) if resume else None
     if cp is None:
@@ -308,6 +324,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
     n = scenario.n_steps
     every = scenario.record_every
     cp_steps = max(1, int(round(checkpoint_every / scenario.step))) if checkpoint_every else 0
+    pacer = Pacer(scenario.step, pacing[0], policy=pacing[1]) if pacing is not None else None
     try:
         master.setup()
         if cp is not None:
@@ -315,7 +332,8 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         sources, select = master.record_layout()
         writer = TimeSeriesWriter(out_dir, master.output_names, master.output_types(), sources,
                                   select, units=units, descriptions=descriptions, csv=csv,
-                                  first_part=cp["parts"] if cp else 0)
+                                  first_part=cp["parts"] if cp else 0,
+                                  background=pacer is not None)
         if cp is None:
             writer.append(master.time)
         if progress is None:
@@ -327,17 +345,23 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                        mininterval=0.5, leave=False)
         step = master.step
         append = writer.append
-        for k in range(k0, n):
+        if pacer is not None:
+            pacer.start()
+        while steps < n:
             if received:
                 raise RunInterrupted(received[0])
             step()
-            steps = k + 1
+            steps += 1
             if steps % every == 0 or steps == n:
                 append(master.time)
             if cp_steps and steps % cp_steps == 0 and steps < n:
                 _checkpoint(master, writer, out_dir, rows_before)
+            if pacer is not None:
+                pacer.wait()
             if bar is not None and steps % 100 == 0:
                 bar.update(100)
+                if pacer is not None:
+                    bar.set_postfix_str(pacer.progress_text(), refresh=False)
         if received:
             raise RunInterrupted(received[0])
         status = "complete"
@@ -348,6 +372,8 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
     except Exception as exc:  # keep the results of any other failure, too (a full disk...)
         status, error = "failed", f"{type(exc).__name__}: {exc}"
     finally:
+        if pacer is not None:
+            pacer.stop()
         for sig, handler in old_handlers.items():
             signal.signal(sig, handler)
         if bar is not None:
@@ -372,6 +398,8 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         real_time_factor=((steps - k0) * scenario.step / wall) if wall > 0 else None,
         finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
+    if pacer is not None:
+        meta["real_time"] = pacer.stats()
     if status != "complete":
         meta["stopped_at"] = (
             f"after {steps} of {scenario.n_steps} steps, t = {meta['end_time']:g} s"
@@ -387,7 +415,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             f"run.json could not be written ({exc})"
         status = "failed"
     return RunResult(out_dir, status, steps, meta["end_time"], wall, error,
-                     simulated=(steps - k0) * scenario.step)
+                     simulated=(steps - k0) * scenario.step, real_time=meta.get("real_time"))
 
 
 def resume_run(out_dir: str | Path, csv: bool = False, progress: bool | None = None,
