@@ -343,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="between the rows of --input (default: %(default)s)")
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
                    help="save every FMU's state every SECONDS of simulated time (resume with "
-                        "'odin-cosim resume RUN_DIR')")
+                        "'odin-cosim resume RUN_DIR'; a proxy FMU that loses its backend "
+                        "restarts from the last one)")
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
                    help="pace the steps to the wall clock, FACTOR simulated seconds per second "
                         "(default 1: real time); run.json says how well (real_time)")

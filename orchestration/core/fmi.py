@@ -214,6 +214,11 @@ def logging_callbacks(on_message: MessageSink) -> fmi2CallbackFunctions:
     return cb
 
 
+#: What an odin-cosim proxy FMU exports besides FMI (orchestration/remote/native/proxy_fmi2.c):
+#: ``int odin_cosim_proxy_broken(fmi2Component)``, 1 when its backend is lost.
+PROXY_BROKEN = "odin_cosim_proxy_broken"
+
+
 class FmuInstance:
     """One instance of an FMU (see the module docstring); use :func:`open_instance`."""
 
@@ -249,6 +254,23 @@ class FmuInstance:
 
     def _component(self) -> ctypes.c_void_p:
         return ctypes.c_void_p(self.slave.component)
+
+    @property
+    def backend_lost(self) -> bool:
+        """The instance is an odin-cosim proxy whose backend (its own process, or a server)
+        is gone (docs/remote.md, "Error, not Fatal"): setting an FMU state saved before
+        starts a new one. False for every other FMU. Read through the proxy's export
+        :data:`PROXY_BROKEN`."""
+        fn = getattr(self, "_broken", 0)
+        if fn == 0:
+            fn = None
+            if self.slave is not None:
+                lib = ctypes.CDLL(self.slave.dll._name, handle=self.slave.dll._handle)
+                fn = getattr(lib, PROXY_BROKEN, None)
+                if fn is not None:
+                    fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
+            self._broken = fn
+        return fn is not None and fn(self._component()) == 1
 
     @property
     def can_save_state(self) -> bool:

@@ -459,6 +459,11 @@ class Master:
             view[:] = cp["aux"][start:start + len(view)]
         self.k = int(cp["k"])
 
+    def lost_backends(self) -> list[str]:
+        """The instances that are proxies whose backend is gone (docs/remote.md): a
+        :meth:`restore` of a checkpoint starts new ones."""
+        return [node.inst.name for node in self._nodes if node.inst.backend_lost]
+
     # ----------------------------------------------------------------- access
     @property
     def values(self) -> np.ndarray:

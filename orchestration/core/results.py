@@ -234,6 +234,30 @@ class TimeSeriesWriter:
         if pending is not None:
             pending.result()
 
+    def mark(self) -> tuple[int, int, int]:
+        """Where the series stands, after a :meth:`flush`: (parts, rows, bytes of the CSV),
+        for :meth:`rewind`."""
+        self.flush()
+        self._wait()
+        csv = self.csv_path.stat().st_size if self.csv_path is not None else 0
+        return self.parts, self.rows, csv
+
+    def rewind(self, mark: tuple[int, int, int]) -> None:
+        """Drop every row recorded after :meth:`mark` returned ``mark`` (the parts written
+        since, the buffered rows, the CSV lines), as if they had never been recorded."""
+        parts, rows, csv = mark
+        try:
+            self._wait()  # (a part written since the mark goes too; its error does not matter)
+        except OSError:
+            pass
+        for part in part_files(self.directory)[parts:]:
+            part.unlink()
+        self._n = 0
+        self.parts, self.rows = parts, rows
+        if self.csv_path is not None:
+            with self.csv_path.open("r+b") as f:
+                f.truncate(csv)
+
     def _set_buffer(self, rows: int) -> None:
         self._buf = np.empty((rows, self._width))
         self._row = self._buf[:, 1:]

@@ -12,6 +12,11 @@ docs/guarantees.md says what survives which fault; in short:
 * with ``checkpoint_every`` the FMU states are saved every that many simulated seconds
   (``checkpoint.json``), and :func:`resume_run` continues a run that was killed or
   interrupted from its last checkpoint, with results identical to an uninterrupted run;
+* with ``checkpoint_every``, a step that fails because a proxy FMU lost its backend
+  (docs/remote.md) does not end the run: every FMU goes back to the last checkpoint of
+  this run (which starts a new backend), the rows after it are dropped, and the run goes
+  on from there, bit for bit as if nothing had happened (``run.json``: ``restarts``); at
+  most :data:`RESTARTS_PER_CHECKPOINT` times from one checkpoint;
 * with ``real_time`` the steps are paced to the wall clock (:mod:`.realtime`;
   ``run.json``: ``real_time``).
 """
@@ -35,7 +40,7 @@ from typing import Any
 
 import tomli_w
 
-from ..errors import ConfigError, OdinCosimError, ScenarioError
+from ..errors import ConfigError, MasterError, OdinCosimError, ScenarioError
 from .files import file_sha256
 from .master import Master
 from .realtime import Pacer
@@ -57,6 +62,9 @@ log = logging.getLogger("odin_cosim")
 #: Signals that stop a run between two steps, cleanly ("interrupted").
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 CHECKPOINT = "checkpoint.json"
+#: How often a run restarts from one checkpoint after a lost backend before it fails (a
+#: backend that dies again on the same way is a fault of the FMU, not of the process).
+RESTARTS_PER_CHECKPOINT = 2
 
 
 _FMU_LOG_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING}
@@ -154,14 +162,18 @@ def _prepare(out_dir: Path) -> None:
         raise ConfigError(f"--out {out_dir}: the folder is not writable")
 
 
-def _checkpoint(master: Master, writer: TimeSeriesWriter, out_dir: Path, rows_before: int) -> None:
-    """Flush the rows, then save every FMU state and the master's position (atomic)."""
+def _checkpoint(master: Master, writer: TimeSeriesWriter, out_dir: Path, rows_before: int) -> tuple:
+    """Flush the rows, then save every FMU state and the master's position (atomic).
+    Returns (the checkpoint, with the states as bytes; where the writer stood), for a
+    restart in this process."""
     writer.flush()
     cp = master.checkpoint()
-    cp["states"] = {k: base64.b64encode(v).decode() for k, v in cp["states"].items()}
+    states = cp["states"]
+    cp["states"] = {k: base64.b64encode(v).decode() for k, v in states.items()}
     cp.update(parts=writer.parts, rows=rows_before + writer.rows,
               saved=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
     write_bytes_atomic(out_dir / CHECKPOINT, json.dumps(cp).encode())
+    return dict(cp, states=states), writer.mark()
 
 
 def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
@@ -325,6 +337,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
     every = scenario.record_every
     cp_steps = max(1, int(round(checkpoint_every / scenario.step))) if checkpoint_every else 0
     pacer = Pacer(scenario.step, pacing[0], policy=pacing[1]) if pacing is not None else None
+    restarts: list[dict[str, Any]] = []
     try:
         master.setup()
         if cp is not None:
@@ -345,17 +358,35 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                        mininterval=0.5, leave=False)
         step = master.step
         append = writer.append
+        last_cp, from_last = None, 0  # this run's last checkpoint, restarts from it
         if pacer is not None:
             pacer.start()
         while steps < n:
             if received:
                 raise RunInterrupted(received[0])
-            step()
+            try:
+                step()
+            except MasterError as exc:
+                lost = master.lost_backends()
+                if not lost or last_cp is None or from_last >= RESTARTS_PER_CHECKPOINT:
+                    if lost and last_cp is None and not cp_steps:
+                        raise MasterError(f"{exc} (with --checkpoint-every the run restarts "
+                                          f"the backend from the last checkpoint)") from None
+                    raise
+                cp_state, mark = last_cp
+                restarts.append(_restart(master, writer, cp_state, mark, lost, steps, exc))
+                from_last += 1
+                steps = cp_state["k"]
+                if bar is not None:
+                    bar.n = steps
+                if pacer is not None:
+                    pacer.start()
+                continue
             steps += 1
             if steps % every == 0 or steps == n:
                 append(master.time)
             if cp_steps and steps % cp_steps == 0 and steps < n:
-                _checkpoint(master, writer, out_dir, rows_before)
+                last_cp, from_last = _checkpoint(master, writer, out_dir, rows_before), 0
             if pacer is not None:
                 pacer.wait()
             if bar is not None and steps % 100 == 0:
@@ -398,6 +429,8 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         real_time_factor=((steps - k0) * scenario.step / wall) if wall > 0 else None,
         finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
+    if restarts:
+        meta["restarts"] = meta.get("restarts", []) + restarts
     if pacer is not None:
         meta["real_time"] = pacer.stats()
     if status != "complete":
@@ -416,6 +449,20 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         status = "failed"
     return RunResult(out_dir, status, steps, meta["end_time"], wall, error,
                      simulated=(steps - k0) * scenario.step, real_time=meta.get("real_time"))
+
+
+def _restart(master: Master, writer: TimeSeriesWriter, cp: dict, mark, lost: list[str], at: int,
+             exc: Exception) -> dict[str, Any]:
+    """Back to the checkpoint ``cp`` after ``lost`` proxies lost their backends at step
+    ``at``: every FMU's state (a lost proxy starts a new backend as it is set), the
+    master's position, the rows (those after the checkpoint go). Returns run.json's record."""
+    t_fail, t_cp = master.t0 + at * master.h, master.t0 + cp["k"] * master.h
+    log.warning("%s: the backend was lost at t = %g s; restarting from the checkpoint at "
+                "t = %g s (%s)", ", ".join(lost), t_fail, t_cp, exc)
+    master.restore(cp)
+    writer.rewind(mark)
+    return {"instances": lost, "failed_at_step": at, "failed_at_time": t_fail,
+            "restarted_from_step": cp["k"], "error": str(exc)}
 
 
 def resume_run(out_dir: str | Path, csv: bool = False, progress: bool | None = None,

@@ -292,13 +292,16 @@ class ProxyInstance:
     """
 
     def __init__(self, dll, component):
+        from ..core.fmi import PROXY_BROKEN  # (not at import: the CLI imports this module)
+
+        self._broken_name = PROXY_BROKEN
         self._lib = ctypes.CDLL(dll._name, handle=dll._handle)
         self._dll = dll
         self._component = ctypes.c_void_p(component if isinstance(component, int)
                                           else getattr(component, "value", component))
         for name, restype in (("odin_cosim_proxy_backend_pid", ctypes.c_int),
                               ("odin_cosim_proxy_address", ctypes.c_char_p),
-                              ("odin_cosim_proxy_broken", ctypes.c_int)):
+                              (PROXY_BROKEN, ctypes.c_int)):
             fn = getattr(self._lib, name, None)
             if fn is None:
                 raise RemoteError(f"{dll._name} is not an odin-cosim proxy ({name} missing)")
@@ -320,7 +323,7 @@ class ProxyInstance:
     @property
     def broken(self) -> bool:
         """The backend was lost; :meth:`restore` (or fmi2Reset) starts a new one."""
-        return self._lib.odin_cosim_proxy_broken(self._component) == 1
+        return getattr(self._lib, self._broken_name)(self._component) == 1
 
     def restore(self, state: bytes) -> int:
         """Restart from an FMU state: fmi2DeSerializeFMUstate of ``state`` (the FMU's
