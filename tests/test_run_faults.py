@@ -124,6 +124,19 @@ def test_a_full_disk_at_the_single_write_keeps_the_rows_as_a_part(tmp_path, fmu_
     assert meta["rows"] == 1001 and len(pd.read_parquet(tmp_path / "run" / "timeseries.parquet")) == 1001
 
 
+def test_a_full_disk_under_pacing_keeps_the_parts_before_and_no_gap(tmp_path, fmu_dir, monkeypatch,
+                                                                  small_blocks):
+    # a paced run writes its parts in a thread: the failing part (the second) is raised at
+    # the next flush or at the end; the series is the first part, whole, and nothing after
+    _enospc_at(2, monkeypatch)
+    res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False, real_time=1e6,
+                       real_time_policy="normal")
+    assert res.status == "failed" and "No space left on device" in res.error
+    meta, df = read_run(tmp_path / "run")
+    assert meta["status"] == "failed" and len(df) == BLOCK
+    assert (df["time"].diff().dropna().round(12) == 0.01).all() and df["time"].iloc[0] == 0.0
+
+
 def _kill(proc) -> None:
     """SIGKILL a (possibly stopped) process and reap it."""
     proc.send_signal(signal.SIGKILL)

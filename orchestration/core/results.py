@@ -201,6 +201,7 @@ class TimeSeriesWriter:
         """Write the buffered rows as the next part (a complete parquet file)."""
         if self._n == 0:
             return
+        self._wait()  # a part written in the background that failed is raised here first
         n, done, jobs = self._n, 0, []
         while done < n:  # parts of at most `block` rows
             end = min(n, done + self._block)
@@ -215,7 +216,6 @@ class TimeSeriesWriter:
         if self._pool is None:
             self._write(jobs)
         else:
-            self._wait()  # a failed write before this one is raised here
             self._pending = self._pool.submit(self._write, jobs)
 
     def _write(self, jobs) -> None:
