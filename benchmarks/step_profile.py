@@ -7,16 +7,19 @@ Three measurements of the same scenario (default lawnmower-hinf at its step), in
    (``time.process_time``) and wall time per step, the median of ``--repeats`` rounds.
 2. **Each FMI call in the loop**, through the master's ``fmi_call_logger`` hook: the
    thread's CPU time (``time.thread_time_ns``, immune to other processes) around each
-   call, less the cost of reading that clock (calibrated), per step, by instance and
-   function. What is not inside a call is the master (its loop and checks; the hook's
-   own cost counts there too).
+   call, less what the hook measures around a no-op (calibrated: the clock reading and
+   the call through the hook), per step, by instance and function. What is not inside a
+   call is the master (its loop and checks; the hook's own cost counts there too).
 3. **The Python inside the FMUs**, without the FMI layer: the four slave classes of
    ``fmus/`` instantiated directly in this process, parameterized as the scenario says,
    and stepped by a Python Gauss-Seidel loop that makes the calls the master makes (same
    value references, same order); each entry point (``do_step``, ``get_real``,
-   ``set_real``, ``get_boolean``) timed per call the same way. The difference between 2 and 3 is what
-   one FMI call costs on top of its Python body: ctypes, the loader shim and pythonfmu's
-   C++ (``benchmarks/fmi_floor.py`` measures that floor alone).
+   ``set_real``, ``get_boolean``) timed per call the same way: the Python path, which the
+   FMUs take without the native store (``ODIN_COSIM_NATIVE=0``). Where the native store
+   serves a call (docs/architecture.md), the FMI call runs none of that Python: the
+   difference between 2 and 3 is then negative, what the native path saves; elsewhere it
+   is what one FMI call costs on top of its Python body: ctypes, the loader shim
+   (``benchmarks/fmi_floor.py`` measures that floor alone).
 
 Then the kernels alone (the plant's RK4 step and thruster map, the law, the allocation, e_B,
 the reference sample), called on the states of the loop; and the kernels of one step in
@@ -82,16 +85,21 @@ def clock_cost() -> float:
     return statistics.median(out)
 
 
-def per_call(scenario, steps: int, repeats: int, overhead: float):
-    """(us per step in each (instance, function), us per step of the whole timed loop)."""
+def per_call(scenario, steps: int, repeats: int):
+    """(us per step in each (instance, function), us per step of the whole timed loop, the
+    hook's calibrated overhead per call [ns])."""
     from orchestration.core.run import build_master
 
     acc: dict = defaultdict(int)
     count: dict = defaultdict(int)
     clock = CLOCK
+    overhead, noops = [0.0], []
 
     def logger(instance, function, ns):
-        acc[(instance, function)] += ns - overhead
+        if not instance:
+            noops.append(ns)
+            return
+        acc[(instance, function)] += ns - overhead[0]
         count[(instance, function)] += 1
 
     # the master's hook on the thread's CPU clock (robust to load)
@@ -99,6 +107,10 @@ def per_call(scenario, steps: int, repeats: int, overhead: float):
     m.setup()
     for _ in range(200):
         m.step()
+    noop = m.timed_call("", "", int)  # what the hook measures around a no-op
+    for _ in range(20000):
+        noop()
+    overhead[0] = statistics.median(noops)
     rounds = []
     for _ in range(repeats):
         acc.clear()
@@ -108,7 +120,7 @@ def per_call(scenario, steps: int, repeats: int, overhead: float):
         total = (clock() - t) / steps / 1e3
         rounds.append((total, {k: v / steps / 1e3 for k, v in acc.items()}))
     rounds.sort(key=lambda r: r[0])
-    return rounds[len(rounds) // 2][1], rounds[len(rounds) // 2][0]
+    return rounds[len(rounds) // 2][1], rounds[len(rounds) // 2][0], overhead[0]
 
 
 class PythonLoop:
@@ -330,12 +342,12 @@ def main(argv=None) -> int:
     print(f"{args.scenario}, h = {sc.step:g} s; FMUs from {os.environ.get('ODIN_COSIM_FMU_DIR', 'the FMU folder')}")
     print(f"1. the loop: {cpu:.1f} us CPU per step ({sc.step / (cpu * 1e-6):.0f}x real time), "
           f"{wall:.1f} us wall")
-    overhead = clock_cost()
-    calls, total = per_call(sc, args.steps, args.repeats, overhead)
+    calls, total, overhead = per_call(sc, args.steps, args.repeats)
     plan = plan_scenario(sc)  # which values the master reads and sets
-    py_total, py_calls, loop = python_side(sc, plan, args.steps, args.repeats, overhead)
-    print(f"2. each FMI call (CPU, timed loop {total:.1f} us per step; clock read {overhead:.0f} ns, "
-          f"subtracted) and 3. its Python body alone (in-process loop: {py_total:.1f} us CPU per step)")
+    py_total, py_calls, loop = python_side(sc, plan, args.steps, args.repeats, clock_cost())
+    print(f"2. each FMI call (CPU, timed loop {total:.1f} us per step; the hook around a no-op "
+          f"{overhead:.0f} ns, subtracted) and 3. its Python body alone, the Python path "
+          f"(in-process loop: {py_total:.1f} us CPU per step)")
     print(f"   {'instance':12s} {'function':11s} {'FMI call':>9s} {'Python':>8s} {'difference':>11s}")
     for key in sorted(calls, key=lambda k: -calls[k]):
         py = py_calls.get(key, float("nan"))
