@@ -22,6 +22,7 @@ Expected values, each from another path or from the standard:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -67,6 +68,17 @@ def _slave(instance_name):
     return found[0]
 
 
+@contextlib.contextmanager
+def _instance(fmu_paths, model, name):
+    """(the FMU instance, initialized; its slave object), closed afterwards."""
+    f = DirectFmu(fmu_paths[model], instance=name)
+    try:
+        f.init()
+        yield f, _slave(name)
+    finally:
+        f.close()
+
+
 def _python_calls(fn):
     """(fn(), the names of the adapter's Python functions called while it ran)."""
     seen = []
@@ -85,10 +97,7 @@ def _python_calls(fn):
 
 
 def test_the_native_store_serves_get_and_set_without_python(fmu_paths):
-    f = DirectFmu(fmu_paths["RegionHinfController"], instance="serves")
-    try:
-        f.init()
-        slave = _slave("serves")
+    with _instance(fmu_paths, "RegionHinfController", "serves") as (f, slave):
         assert slave._block is not None and slave.native is not None
         eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
         thrust = [f.vr[f"thrust[{i}]"] for i in range(1, 9)]
@@ -106,15 +115,10 @@ def test_the_native_store_serves_get_and_set_without_python(fmu_paths):
         assert "must be finite" in f.errors()[-1]
         (status, _), calls = _python_calls(lambda: f.raw_get("Real", thrust))  # dirty: Python refreshes
         assert status == OK and "_refresh" in calls
-    finally:
-        f.close()
 
 
 def test_a_dostep_with_native_kernels_is_made_without_python(fmu_paths):
-    f = DirectFmu(fmu_paths["OdinPlant"], instance="plant-step")
-    try:
-        f.init()
-        slave = _slave("plant-step")
+    with _instance(fmu_paths, "OdinPlant", "plant-step") as (f, slave):
         thrust = [f.vr[f"thrust[{i}]"] for i in range(1, 9)]
         eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
         assert f.raw_set("Real", thrust, [5.0, -3.0, 2.0, 1.0, 4.0, 4.0, 4.0, 4.0]) == OK
@@ -135,15 +139,10 @@ def test_a_dostep_with_native_kernels_is_made_without_python(fmu_paths):
         assert status == ERROR and "do_step" in calls and "gaps and rewinds are refused" in f.errors()[-1]
         status, calls = _python_calls(lambda: f.raw_step(t, 0.02))  # and the grid goes on in C
         assert status == OK and calls == []
-    finally:
-        f.close()
 
 
 def test_a_controller_dostep_in_c_keeps_the_python_rules(fmu_paths):
-    f = DirectFmu(fmu_paths["RegionHinfController"], instance="controller-step")
-    try:
-        f.init()
-        slave = _slave("controller-step")
+    with _instance(fmu_paths, "RegionHinfController", "controller-step") as (f, slave):
         eta = [f.vr[f"eta[{i}]"] for i in range(1, 7)]
         scale = [f.vr[f"region_scale[{i}]"] for i in range(1, 7)]
         inside = [f.vr["inside_region"]]
@@ -166,8 +165,6 @@ def test_a_controller_dostep_in_c_keeps_the_python_rules(fmu_paths):
         status, calls = _python_calls(lambda: f.raw_step(0.02, 0.01))
         assert status == ERROR and "do_step" in calls and "region_scale" in f.errors()[-1]
         assert list(slave.integral) == integral and slave._next_time == 0.02  # nothing changed
-    finally:
-        f.close()
 
 
 def test_the_c_dostep_accepts_the_communication_points_python_accepts(fmu_paths):
@@ -175,10 +172,7 @@ def test_the_c_dostep_accepts_the_communication_points_python_accepts(fmu_paths)
     # + htol h), taken with the C path switched off, at and around the tolerance's edge
     from odin_model.fmu_support.binding import COMM_POINT_HTOL, COMM_POINT_RTOL
 
-    f = DirectFmu(fmu_paths["RegionTrackingController"], instance="tolerance")
-    try:
-        f.init()
-        slave = _slave("tolerance")
+    with _instance(fmu_paths, "RegionTrackingController", "tolerance") as (f, slave):
         step = slave._block.step
         assert step  # the controller's DoStep is native
         seen = set()
@@ -202,8 +196,6 @@ def test_the_c_dostep_accepts_the_communication_points_python_accepts(fmu_paths)
                 seen.add(decisions[0])
             f.slave.freeFMUstate(state)
         assert seen == {OK, ERROR}  # the edge was on both sides
-    finally:
-        f.close()
 
 
 PROBE = r'''
