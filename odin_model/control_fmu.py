@@ -360,7 +360,7 @@ class RegionControllerSlave(OdinSlave):
         the region scale s given); none by default."""
 
     def step(self, t: float, h: float) -> str | None:
-        if self._native_step is not None and self._native_step(h) == 0:
+        if self._native_step is not None and self._native_step(t, h) == 0:
             return None  # (-3: a region scale not > 0, which the Python path names)
         r = self._real
         s = r[self.region_scale.start:self.region_scale.stop]

@@ -251,11 +251,30 @@ class NormalStream:
         self._fill_state = rng.bit_generator.state
         self._buf: list[float] = []
         self._pos = 0
+        #: how often the buffer was filled (a copy of it elsewhere knows when to renew)
+        self.fills = 0
 
     def _fill(self) -> None:
         self._fill_state = self.rng.bit_generator.state
         self._buf = self.rng.standard_normal(self.block).tolist()
         self._pos = 0
+        self.fills += 1
+
+    @property
+    def buffer(self) -> list[float]:
+        """The draws of the present block ([] before the first)."""
+        return self._buf
+
+    @property
+    def position(self) -> int:
+        """The index of the next draw in :attr:`buffer` (its length: a new block first)."""
+        return self._pos
+
+    @position.setter
+    def position(self, pos: int) -> None:
+        if not 0 <= pos <= len(self._buf):
+            raise ValueError(f"position {pos} outside the block of {len(self._buf)} draws")
+        self._pos = int(pos)
 
     def take(self, n: int) -> list[float]:
         """The next ``n`` draws."""
@@ -291,6 +310,7 @@ class NormalStream:
         else:
             self._buf, self._pos = [], 0
             self._fill_state = self.rng.bit_generator.state
+            self.fills += 1
         self._pos = int(state["pos"])
 
 
@@ -331,6 +351,16 @@ class OceanGenerator:
         self.j = 0
         self.speed = float(p.speed0)
         self.dist = [s * z for s, z in zip(self._std, self._normal_disturbance.take(N_DISTURBANCE))]
+
+    @property
+    def streams(self) -> tuple[NormalStream, NormalStream]:
+        """The normal draws of the current speed and of the disturbance."""
+        return self._normal_current, self._normal_disturbance
+
+    @property
+    def output_scale(self) -> tuple[float, ...]:
+        """The factors on the disturbance output (six 1.0 when there are none)."""
+        return self._scale or (1.0,) * N_DISTURBANCE
 
     def grid_index(self, t: float) -> int:
         """Index of the last grid time <= t (with a 1e-10 relative tolerance for rounding)."""

@@ -7,8 +7,9 @@ Expected values, each from another path or from the standard:
   pythonfmu (``ODIN_COSIM_SHIM_DIRECT=0``); the default run of that file is the native path;
 * a Get or Set the native store serves does not enter Python (a profile hook sees no call),
   and one it cannot serve does, with Python's status and message;
-* a DoStep of an FMU whose step and outputs are native kernels (the plant, both
-  controllers) is made by the shim without entering Python once its step size is prepared;
+* a DoStep of an FMU whose step and outputs are native kernels (every FMU: the plant, both
+  controllers, the current, the reference) is made by the shim without entering Python once its step size
+  is prepared (the current: but for the steps that need a new block of random draws);
   one it cannot make as Python would (another step size of the plant, a time off the grid,
   a refused input, outputs the kernels refuse) goes to Python, with Python's status and
   message, and the values are those of the Python path (tests/test_shim_direct.py compares
@@ -165,6 +166,58 @@ def test_a_controller_dostep_in_c_keeps_the_python_rules(fmu_paths):
         status, calls = _python_calls(lambda: f.raw_step(0.02, 0.01))
         assert status == ERROR and "do_step" in calls and "region_scale" in f.errors()[-1]
         assert list(slave.integral) == integral and slave._next_time == 0.02  # nothing changed
+
+
+def test_the_current_steps_in_c_and_draws_new_blocks_in_python(fmu_paths):
+    # expected: a DoStep enters Python exactly when a stream's block of normal draws runs out
+    # (the C step refuses, nothing done; Python draws the next block and makes the step), so
+    # the steps that enter Python are the steps in which the block count grew
+    with _instance(fmu_paths, "OceanCurrent", "current-step") as (f, slave):
+        streams = slave.generator.streams
+        entered = grew = 0
+        for k in range(2000):
+            before = sum(st.fills for st in streams)
+            status, calls = _python_calls(lambda: f.raw_step(k * 0.01, 0.01))
+            assert status == OK
+            after = sum(st.fills for st in streams)
+            entered += calls != []
+            grew += after > before
+            if calls == []:
+                assert after == before  # a step in C draws no block
+        assert entered == grew >= 3  # 2000 steps x 6 disturbance draws: >= 3 blocks of 4096
+        # the adapter's view after C steps is the C state: the outputs a Python evaluation
+        # gives equal those the C outputs wrote
+        outs = [f.vr[f"current_ned[{i}]"] for i in range(1, 4)] + \
+            [f.vr[f"disturbance[{i}]"] for i in range(1, 7)] + [f.vr["current_speed"]]
+        status, native = f.raw_get("Real", outs)
+        assert status == OK and native == slave.compute_outputs()
+        assert slave.hidden_state()["j"] == 2000
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_the_reference_samples_in_c_are_the_python_samples(fmu_paths, hold):
+    # expected: the Python sampler (odin_model/kernels/reference.py) at the same times, bit
+    # for bit, over the whole path of a short lawnmower (ramp up, legs, arcs, ramp down, the
+    # end held) with a varying region scale; and the held start point
+    f = DirectFmu(fmu_paths["LawnmowerReference"], instance=f"reference-c-{hold}")
+    try:
+        f.set(n_legs=3, leg_length=4.0, spacing=2.0, corner_radius=0.8, speed=0.5, ramp_time=3.0,
+              scale_amplitude=0.3, scale_period=7.0, hold=hold)
+        f.init()
+        slave = _slave(f"reference-c-{hold}")
+        assert slave._native_call is not None
+        outs = [v.valueReference for v in f.md.modelVariables if v.causality == "output"]
+        duration = slave.path.duration
+        h, k = 0.05, 0
+        while k * h < duration + 2.0:
+            status, calls = _python_calls(lambda: f.raw_step(k * h, h))
+            assert status == OK and calls == []
+            k += 1
+            status, native = f.raw_get("Real", outs)
+            assert status == OK and native == slave.compute_outputs(), k * h
+        assert k > duration / h
+    finally:
+        f.close()
 
 
 def test_the_c_dostep_accepts_the_communication_points_python_accepts(fmu_paths):

@@ -19,9 +19,13 @@ deviation low-pass filtered with T_f = 1 s.
 
 from __future__ import annotations
 
+import ctypes
+from functools import partial
+
 from odin_model import names
 from odin_model.current import CurrentParameters, OceanGenerator
 from odin_model.fmu_support import DefaultExperiment, OdinSlave
+from odin_model.fmu_support.native import current_call, ints, pull_current, push_current
 
 #: Standard deviations of the disturbance, one per generalized force component.
 DISTURBANCE_STD = names.Vector(
@@ -81,6 +85,7 @@ class OceanCurrent(OdinSlave):
         self.disturbance = self.add_vector(names.DISTURBANCE, "output")
         self.add_output("current_speed", "m/s", "ocean current speed V_c")
         self.generator = None
+        self._native_call = None
 
     def current_parameters(self) -> CurrentParameters:
         p = self.parameter_values()
@@ -99,17 +104,40 @@ class OceanCurrent(OdinSlave):
         except ValueError as exc:
             raise ValueError(f"OceanCurrent: {exc}") from None
         self.generator = OceanGenerator(params, self.start_time)
+        self._native_call = self._native_outputs = None
+        if self.native is not None:  # the same recursions in C, on the native store
+            at = ints([self.current_ned.start, self.disturbance.start,
+                       self._vr_by_name["current_speed"]])
+            self._native_call = current_call(self.generator, self.store_address(), at)
+            call, k = self._native_call[0], self.native
+            self._native_outputs = partial(k.current_outputs_call, ctypes.addressof(call))
+            self.native_calls(k.current_step_call, k.current_outputs_call, call)
+
+    def _pull(self) -> None:
+        """The generator as the steps made in C left it (before Python reads it)."""
+        if self._native_call is not None:
+            pull_current(self._native_call[0], self.generator)
+
+    def _push(self) -> None:
+        """The generator into the C steps' state (after Python changed it)."""
+        if self._native_call is not None:
+            push_current(*self._native_call, self.generator)
 
     def step(self, t: float, h: float) -> str | None:
+        self._pull()
         self.generator.advance_to(t + h)
+        self._push()
         return None
 
     def compute_outputs(self) -> list[float]:
+        self._pull()
         g = self.generator
         return [*g.current_ned, *g.disturbance, g.current_speed]
 
     def hidden_state(self) -> dict:
+        self._pull()
         return self.generator.state()
 
     def restore_hidden_state(self, state: dict) -> None:
         self.generator.restore(state)
+        self._push()

@@ -198,7 +198,7 @@ typedef struct {
  * that refuses it, a value that is not finite, outputs to refresh) goes to Python, which
  * logs what is wrong: the statuses and messages are Python's, always. */
 #define ODIN_BLOCK_MAGIC 0x424E444Fu /* "ODNB" */
-#define ODIN_BLOCK_VERSION 2u
+#define ODIN_BLOCK_VERSION 3u
 #define ODIN_KIND_REAL 0
 #define ODIN_KIND_BOOLEAN 2
 typedef struct {
@@ -224,10 +224,10 @@ typedef struct {
     int32_t time_vr;        /* the Real holding the time (-1: none) */
     int32_t has_booleans;   /* the FMU has Boolean outputs (their Python copy goes stale) */
     int32_t booleans_stale; /* set here after the outputs were computed in C */
-    int (*step)(const void *args, double h); /* NULL: every DoStep goes to Python */
-    const void *step_args;
-    int (*outputs)(const void *args);        /* 0: written; else Python refreshes */
-    const void *outputs_args;
+    int (*step)(void *args, double t, double h); /* NULL: every DoStep goes to Python */
+    void *step_args;
+    int (*outputs)(void *args);              /* 0: written; else Python refreshes */
+    void *outputs_args;
 } OdinBlock;
 
 /* The Python side of one instance on the direct path. */
@@ -364,7 +364,7 @@ static int shim_block_do_step(OdinBlock *b, double t, double h, int *refresh)
     double tol = b->comm_rtol * (at > 1.0 ? at : 1.0) + b->comm_htol * h;
     double gap = t - b->next_time;
     if (!(-tol <= gap && gap <= tol)) return 0;
-    if (b->step(b->step_args, h) != 0) return 0;
+    if (b->step(b->step_args, t, h) != 0) return 0;
     b->next_time = t + h;
     if (b->time_vr >= 0) b->values[b->time_vr] = t + h;
     if (b->outputs && b->outputs(b->outputs_args) == 0) {

@@ -186,7 +186,7 @@ class OdinPlant(OdinSlave):
                 call.n, call.step = n, h / n
                 self.prepare_step(h)
         if self._native_step is not None:
-            code = self._native_step(h)
+            code = self._native_step(t, h)
             if code == 0:
                 return None
             return GIMBAL_MESSAGE if code == -1 else \

@@ -14,10 +14,14 @@ computed from doStep's arguments (time is never accumulated by repeated addition
 
 from __future__ import annotations
 
+import ctypes
+from functools import partial
+
 import numpy as np
 
 from odin_model import names
 from odin_model.fmu_support import DefaultExperiment, OdinSlave
+from odin_model.fmu_support.native import ints, reference_call
 from odin_model.kernels.reference import Sampler, region_scale
 from odin_model.reference import Lawnmower, LawnmowerParameters
 
@@ -65,8 +69,9 @@ class LawnmowerReference(OdinSlave):
         self.eta_d_dot = self.add_vector(names.ETA_D_DOT, "output")
         self.eta_d_ddot = self.add_vector(names.ETA_D_DDOT, "output")
         self.region_scale = self.add_vector(names.REGION_SCALE, "output", start=defaults.s)
-        self.time = 0.0
+        self._time = 0.0
         self.path = None
+        self._native_call = None
 
     def configure(self) -> None:
         p = self.parameter_values()
@@ -84,6 +89,28 @@ class LawnmowerReference(OdinSlave):
         self._held = [*defaults_start(params).tolist(), *[0.0] * 12]  # eta_d, 0, 0 when held
         # B(t) without variation is constant: computed once
         self._scale = None if params.scale_amplitude != 0.0 else region_scale(0.0, params)
+        self._native_call = self._native_outputs = None
+        if self.native is not None:  # the same samples in C, on the native store
+            at = ints([self.eta_d.start, self.eta_d_dot.start, self.eta_d_ddot.start,
+                       self.region_scale.start])
+            self._native_call = reference_call(self.sample, params, self.hold, self._held[:6],
+                                               self.store_address(), at)
+            call, k = self._native_call[0], self.native
+            call.time = self._time
+            self._native_outputs = partial(k.reference_outputs_call, ctypes.addressof(call))
+            self.native_calls(k.reference_step_call, k.reference_outputs_call, call)
+
+    @property
+    def time(self) -> float:
+        """The time of the outputs: the end of the last step (in the native call, if any:
+        a step made in C sets it there)."""
+        return self._native_call[0].time if self._native_call is not None else self._time
+
+    @time.setter
+    def time(self, t: float) -> None:
+        self._time = t
+        if self._native_call is not None:
+            self._native_call[0].time = t
 
     def initialize_state(self) -> None:
         self.time = self.start_time

@@ -42,7 +42,7 @@ import threading
 
 #: What :func:`NativeStore._odin_native_attach` must be offered (OdinBlock in shim_fast.h).
 BLOCK_MAGIC = 0x424E444F
-BLOCK_VERSION = 2
+BLOCK_VERSION = 3
 KIND_CODE = {"real": 0, "integer": 1, "boolean": 2, "string": 3}
 #: Environment switch: "0" keeps the values in Python.
 ENV_NATIVE = "ODIN_COSIM_NATIVE"
@@ -86,6 +86,99 @@ class PlantCall(ctypes.Structure):
                 ("n", ctypes.c_int32), ("step", ctypes.c_double)]
 
 
+class CurrentCall(ctypes.Structure):
+    """``OdinCurrentCall`` of odin_model/kernels/c/odin_store.c: the ocean current's step
+    and outputs, with the state of its generator and its blocks of draws (mirrored:
+    :func:`push_current`, :func:`pull_current`)."""
+
+    _fields_ = [("v", _D), ("at", _I32), ("t0", ctypes.c_double), ("dt", ctypes.c_double),
+                ("speed_mean", ctypes.c_double), ("phi_c", ctypes.c_double),
+                ("sigma_d", ctypes.c_double), ("speed_min", ctypes.c_double),
+                ("speed_max", ctypes.c_double), ("phi_d", ctypes.c_double),
+                ("s_d", ctypes.c_double * 6), ("direction", ctypes.c_double * 3),
+                ("scale", ctypes.c_double * 6), ("current_enabled", ctypes.c_int32),
+                ("disturbance_enabled", ctypes.c_int32), ("j", ctypes.c_int64),
+                ("speed", ctypes.c_double), ("dist", ctypes.c_double * 6),
+                ("draws_c", _D), ("draws_d", _D), ("len_c", ctypes.c_int64),
+                ("pos_c", ctypes.c_int64), ("len_d", ctypes.c_int64), ("pos_d", ctypes.c_int64)]
+
+
+def current_call(generator, store, at) -> tuple[CurrentCall, dict]:
+    """The packed call of an OceanGenerator (odin_model/current.py) on the value array
+    ``store`` with the offsets ``at``; (the call, what must stay alive with it). Its state
+    is the generator's (:func:`push_current`)."""
+    p = generator.params
+    call = CurrentCall(v=store, at=at, t0=generator.t0, dt=p.dt, speed_mean=p.speed_mean,
+                       phi_c=generator.phi_c, sigma_d=generator.sigma_d, speed_min=p.speed_min,
+                       speed_max=p.speed_max, phi_d=generator.phi_d,
+                       current_enabled=int(p.current_enabled),
+                       disturbance_enabled=int(p.disturbance_enabled))
+    call.s_d[:] = generator.s_d
+    call.direction[:] = generator.direction
+    call.scale[:] = generator.output_scale
+    keep = {"at": at, "draws": [None, None], "copied": [None, None]}  # copied: NormalStream.fills
+    push_current(call, keep, generator)
+    return call, keep
+
+
+_DRAWS = (("draws_c", "len_c", "pos_c"), ("draws_d", "len_d", "pos_d"))
+
+
+def push_current(call: CurrentCall, keep: dict, generator) -> None:
+    """The generator's state into the call (after Python changed it); a stream's block is
+    copied when it is a new one."""
+    call.j, call.speed = generator.j, generator.speed
+    call.dist[:] = generator.dist
+    for i, (stream, (draws, length, pos)) in enumerate(zip(generator.streams, _DRAWS)):
+        if keep["copied"][i] != stream.fills:
+            buf = stream.buffer
+            array = keep["draws"][i]
+            if array is None or len(array) < len(buf):
+                array = keep["draws"][i] = (ctypes.c_double * max(1, len(buf)))()
+                setattr(call, draws, ctypes.cast(array, _D))
+            array[:len(buf)] = buf
+            setattr(call, length, len(buf))
+            keep["copied"][i] = stream.fills
+        setattr(call, pos, stream.position)
+
+
+def pull_current(call: CurrentCall, generator) -> None:
+    """The call's state into the generator (after steps made in C)."""
+    generator.j, generator.speed = call.j, call.speed
+    generator.dist = list(call.dist)
+    gc, gd = generator.streams
+    gc.position, gd.position = call.pos_c, call.pos_d
+
+
+class ReferenceCall(ctypes.Structure):
+    """``OdinReferenceCall`` of odin_model/kernels/c/odin_store.c: the lawnmower reference's
+    step and outputs (:func:`reference_call`)."""
+
+    _fields_ = [("v", _D), ("at", _I32), ("seg", _D), ("n_seg", ctypes.c_int32),
+                ("hold", ctypes.c_int32), ("length", ctypes.c_double),
+                ("duration", ctypes.c_double), ("speed", ctypes.c_double),
+                ("ramp_time", ctypes.c_double), ("depth", ctypes.c_double),
+                ("scale_amplitude", ctypes.c_double), ("scale_period", ctypes.c_double),
+                ("s", ctypes.c_double * 6), ("held", ctypes.c_double * 6),
+                ("time", ctypes.c_double)]
+
+
+def reference_call(sampler, params, hold: bool, held, store, at) -> tuple[ReferenceCall, tuple]:
+    """The packed call of a lawnmower path (odin_model/kernels/reference.py's ``Sampler``,
+    its parameters, the hold flag and the held eta_d) on the value array ``store`` with the
+    offsets ``at``; (the call, what must stay alive with it)."""
+    path = sampler.path
+    seg = doubles([x for sg, end in zip(sampler.segments, sampler.ends)
+                   for x in (end, sg.p_start, sg.start[0], sg.start[1], sg.heading, sg.radius, sg.turn)])
+    call = ReferenceCall(v=store, at=at, seg=seg, n_seg=len(sampler.segments), hold=int(hold),
+                         length=path.length, duration=path.duration, speed=params.speed,
+                         ramp_time=params.ramp_time, depth=params.depth,
+                         scale_amplitude=params.scale_amplitude, scale_period=params.scale_period)
+    call.s[:] = [float(x) for x in params.s]
+    call.held[:] = held
+    return call, (at, seg)
+
+
 class ControllerCall(ctypes.Structure):
     """``OdinControllerCall`` of odin_model/kernels/c/odin_store.c: a controller's step and
     outputs."""
@@ -109,10 +202,14 @@ class Kernels:
         # the packed calls (a pointer to PlantCall / ControllerCall): from Python, and their
         # addresses for the native store's DoStep in C (NativeStore.native_calls)
         vp = ctypes.c_void_p
-        self.plant_step_call = self._fn(lib, "odin_plant_step_call", vp, d)
+        self.plant_step_call = self._fn(lib, "odin_plant_step_call", vp, d, d)
         self.plant_outputs_call = self._fn(lib, "odin_plant_outputs_call", vp)
-        self.controller_step_call = self._fn(lib, "odin_controller_step_call", vp, d)
+        self.controller_step_call = self._fn(lib, "odin_controller_step_call", vp, d, d)
         self.controller_outputs_call = self._fn(lib, "odin_controller_outputs_call", vp)
+        self.current_step_call = self._fn(lib, "odin_current_step_call", vp, d, d)
+        self.current_outputs_call = self._fn(lib, "odin_current_outputs_call", vp)
+        self.reference_step_call = self._fn(lib, "odin_reference_step_call", vp, d, d)
+        self.reference_outputs_call = self._fn(lib, "odin_reference_outputs_call", vp)
 
     @staticmethod
     def _fn(lib, name, *argtypes):

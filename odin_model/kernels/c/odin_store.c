@@ -10,6 +10,7 @@
  *   -2  a result that is not finite (nothing written)
  *   -3  a region scale that is not > 0 (nothing written)
  *    1  the allocation would saturate (nothing written: Python redistributes)
+ *    2  the current's draws run out in this step (nothing done: Python draws a new block)
  */
 #include <math.h>
 #include <stdint.h>
@@ -136,14 +137,15 @@ typedef struct {
     double step;
 } OdinPlantCall;
 
-ODIN_KERNEL int odin_plant_step_call(const void *args, double h)
+ODIN_KERNEL int odin_plant_step_call(void *args, double t, double h)
 {
     const OdinPlantCall *p = (const OdinPlantCall *)args;
+    (void)t;
     (void)h; /* prepared for OdinBlock.step_h: p->n steps of p->step */
     return odin_plant_step(p->v, p->at, p->c, p->locked, p->step, p->n);
 }
 
-ODIN_KERNEL int odin_plant_outputs_call(const void *args)
+ODIN_KERNEL int odin_plant_outputs_call(void *args)
 {
     const OdinPlantCall *p = (const OdinPlantCall *)args;
     return odin_plant_outputs(p->v, p->at, p->c);
@@ -158,18 +160,176 @@ typedef struct {
     double kappa_r;
 } OdinControllerCall;
 
-ODIN_KERNEL int odin_controller_step_call(const void *args, double h)
+ODIN_KERNEL int odin_controller_step_call(void *args, double t, double h)
 {
     const OdinControllerCall *p = (const OdinControllerCall *)args;
+    (void)t;
     if (p->integrate) return odin_controller_step(p->v, p->at, p->integral, p->kappa_r, p->point, h);
     for (int i = 0; i < 6; i++) /* the tracking law has no state: the step checks the input */
         if (!(p->v[p->at[C_SCALE] + i] > 0.0)) return -3;
     return 0;
 }
 
-ODIN_KERNEL int odin_controller_outputs_call(const void *args)
+ODIN_KERNEL int odin_controller_outputs_call(void *args)
 {
     const OdinControllerCall *p = (const OdinControllerCall *)args;
     return odin_controller_outputs(p->v, p->at, p->nom, p->gains, p->alloc, p->n_alloc, p->integral,
                                    p->law, p->off_inside);
+}
+
+/* The ocean current's offsets: current_ned (3), disturbance (6), the current_speed. */
+enum { O_NED, O_DIST, O_SPEED };
+
+typedef struct {
+    double *v;
+    const int32_t *at;
+    double t0, dt;                       /* the grid t_j = t0 + j dt */
+    double speed_mean, phi_c, sigma_d, speed_min, speed_max;
+    double phi_d, s_d[6];
+    double direction[3], scale[6];       /* the current's direction; factors on the disturbance */
+    int32_t current_enabled, disturbance_enabled;
+    /* the state (odin_model/current.py's OceanGenerator, mirrored by the adapter) */
+    int64_t j;
+    double speed, dist[6];
+    /* the present blocks of normal draws of the two streams (NormalStream), their use */
+    double *draws_c, *draws_d;
+    int64_t len_c, pos_c, len_d, pos_d;
+} OdinCurrentCall;
+
+/* One communication step [t, t + h]: the grid advanced to the last t_j <= t + h, as
+ * OceanGenerator.advance_to (the same grid index, the same recursions, speed_step and
+ * disturbance_step, on the same draws). 2, nothing done, if a stream's block would run
+ * out: the adapter draws the next block in Python. */
+ODIN_KERNEL int odin_current_step_call(void *args, double t, double h)
+{
+    OdinCurrentCall *p = (OdinCurrentCall *)args;
+    const double k = (t + h - p->t0) / p->dt;
+    const int64_t n = (int64_t)floor(k + 1e-10 * fmax(1.0, fabs(k))) - p->j;
+    if (n <= 0) return 0;
+    if (p->current_enabled && p->pos_c + n > p->len_c) return 2;
+    if (p->disturbance_enabled && p->pos_d + 6 * n > p->len_d) return 2;
+    if (p->current_enabled) {
+        double in[7] = {p->speed, p->speed_mean, p->phi_c, p->sigma_d, p->speed_min, p->speed_max, 0.0};
+        for (int64_t i = 0; i < n; i++) {
+            double next;
+            in[6] = p->draws_c[p->pos_c + i];
+            odin_speed_step(in, &next);
+            in[0] = next;
+        }
+        p->speed = in[0];
+        p->pos_c += n;
+    }
+    if (p->disturbance_enabled) {
+        double d[6];
+        for (int64_t i = 0; i < n; i++) {
+            odin_disturbance_step(p->dist, p->draws_d + p->pos_d + 6 * i, p->s_d, p->phi_d, d);
+            memcpy(p->dist, d, sizeof d);
+        }
+        p->pos_d += 6 * n;
+    }
+    p->j += n;
+    return 0;
+}
+
+/* Its outputs: v_c = V_c * direction (V_c 0 when off), the disturbance times its factors
+ * (0 when off), V_c. */
+ODIN_KERNEL int odin_current_outputs_call(void *args)
+{
+    const OdinCurrentCall *p = (const OdinCurrentCall *)args;
+    double out[10];
+    const double speed = p->current_enabled ? p->speed : 0.0;
+    for (int i = 0; i < 3; i++) out[i] = speed * p->direction[i];
+    for (int i = 0; i < 6; i++) out[3 + i] = p->disturbance_enabled ? p->scale[i] * p->dist[i] : 0.0;
+    out[9] = speed;
+    if (!all_finite(out, 10)) return -2;
+    memcpy(p->v + p->at[O_NED], out, 3 * sizeof(double));
+    memcpy(p->v + p->at[O_DIST], out + 3, 6 * sizeof(double));
+    p->v[p->at[O_SPEED]] = speed;
+    return 0;
+}
+
+/* The lawnmower reference's offsets: eta_d, eta_d_dot, eta_d_ddot, region_scale (6 each). */
+enum { R_ETA_D, R_ETA_D_DOT, R_ETA_D_DDOT, R_SCALE };
+/* A segment of the path, as the adapter packs it (odin_model/reference.py's _Segment). */
+enum { S_END, S_P_START, S_X, S_Y, S_HEADING, S_RADIUS, S_TURN, S_FIELDS };
+
+typedef struct {
+    double *v;
+    const int32_t *at;
+    const double *seg;  /* n_seg x S_FIELDS */
+    int32_t n_seg, hold;
+    double length, duration, speed, ramp_time, depth, scale_amplitude, scale_period;
+    double s[6], held[6];
+    double time;        /* the time of the outputs (the adapter's ``time``) */
+} OdinReferenceCall;
+
+ODIN_KERNEL int odin_reference_step_call(void *args, double t, double h)
+{
+    ((OdinReferenceCall *)args)->time = t + h;
+    return 0;
+}
+
+/* The outputs at ``time``: Lawnmower.progress and the segment geometry of
+ * odin_model/kernels/reference.py's Sampler (the same operations in the same order, pow
+ * for Python's **), or the start point held; s(t) = s (1 + a sin(2 pi t / T)). */
+ODIN_KERNEL int odin_reference_outputs_call(void *args)
+{
+    const OdinReferenceCall *p = (const OdinReferenceCall *)args;
+    const double t = p->time;
+    double out[24] = {0.0};
+    if (p->hold) {
+        memcpy(out, p->held, 6 * sizeof(double));
+    } else {
+        const double V = p->speed, Tr = p->ramp_time, Te = p->duration;
+        double pa, pd, pdd;
+        if (t <= 0.0) {
+            pa = pd = pdd = 0.0;
+        } else if (t >= Te) {
+            pa = p->length, pd = pdd = 0.0;
+        } else if (t < Tr) {
+            const double u = t / Tr;
+            pa = V * Tr * (pow(u, 3.0) - 0.5 * pow(u, 4.0));
+            pd = V * (3 * u * u - 2 * pow(u, 3.0));
+            pdd = V / Tr * (6 * u - 6 * u * u);
+        } else if (t > Te - Tr) {
+            const double u = (Te - t) / Tr;
+            pa = p->length - V * Tr * (pow(u, 3.0) - 0.5 * pow(u, 4.0));
+            pd = V * (3 * u * u - 2 * pow(u, 3.0));
+            pdd = -V / Tr * (6 * u - 6 * u * u);
+        } else {
+            pa = V * Tr * 0.5 + V * (t - Tr), pd = V, pdd = 0.0;
+        }
+        pa = pa < 0.0 ? 0.0 : pa;          /* max(p, 0.0) */
+        pa = p->length < pa ? p->length : pa; /* min(p, length) */
+        int i = 0;                          /* bisect_right over the segment ends */
+        while (i < p->n_seg && p->seg[i * S_FIELDS + S_END] <= pa) i++;
+        if (i > p->n_seg - 1) i = p->n_seg - 1;
+        const double *sg = p->seg + i * S_FIELDS;
+        const double q = pa - sg[S_P_START];
+        double x, y, dx, dy, ddx, ddy;
+        if (sg[S_RADIUS] == 0.0) {
+            dx = cos(sg[S_HEADING]), dy = sin(sg[S_HEADING]);
+            x = sg[S_X] + q * dx, y = sg[S_Y] + q * dy;
+            ddx = ddy = 0.0;
+        } else {
+            const double R = sg[S_RADIUS], k = sg[S_TURN];
+            const double ang = sg[S_HEADING] + k * q / R;
+            const double ca = cos(ang), sa = sin(ang);
+            x = sg[S_X] + R * ca, y = sg[S_Y] + R * sa;
+            dx = k * -sa, dy = k * ca;
+            ddx = -ca / R, ddy = -sa / R;
+        }
+        out[0] = x, out[1] = y, out[2] = p->depth;
+        out[6] = dx * pd, out[7] = dy * pd;
+        out[12] = dx * pdd + ddx * pd * pd, out[13] = dy * pdd + ddy * pd * pd;
+    }
+    if (p->scale_amplitude == 0.0) {
+        memcpy(out + 18, p->s, 6 * sizeof(double));
+    } else {
+        const double factor = 1.0 + p->scale_amplitude * sin(2.0 * 3.141592653589793 * t / p->scale_period);
+        for (int i = 0; i < 6; i++) out[18 + i] = p->s[i] * factor;
+    }
+    if (!all_finite(out, 24)) return -2;
+    for (int i = 0; i < 4; i++) memcpy(p->v + p->at[i], out + 6 * i, 6 * sizeof(double));
+    return 0;
 }
