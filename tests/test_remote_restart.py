@@ -22,7 +22,6 @@ import pytest
 from orchestration.core.master import Master
 from orchestration.core.run import RESTARTS_PER_CHECKPOINT, run_scenario
 from orchestration.core.scenario import load_scenario
-from orchestration.remote.proxy import ProxyInstance
 from orchestration.remote.scenarios import with_proxies
 
 KILL_AT = 130  # after step 130 (t = 1.3 s); checkpoints every 0.5 s: the last at step 100
@@ -55,8 +54,7 @@ def _kill_backend_at(monkeypatch, step: int, every_time: bool = False) -> list[i
 
     def step_then_kill(self):
         if self.k == step and (every_time or not killed):
-            node = next(n for n in self._nodes if n.inst.name == "controller")
-            pid = ProxyInstance(node.inst.slave.dll, node.inst.slave.component).backend_pid
+            pid = self.backend_pids()["controller"]
             os.kill(pid, signal.SIGKILL)
             end = time.monotonic() + 60
             while not _zombie(pid):  # the kernel closes its socket when it is a zombie

@@ -215,8 +215,10 @@ def logging_callbacks(on_message: MessageSink) -> fmi2CallbackFunctions:
 
 
 #: What an odin-cosim proxy FMU exports besides FMI (orchestration/remote/native/proxy_fmi2.c):
-#: ``int odin_cosim_proxy_broken(fmi2Component)``, 1 when its backend is lost.
+#: ``int odin_cosim_proxy_broken(fmi2Component)``, 1 when its backend is lost, and
+#: ``int odin_cosim_proxy_backend_pid(fmi2Component)``, its own backend's pid (0: a server's).
 PROXY_BROKEN = "odin_cosim_proxy_broken"
+PROXY_BACKEND_PID = "odin_cosim_proxy_backend_pid"
 
 
 class FmuInstance:
@@ -261,16 +263,28 @@ class FmuInstance:
         is gone (docs/remote.md, "Error, not Fatal"): setting an FMU state saved before
         starts a new one. False for every other FMU. Read through the proxy's export
         :data:`PROXY_BROKEN`."""
-        fn = getattr(self, "_broken", 0)
-        if fn == 0:
+        fn = self._proxy_export(PROXY_BROKEN)
+        return fn is not None and fn(self._component()) == 1
+
+    @property
+    def backend_pid(self) -> int:
+        """The pid of the backend process of an odin-cosim proxy that started its own (0 for
+        a proxy connected to a server, and for every other FMU)."""
+        fn = self._proxy_export(PROXY_BACKEND_PID)
+        return max(0, fn(self._component())) if fn is not None else 0
+
+    def _proxy_export(self, name: str):
+        """The proxy's export ``name`` (int of an fmi2Component), or None if this FMU has none."""
+        cache = self.__dict__.setdefault("_proxy_exports", {})
+        if name not in cache:
             fn = None
             if self.slave is not None:
                 lib = ctypes.CDLL(self.slave.dll._name, handle=self.slave.dll._handle)
-                fn = getattr(lib, PROXY_BROKEN, None)
+                fn = getattr(lib, name, None)
                 if fn is not None:
                     fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
-            self._broken = fn
-        return fn is not None and fn(self._component()) == 1
+            cache[name] = fn
+        return cache[name]
 
     @property
     def can_save_state(self) -> bool:

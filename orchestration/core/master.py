@@ -411,9 +411,7 @@ class Master:
                 status = node.do_step()
                 if status > 1 or pending:
                     self._check(status, node, "DoStep")
-            for i in range(len(nodes)):
-                self._read(i)
-            self._push_all()
+            self.exchange()
         elif self._has_slow:  # Integer/Boolean connections: per instance, then its slow links
             for i, node in enumerate(nodes):
                 for call, target, what in node.step_then_push:
@@ -458,6 +456,25 @@ class Master:
         for view, start in self._aux_blocks:
             view[:] = cp["aux"][start:start + len(view)]
         self.k = int(cp["k"])
+
+    def exchange(self) -> None:
+        """The data moves of a Jacobi step once every instance has stepped: read all
+        outputs, then set all inputs (for a caller that makes the DoSteps itself, e.g. in
+        parallel: benchmarks/parallel_jacobi.py)."""
+        for i in range(len(self._nodes)):
+            self._read(i)
+        self._push_all()
+
+    def handles(self) -> list[tuple[str, Any, int]]:
+        """(instance, its library as fmpy loaded it, its fmi2Component) in step order, for
+        callers that make FMI calls of their own (a parallel DoStep)."""
+        return [(n.inst.name, n.inst.slave.dll, n.inst.slave.component) for n in self._nodes]
+
+    def backend_pids(self) -> dict[str, int]:
+        """The processes of the instances that are proxies with a backend of their own
+        (docs/remote.md): {instance: pid}."""
+        pids = {node.inst.name: node.inst.backend_pid for node in self._nodes}
+        return {k: v for k, v in pids.items() if v > 0}
 
     def lost_backends(self) -> list[str]:
         """The instances that are proxies whose backend is gone (docs/remote.md): a
