@@ -156,6 +156,30 @@ def test_the_real_time_policy_is_asked_for_and_given_back(monkeypatch):
     assert calls[-1] == (0, 0)
 
 
+def test_the_backends_the_loop_waits_for_are_raised_with_it(monkeypatch):
+    # a paced loop with proxy backends: each backend process gets the same policy, also one
+    # started by a restart, and each goes back at the end; one that is gone stays as it is
+    calls = []
+    monkeypatch.setattr(os, "sched_getscheduler", lambda pid: 0)
+    monkeypatch.setattr(os, "sched_getparam", lambda pid: os.sched_param(0))
+
+    def set_(pid, policy, param):
+        if pid == 666:
+            raise ProcessLookupError(3, "No such process")
+        calls.append((pid, param.sched_priority))
+
+    monkeypatch.setattr(os, "sched_setscheduler", set_)
+    ft = FakeTime()
+    p = Pacer(0.01, clock=ft.clock, sleep=ft.sleep)
+    p.start([4242])
+    p.start([4242, 4343, 666])  # after a restart: 4343 is new, 666 gone already
+    assert calls == [(0, 1), (4242, 1), (4343, 1)]
+    assert "and 2 backend processes" in p.stats()["scheduling"]
+    assert "backend 666 at normal priority (No such process)" in p.stats()["scheduling"]
+    p.stop()
+    assert sorted(calls[3:]) == [(0, 0), (4242, 0), (4343, 0)]
+
+
 def test_a_real_time_policy_not_permitted_is_said(monkeypatch):
     def refuse(*args):
         raise PermissionError(1, "Operation not permitted")

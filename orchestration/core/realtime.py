@@ -18,8 +18,9 @@ thread is set to its minimum where the system allows (Linux ``PR_SET_TIMERSLACK`
 **Scheduling.** On a machine with other work a process of normal priority that is ready
 to run still waits its turn, often for milliseconds (measured: docs/performance.md). A
 paced loop therefore asks for the real-time policy ``SCHED_FIFO`` at the lowest priority
-(1), with ``SCHED_RESET_ON_FORK`` (a backend process started during the run does not
-inherit it), from :meth:`Pacer.start` to :meth:`Pacer.stop`; where that is not permitted
+(1), with ``SCHED_RESET_ON_FORK`` (a process it starts does not inherit it), from
+:meth:`Pacer.start` to :meth:`Pacer.stop`, for itself and for the backend processes of its
+proxy FMUs (docs/remote.md: a step waits for them); where that is not permitted
 (no ``CAP_SYS_NICE`` and no ``ulimit -r``) it runs at normal priority and says so
 (``policy="normal"`` asks for nothing). ``run.json`` records which. The loop sleeps most of
 every period, so the real-time policy takes little from the rest of the machine.
@@ -90,7 +91,7 @@ class Pacer:
             raise ValueError(f"--real-time-policy must be 'fifo' or 'normal', got {policy!r}")
         self.policy = policy
         self.scheduling = "not started"
-        self._saved_policy = None
+        self._saved: dict[int, tuple] = {}  # pid (0: this thread) -> (policy, param) before
         self.step, self.factor = float(step), float(factor)
         self.clock, self.sleep = clock, sleep
         self.min_spin = self.spin = float(spin)
@@ -108,14 +109,18 @@ class Pacer:
         self._j = 0
         self._recent: deque = deque(maxlen=self._window + 1)
 
-    def start(self) -> None:
+    def start(self, backends=()) -> None:
         """Anchor the deadlines at now (step count 0); again after a restart (the replay of
-        a restart is not paced against the old deadlines)."""
+        a restart is not paced against the old deadlines). ``backends``: pids of processes
+        the loop waits for, raised with it (a new one after a restart too)."""
         if self._wall0 is not None:
             self.restarts += 1
         else:
             _min_timer_slack()
-            self._raise_priority()
+            self._raise_priority(0)
+        for pid in backends:
+            if pid not in self._saved and self._saved.get(0) is not None:
+                self._raise_priority(pid)
         self._wall0 = self._last = self.clock()
         self._j = 0
         self._recent.clear()
@@ -147,31 +152,39 @@ class Pacer:
         self._recent.append(now)
         self._last = now
 
-    def _raise_priority(self) -> None:
+    def _raise_priority(self, pid: int) -> None:
+        """SCHED_FIFO 1 for this thread (pid 0) or a backend; say how it went."""
         if self.policy == "normal":
             self.scheduling = "normal (as asked)"
             return
         try:
-            before = (os.sched_getscheduler(0), os.sched_getparam(0))
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(1))
+            before = (os.sched_getscheduler(pid), os.sched_getparam(pid))
+            os.sched_setscheduler(pid, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(1))
         except AttributeError:
             self.scheduling = "normal (this system has no SCHED_FIFO)"
         except OSError as exc:
+            if pid:  # a backend that is gone, or not ours to raise: it stays as it is
+                self._backends_note = f"; backend {pid} at normal priority ({exc.strerror})"
+                return
             self.scheduling = (f"normal (SCHED_FIFO not permitted: {exc.strerror}; give the process "
                                f"CAP_SYS_NICE or a real-time priority limit, ulimit -r 1)")
             log.warning("real-time run: %s", self.scheduling)
         else:
-            self._saved_policy = before
+            self._saved[pid] = before
             self.scheduling = "SCHED_FIFO priority 1 (reset on fork)"
+            raised = len([p for p in self._saved if p])
+            if raised:
+                self.scheduling += f", and {raised} backend process{'es' if raised > 1 else ''}"
+
+    _backends_note = ""
 
     def stop(self) -> None:
-        """Pacing is over: back to the scheduling policy of before :meth:`start`."""
-        if self._saved_policy is not None:
-            policy, param = self._saved_policy
-            self._saved_policy = None
+        """Pacing is over: back to the scheduling policies of before :meth:`start`."""
+        saved, self._saved = self._saved, {}
+        for pid, (policy, param) in saved.items():
             try:
-                os.sched_setscheduler(0, policy, param)
-            except OSError:  # pragma: no cover - going back down is always permitted
+                os.sched_setscheduler(pid, policy, param)
+            except OSError:  # a backend that is gone (going back down is always permitted)
                 pass
 
     def _woke(self, delay: float) -> None:
@@ -226,7 +239,8 @@ class Pacer:
             "lateness_ms": {"p50": self.lateness(0.5) * ms, "p90": self.lateness(0.9) * ms,
                             "p99": self.lateness(0.99) * ms, "p99.9": self.lateness(0.999) * ms,
                             "max": self.max_lateness * ms},
-            "restarts": self.restarts, "spin_ms": self.spin * ms, "scheduling": self.scheduling,
+            "restarts": self.restarts, "spin_ms": self.spin * ms,
+            "scheduling": self.scheduling + self._backends_note,
             "definition": "a step is released at wall0 + j h / target_factor; lateness is the "
                           "release time less that deadline; a deadline is missed when the step's "
                           "work ended after it",

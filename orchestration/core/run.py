@@ -360,7 +360,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         append = writer.append
         last_cp, from_last = None, 0  # this run's last checkpoint, restarts from it
         if pacer is not None:
-            pacer.start()
+            pacer.start(master.backend_pids().values())
         while steps < n:
             if received:
                 raise RunInterrupted(received[0])
@@ -380,7 +380,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
                 if bar is not None:
                     bar.n = steps
                 if pacer is not None:
-                    pacer.start()
+                    pacer.start(master.backend_pids().values())
                 continue
             steps += 1
             if steps % every == 0 or steps == n:
