@@ -208,7 +208,10 @@ def cmd_bench(args) -> int:
     result = bench(args.scenario, args.duration, args.repeats, tools, memory=not args.no_memory)
     print(format_bench(result))
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2))
+        from .core.files import json_bytes
+        from .core.results import write_bytes_atomic
+
+        write_bytes_atomic(Path(args.json), json_bytes(result))
     return 0
 
 

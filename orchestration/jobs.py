@@ -31,7 +31,6 @@ keeps full resolution (0.01 s, Table 1's definition).
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import Any
 
 from . import config
 from .config import LAWNMOWER_SEEDS, TABLE1_SEEDS  # noqa: F401  (the paper job's defaults)
+from .core.files import json_bytes
 from .studies import assumptions
 from .studies.comparison import GRID_FOLDER, grid_labels
 from .studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
@@ -144,7 +144,7 @@ def grid_sweep(folder: Path, grid: assumptions.Grid, variants: list[assumptions.
             ctrls[label] = (recording_scenario(folder, scenario, RECORD, SUBSAMPLE), v.overrides_of(role))
     text = sweep_text(grid.name, grid.description, ctrls, grid_labels(variants[0])[0],
                       list(range(1, seeds + 1)), duration)
-    _write(folder / "variants.json", json.dumps(pairs, indent=1) + "\n")
+    _write(folder / "variants.json", json_bytes(pairs, indent=1).decode())
     return _write(folder / "sweep.toml", text)
 
 

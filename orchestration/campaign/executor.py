@@ -43,6 +43,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import tomli_w
+
+from ..core.files import json_safe
 from ..core.results import write_json_atomic
 from ..errors import ConfigError, SweepError
 from ..studies.metrics import METRIC_COLUMNS
@@ -112,7 +115,7 @@ def summary_frame(sweep: Sweep, points: list[Point], out: Path, rows: Mapping[st
         row = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
                "status": r.get("status"), "error": r.get("error")}
         for k, v in p.values.items():
-            row[f"param.{k}"] = json.dumps(v) if isinstance(v, list) else v
+            row[f"param.{k}"] = json.dumps(json_safe(v)) if isinstance(v, list) else v
         row["seed"] = p.scenario.seed
         row["duration"] = p.scenario.duration
         for k in METRIC_COLUMNS:
@@ -164,7 +167,7 @@ def _task(sweep: Sweep, p: Point, out: Path, session: str | None = None, reason:
     session = session or f"{time.time():.6f}-{os.getpid()}"
     task = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller, "values": p.values,
             "campaign": sweep.name, "session": session, "attempt": f"{session}-{p.run_id}",
-            "scenario": p.scenario.to_toml_dict(), "scenario_source": p.scenario.source,
+            "scenario_toml": tomli_w.dumps(p.scenario.to_toml_dict()), "scenario_source": p.scenario.source,
             "timeseries_dir": str((out / "timeseries").resolve())}
     if reason:
         task["rerun_reason"] = reason

@@ -123,7 +123,7 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
 
     from ..core.results import write_json_atomic
     from ..core.run import run_scenario
-    from ..core.scenario import scenario_from_dict
+    from ..core.scenario import scenario_from_dict, tomllib
     from ..errors import ConfigError
     from .dataset import RUN_SERIES, link_entry
 
@@ -149,7 +149,7 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
     for stale in ("run.json", RUN_SERIES):
         (run_dir / stale).unlink(missing_ok=True)
     try:
-        scenario = scenario_from_dict(task["scenario"], Path(task["scenario_source"]))
+        scenario = scenario_from_dict(tomllib.loads(task["scenario_toml"]), Path(task["scenario_source"]))
         scenario = dataclasses.replace(scenario, name=task["run_id"])
         if _EARLY:
             raise _Stopped(_EARLY[0])

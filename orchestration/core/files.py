@@ -1,11 +1,28 @@
-"""Content hashes of files (one home: FMU pins, the unpack cache, run.json's input record)."""
+"""Files: content hashes, and JSON as RFC 8259 defines it (one home for each).
+
+* :func:`file_sha256`: FMU pins, the unpack cache, run.json's record of its files and of
+  the input file, a campaign's record of each run's files.
+* :func:`json_bytes`: every JSON file the tool writes (run.json, checkpoint.json,
+  metrics.json, task.json, campaign.json, the paper report's summary.json and
+  figures_data.json) goes through it. RFC 8259 has no literal for a non-finite number and
+  JSON readers outside Python reject Python's ``NaN``/``Infinity``, so a non-finite float
+  is written as the string ``"nan"``, ``"inf"`` or ``"-inf"`` (what run.json documents),
+  and the encoder is strict (``allow_nan=False``): a value that slipped through is an error
+  here, never an invalid file.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import json
+import math
 import os
+from typing import Any
 
-__all__ = ["file_sha256"]
+__all__ = ["file_sha256", "bytes_sha256", "json_bytes", "json_safe", "NONFINITE"]
+
+#: The strings a non-finite float is written as.
+NONFINITE = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -15,3 +32,32 @@ def file_sha256(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def bytes_sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float (numpy's too) replaced by ``"nan"``, ``"inf"``
+    or ``"-inf"``, numpy scalars and arrays as Python values, tuples as lists."""
+    if isinstance(value, float):
+        if math.isfinite(value):
+            return value
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (str, int, bool)) or value is None:
+        return value
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    tolist = getattr(value, "tolist", None)  # numpy scalars and arrays
+    if callable(tolist) and type(value).__module__ == "numpy":
+        return json_safe(tolist())
+    return value
+
+
+def json_bytes(data: Any, indent: int | None = 2) -> bytes:
+    """``data`` as RFC 8259 JSON (UTF-8, a final newline); see the module docstring.
+    Objects JSON has no type for (paths...) are written as their ``str``."""
+    return (json.dumps(json_safe(data), indent=indent, allow_nan=False, default=str) + "\n").encode()

@@ -56,6 +56,7 @@ from typing import Any
 from ..errors import MasterError
 from .check import check_setup, record_selection, swap_drops
 from .read import Setup, read, read_system
+from .files import json_safe
 from .fmi import TYPE_OF
 from .ssp.model import Connection, FmuIdentity, System
 
@@ -254,10 +255,8 @@ def start_value(v: Any) -> Any:
 
 def json_value(value: Any) -> Any:
     """``value`` as JSON can hold it: a non-finite float as the string ``"inf"``, ``"-inf"``
-    or ``"nan"`` (JSON has no literal for them)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
-    return value
+    or ``"nan"`` (JSON has no literal for them; :func:`orchestration.core.files.json_safe`)."""
+    return json_safe(value)
 
 
 def effective_parameters(model: Any, system_values: Mapping[str, Any],

@@ -44,6 +44,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ConfigError, OdinCosimError
+from .files import json_bytes
 
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
 PARTS = ".parts"
@@ -100,8 +101,9 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON to ``path`` via a temporary file and a rename (never half-written)."""
-    write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=False, default=str) + "\n").encode())
+    """Write RFC 8259 JSON (:func:`~orchestration.core.files.json_bytes`: no NaN) to
+    ``path`` via a temporary file and a rename (never half-written)."""
+    write_bytes_atomic(path, json_bytes(data))
 
 
 def schema_for(columns: Sequence[str], types: Sequence[str], units: Sequence[str | None] | None = None,

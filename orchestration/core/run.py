@@ -41,7 +41,7 @@ from typing import Any
 import tomli_w
 
 from ..errors import ConfigError, MasterError, OdinCosimError, ScenarioError
-from .files import file_sha256
+from .files import file_sha256, json_bytes
 from .master import Master
 from .realtime import Pacer
 from .plan import Plan, json_value, plan_scenario
@@ -172,7 +172,7 @@ def _checkpoint(master: Master, writer: TimeSeriesWriter, out_dir: Path, rows_be
     cp["states"] = {k: base64.b64encode(v).decode() for k, v in states.items()}
     cp.update(parts=writer.parts, rows=rows_before + writer.rows,
               saved=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    write_bytes_atomic(out_dir / CHECKPOINT, json.dumps(cp).encode())
+    write_bytes_atomic(out_dir / CHECKPOINT, json_bytes(cp, indent=None))
     return dict(cp, states=states), writer.mark()
 
 

@@ -23,13 +23,14 @@ vertical thrusters 5-8; we use the force the plant applied (``plant.thrust_appli
 from __future__ import annotations
 
 import csv
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 from .. import config
+from ..core.files import json_bytes
+from ..core.results import write_bytes_atomic
 from ..errors import ReportError
 from .comparison import (
     attribution_report,
@@ -358,7 +359,7 @@ def write_summary(out_dir: Path, tables: dict[str, Any], runs: dict[str, tuple[d
                "lawnmower": None if lawn is None else lawn["comparisons"],
                "readings": None if grid is None else grid["rows"],
                "attribution": None if att is None else att["rows"]}
-    (out_dir / "summary.json").write_text(json.dumps(numbers, indent=1, default=str))
+    write_bytes_atomic(out_dir / "summary.json", json_bytes(numbers, indent=1))
     return text
 
 
@@ -382,7 +383,7 @@ def make_report(out_dir: Path | None = None) -> dict[str, Any]:
     grid_sec = readings_report(out_dir, seeds["rows"] if seeds else None)
     figures = make_figures(out_dir, PAPER_SCENARIOS)
     figures.update(make_study_figures(out_dir, seeds, grid_sec, PAPER_RATIO))
-    (out_dir / "figures_data.json").write_text(json.dumps(figures))
+    write_bytes_atomic(out_dir / "figures_data.json", json_bytes(figures, indent=None))
     sections = {"attribution": att, "seeds": seeds, "lawnmower": lawn, "readings": grid_sec}
     summary = write_summary(out_dir, tables, runs, sections)
     return {"tables": tables, "rows": rows, "figures": figures, "summary": summary, **sections}
