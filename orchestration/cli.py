@@ -118,7 +118,7 @@ def cmd_run(args) -> int:
 
 def _report_run(args, result, out: Path) -> int:
     if result.status != "complete":
-        kept = (f"partial results in {out}" if result.steps else
+        kept = (result.kept if result.steps or result.rows or result.rows_in_parts else
                 f"no step was computed; {out / 'run.json'} says why")
         raise CliError(f"run {result.status} after {result.steps} steps (t = {result.end_time:g} s): "
                        f"{result.error}; {kept}")

@@ -17,9 +17,25 @@ import os
 import stat
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from orchestration.core.folders import Folder, FolderError
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from orchestration import cli  # noqa: E402
+from orchestration.core.folders import Folder, FolderError  # noqa: E402
+from orchestration.core.results import (  # noqa: E402
+    RUN_ENTRIES,
+    RunLock,
+    TimeSeriesWriter,
+    clear_run,
+    open_run_folder,
+    read_run,
+    recover,
+    write_json,
+)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -80,12 +96,51 @@ def plant(folder: Path, rel: str, how: str, outside: Path) -> None:
         p.write_text("a file of the user's\n")
 
 
+def refused_by_rule(rel: str, how: str, in_place: frozenset = frozenset({".lock"})) -> bool:
+    """What the rule says of an entry ``rel`` planted as ``how`` in a run folder."""
+    top = rel.split("/", 1)[0]
+    if rel.startswith(".parts/"):
+        want = "file"
+    elif top in RUN_ENTRIES:
+        want = "dir" if RUN_ENTRIES[top] == "folder" else "file"
+    elif top.startswith(".") and top.endswith(".tmp"):
+        want = "file"
+    else:
+        return False  # not an entry of the tool: never touched
+    if how.startswith("symlink") or how == "fifo":
+        return True
+    if how == "hardlink":
+        return want == "dir" or rel in in_place
+    return (how == "dir") != (want == "dir")
+
+
+def exercise_run_folder(run_dir: Path) -> None:
+    """What a run does to its folder, without FMUs: lock, clear, write run.json,
+    scenario.toml, a checkpoint, parts, a CSV and the time series; then recover and read."""
+    with open_run_folder(run_dir, create=True) as f, RunLock(f):
+        clear_run(f)
+        write_json(f, "run.json", {"scenario": "x", "status": "running"})
+        f.write_atomic("scenario.toml", b"name = 'x'\n")
+        f.write_atomic("checkpoint.json", b"{}\n")
+        src = np.zeros(1)
+        w = TimeSeriesWriter(f, ["x"], ["Real"], [src], np.array([0]), csv=True, block=4)
+        for i in range(10):
+            src[0] = i
+            w.append(0.1 * i)
+        w.close()
+    recover(run_dir)
+    meta, df = read_run(run_dir)
+    assert meta["rows"] == len(df) == 10
+
+
 # --------------------------------------------------------------------------- Folder itself
 def test_a_folder_that_is_a_link_is_refused_and_its_target_untouched(tmp_path, outside):
     before = snapshot(outside)
     (tmp_path / "O").symlink_to(outside / "tree", target_is_directory=True)
     with pytest.raises(FolderError, match="is a symbolic link"):
         Folder.open(tmp_path / "O")
+    with pytest.raises(FolderError, match="is a symbolic link"):
+        exercise_run_folder(tmp_path / "O")
     assert snapshot(outside) == before
 
 
@@ -129,6 +184,111 @@ def test_remove_tree_unlinks_links_inside_never_follows_them(tmp_path, outside):
         f.remove_tree("t")
         assert f.names() == []
     assert snapshot(outside) == before
+
+
+# --------------------------------------------------------------------------- run folders
+def test_the_lock_planted_as_a_link_is_refused_and_keep_txt_untouched(tmp_path, outside, capsys):
+    """The reproduction of issue 20: ``ln -s ~/keep.txt O/.lock; odin-cosim run ... --out O``
+    truncated keep.txt and wrote a PID into it."""
+    before = snapshot(outside)
+    out = tmp_path / "O"
+    out.mkdir()
+    (out / ".lock").symlink_to(outside / "keep.txt")
+    assert cli.main(["run", "lawnmower-hinf", "--duration", "0.2", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{out / '.lock'}: is a symbolic link" in err[0], err
+    assert snapshot(outside) == before
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
+
+
+@pytest.mark.parametrize("entry", sorted(RUN_ENTRIES) + [".parts/part-00000.parquet",
+                                                         ".run.json.123.tmp"])
+def test_every_entry_of_a_run_folder_planted_as_a_link_is_refused(tmp_path, outside, capsys, entry):
+    before = snapshot(outside)
+    out = tmp_path / "O"
+    how = "symlink-dir" if entry == ".parts" else "symlink-file"
+    plant(out, entry, how, outside)
+    listing = snapshot(out)
+    assert cli.main(["run", "open-loop", "--duration", "0.1", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out / entry) in err[0] and "symbolic link" in err[0], err
+    assert snapshot(outside) == before
+    assert snapshot(out) == listing  # refused before anything was changed
+
+
+def test_a_parts_folder_linked_to_a_foreign_tree_keeps_the_tree(tmp_path, outside):
+    """``.parts -> ~/tree``: clearing a run removed ``part-*.parquet`` of the target; a
+    recover joined and deleted them."""
+    before = snapshot(outside)
+    out = tmp_path / "O"
+    plant(out, ".parts", "symlink-dir", outside)
+    (out / "run.json").write_text('{"status": "running"}')
+    for call in (lambda: exercise_run_folder(out), lambda: recover(out), lambda: clear_run(out)):
+        with pytest.raises(FolderError, match=r"\.parts: is a symbolic link"):
+            call()
+    assert snapshot(outside) == before
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(sorted(RUN_ENTRIES) + [
+    ".parts/part-00000.parquet", ".parts/junk", ".x.123.tmp", "notes.txt", "plot-time.png"]),
+    st.sampled_from(HOWS)), min_size=1, max_size=3, unique_by=lambda t: t[0]))
+def test_any_entries_planted_in_a_run_folder(tmp_path_factory, plants):
+    """Property: whatever is planted, nothing outside changes; the folder is refused iff
+    the rule refuses one of the planted entries."""
+    base = tmp_path_factory.mktemp("plant")
+    outside = base / "outside"
+    (outside / "tree").mkdir(parents=True)
+    (outside / "keep.txt").write_text("precious\n")
+    (outside / "tree" / "part-00000.parquet").write_text("not a part\n")
+    run = base / "run"
+    run.mkdir()
+    plants = [(rel, how) for rel, how in plants
+              if not (rel.startswith(".parts/") and any(r == ".parts" for r, _ in plants))]
+    for rel, how in plants:
+        plant(run, rel, how, outside)
+    before = snapshot(outside)
+    expected = any(refused_by_rule(rel, how) for rel, how in plants)
+    try:
+        exercise_run_folder(run)
+        refused = False
+    except FolderError as exc:
+        refused = True
+        assert "\n" not in str(exc) and str(run) in str(exc)
+    assert refused == expected, plants
+    assert snapshot(outside) == before
+
+
+def test_a_fifo_planted_as_run_json_does_not_block_recover(tmp_path):
+    out = tmp_path / "O"
+    out.mkdir()
+    os.mkfifo(out / "run.json")
+    with pytest.raises(FolderError, match="run.json: is a FIFO"):
+        recover(out)
+
+
+def test_a_hard_link_planted_as_the_lock_is_refused(tmp_path, outside, capsys):
+    before = snapshot(outside)
+    out = tmp_path / "O"
+    out.mkdir()
+    os.link(outside / "keep.txt", out / ".lock")
+    assert cli.main(["run", "open-loop", "--duration", "0.1", "--quiet", "--out", str(out)]) == 2
+    assert "hard link" in capsys.readouterr().err
+    assert snapshot(outside) == before
+
+
+def test_a_lock_replaced_while_taken_is_taken_again(tmp_path):
+    """A process releasing the lock removes ``.lock``; one that opened the old file before
+    must not believe it holds the lock (two holders): it takes the new entry's."""
+    out = tmp_path / "O"
+    out.mkdir()
+    first = RunLock(out).acquire()
+    first.release()
+    assert not (out / ".lock").exists()
+    with RunLock(out):
+        with pytest.raises(Exception, match="another run is writing this directory"):
+            RunLock(out).acquire()
 
 
 def test_a_full_disk_error_is_no_link_problem(tmp_path, monkeypatch):

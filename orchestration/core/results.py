@@ -21,21 +21,32 @@ part, the same temporary-name-and-rename) and removed. Until the first flush the
 holds up to :data:`BLOCK_BYTES` of rows (its pages are touched only as rows arrive), so a
 run that ends within a second, as most single runs do, writes ``timeseries.parquet`` from
 it directly, once, with no parts; after the first flush it is ``block`` rows.
-If that fails (a full disk), the parts stay,
-readable, and :func:`recover` assembles them later; :func:`recover` also repairs a
-``run.json`` left at "running" by a killed process. Memory stays constant however long the
-run; the row groups are built with pyarrow directly and the parts are read back through
-``pyarrow.parquet.ParquetFile`` (no pandas, no ``pyarrow.dataset``, no dictionary encoding).
-``run.json`` is replaced atomically (write, sync, rename).
+If that fails (a full disk), the parts stay, readable, and :func:`recover` assembles them
+later; :func:`recover` also repairs a
+``run.json`` left at "running" by a killed process, and joins the readable parts up to a
+damaged one (which stays, with the parts after it, and is named in ``run.json``). Memory
+stays constant however long the run; the row groups are built with pyarrow directly and
+the parts are read back through ``pyarrow.parquet.ParquetFile`` (no pandas, no
+``pyarrow.dataset``, no dictionary encoding). ``run.json`` is replaced atomically (write,
+sync, rename) and is RFC 8259 JSON (:func:`orchestration.core.files.json_bytes`).
+
+**The link rule** (:mod:`orchestration.core.folders`): a run folder is opened once
+(:func:`open_run_folder`) and refused if one of the entries above (or a temporary
+``.*.tmp``, or an entry of ``.parts/``) is a link or of another kind; every entry is then
+reached relative to the folder's descriptor, written as a new file and renamed into
+place, or (the lock, the CSV) written in place only if it is no hard link to another file.
 """
 
 from __future__ import annotations
 
 import errno
 import fcntl
+import io
 import json
 import os
+import re
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -45,6 +56,7 @@ import pyarrow.parquet as pq
 
 from ..errors import ConfigError, OdinCosimError
 from .files import json_bytes
+from .folders import DIR, FILE, Folder, FolderError
 
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
 PARTS = ".parts"
@@ -54,14 +66,76 @@ BLOCK_BYTES = 16 << 20
 #: Rows per part (and per row group of timeseries.parquet).
 MIN_BLOCK_ROWS = 2048
 TIMESERIES = "timeseries.parquet"
+CSV = "timeseries.csv"
+RUN_JSON = "run.json"
+SCENARIO = "scenario.toml"
+CHECKPOINT = "checkpoint.json"
 LOCK = ".lock"
 #: Files of a run that a new run into the same directory replaces (never mixes).
-RUN_FILES = ("timeseries.parquet", "timeseries.csv", "run.json", "scenario.toml",
-             "checkpoint.json")
+RUN_FILES = (TIMESERIES, CSV, RUN_JSON, SCENARIO, CHECKPOINT)
+#: Every entry the tool keeps in a run folder and its kind (the link rule).
+RUN_ENTRIES = {**{name: FILE for name in RUN_FILES}, LOCK: FILE, PARTS: DIR}
+#: The largest run.json (or checkpoint.json) the tool reads [bytes]: larger is not one it wrote.
+MAX_METADATA_BYTES = 256 << 20
+_PART = re.compile(r"^part-\d{5,}\.parquet$")
+_ASSEMBLE_BUFFER = 1 << 20
 
 
 class ResultsError(OdinCosimError, OSError):
     """A run directory cannot be written or read; the message names the file."""
+
+
+def is_temp(name: str) -> bool:
+    """A temporary file of the tool (``.NAME....tmp``)."""
+    return name.startswith(".") and name.endswith(".tmp")
+
+
+def open_run_folder(directory: str | os.PathLike | Folder, *, create: bool = False,
+                    label: str = "run folder", extra: dict[str, str] | None = None) -> Folder:
+    """The run folder ``directory``, opened and checked by the link rule (module docstring):
+    a :class:`~orchestration.core.folders.FolderError` names an entry that is a link or of
+    another kind. ``extra``: more entries of the caller (a campaign's ``task.json``...)."""
+    if isinstance(directory, Folder):
+        folder = Folder(directory.path, os.dup(directory.fd), directory.label)
+    else:
+        folder = Folder.open(directory, create=create, label=label)
+    try:
+        folder.check({**RUN_ENTRIES, **(extra or {})}, patterns=[(is_temp, FILE)])
+        if folder.is_dir(PARTS):
+            with folder.child(PARTS) as parts:
+                parts.check_all(FILE)
+    except BaseException:
+        folder.close()
+        raise
+    return folder
+
+
+def read_json_object(folder: Folder, name: str, what: str = "run.json") -> dict[str, Any]:
+    """The JSON object in ``folder/name``; :class:`ResultsError` naming the file if it is
+    missing, not UTF-8 text, not JSON, or not an object."""
+    path = folder.path_of(name)
+    try:
+        data = folder.read_bytes(name, limit=MAX_METADATA_BYTES)
+    except FileNotFoundError:
+        raise ResultsError(f"{path}: missing (not a run directory?)") from None
+    except FolderError as exc:
+        raise ResultsError(str(exc)) from None
+    except OSError as exc:
+        raise ResultsError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ResultsError(f"{path}: not UTF-8 text (a binary file?), expected the {what} "
+                           f"the tool writes") from None
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise ResultsError(f"{path}: not valid JSON ({exc}), expected the {what} the tool "
+                           f"writes") from None
+    if not isinstance(value, dict):
+        raise ResultsError(f"{path}: a JSON {type(value).__name__}, expected an object (the "
+                           f"{what} the tool writes)")
+    return value
 
 
 def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
@@ -74,36 +148,25 @@ def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
     return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.ascontiguousarray(col))])
 
 
-def _fsync_dir(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # pragma: no cover - not every file system allows it
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+def _folder_of(path: Path) -> Folder:
+    return Folder.open(Path(path).parent, label="folder")
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a synced temporary file and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Write ``data`` to ``path`` via a new synced temporary file and a rename (the folder
+    opened by the link rule: the rename replaces the entry, never writes through a link)."""
+    with _folder_of(path) as folder:
+        folder.write_atomic(Path(path).name, data)
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write RFC 8259 JSON (:func:`~orchestration.core.files.json_bytes`: no NaN) to
-    ``path`` via a temporary file and a rename (never half-written)."""
+    """Write RFC 8259 JSON to ``path`` atomically (never half-written, never NaN)."""
     write_bytes_atomic(path, json_bytes(data))
+
+
+def write_json(folder: Folder, name: str, data: dict[str, Any]) -> None:
+    """:func:`write_json_atomic` into an open folder."""
+    folder.write_atomic(name, json_bytes(data))
 
 
 def schema_for(columns: Sequence[str], types: Sequence[str], units: Sequence[str | None] | None = None,
@@ -120,13 +183,19 @@ def schema_for(columns: Sequence[str], types: Sequence[str], units: Sequence[str
     return pa.schema(fields)
 
 
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
 class TimeSeriesWriter:
     """Record rows of live value arrays into a run directory (see the module docstring).
 
     Parameters
     ----------
-    directory : Path
-        Run directory (created).
+    directory : Path or Folder
+        Run directory (created if a path; checked by the link rule).
     columns : list of str
         ``instance.variable`` names (without ``time``).
     types : list of str
@@ -139,7 +208,7 @@ class TimeSeriesWriter:
     units, descriptions : list of str, optional
         Per column, written into the field metadata (``time`` is in s).
     csv : bool
-        Also write ``timeseries.csv``.
+        Also write ``timeseries.csv`` (appended to, if it holds rows already).
     block : int, optional
         Rows per part (row group); default :data:`MIN_BLOCK_ROWS`. Before the first flush
         the buffer holds up to :data:`BLOCK_BYTES` of rows (at least ``block``).
@@ -153,22 +222,26 @@ class TimeSeriesWriter:
         failed write is raised by the next :meth:`flush`, :meth:`mark` or :meth:`close`.
     """
 
-    def __init__(self, directory: Path, columns: list[str], types: list[str],
+    def __init__(self, directory: Path | Folder, columns: list[str], types: list[str],
                  sources: list[np.ndarray], select: np.ndarray, *, units=None,
                  descriptions=None, csv: bool = False, block: int | None = None,
                  flush_seconds: float = 1.0, first_part: int = 0, background: bool = False):
-        self.directory = Path(directory)
-        self.parts_dir = self.directory / PARTS
-        self.parts_dir.mkdir(parents=True, exist_ok=True)
+        self._folder = open_run_folder(directory, create=True)
+        self.directory = self._folder.path
+        self._parts = self._folder.child(PARTS, create=True)
+        self.parts_dir = self._parts.path
         self.columns = ["time", *columns]
         self.types = ["Real", *types]
         self.schema = schema_for(self.columns, self.types,
                                  ["s", *(units or [None] * len(columns))],
                                  ["communication point", *(descriptions or [None] * len(columns))])
         self.parquet_path = self.directory / TIMESERIES
-        self.csv_path = self.directory / "timeseries.csv" if csv else None
-        if self.csv_path is not None and not self.csv_path.exists():
-            self.csv_path.write_text(",".join(self.columns) + "\n")
+        self.csv_path = self.directory / CSV if csv else None
+        self._csv_fd = None
+        if csv:
+            self._csv_fd = self._folder.open_in_place(CSV, append=True)
+            if os.fstat(self._csv_fd).st_size == 0:
+                _write_all(self._csv_fd, (",".join(self.columns) + "\n").encode())
         self._sources = list(sources)
         start = 1 + sum(len(src) for src in self._sources)
         self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
@@ -178,10 +251,13 @@ class TimeSeriesWriter:
         self._first_part = first_part
         self._n = 0
         self.rows = 0            # rows appended by this writer
+        self.written_rows = 0    # rows of the parts this writer wrote (readable on disk)
         self.parts = first_part  # parts written so far (the next part's index)
         self.flush_seconds = float(flush_seconds)
         self._last_flush = time.monotonic()
         self._closed = False
+        #: timeseries.parquet holds every part written (set by :meth:`close`)
+        self.assembled = False
         self._pool = self._pending = None
         if background:
             from concurrent.futures import ThreadPoolExecutor
@@ -200,7 +276,9 @@ class TimeSeriesWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered rows as the next part (a complete parquet file)."""
+        """Write the buffered rows as the next parts (complete parquet files of at most
+        ``block`` rows; in the background thread if there is one). Rows of a part that
+        cannot be written are not kept (nor counted in :attr:`written_rows`)."""
         if self._n == 0:
             return
         self._wait()  # a part written in the background that failed is raised here first
@@ -208,7 +286,7 @@ class TimeSeriesWriter:
         while done < n:  # parts of at most `block` rows
             end = min(n, done + self._block)
             columns, table = self._table(done, end)
-            jobs.append((self.parts_dir / f"part-{self.parts:05d}.parquet", table, columns))
+            jobs.append((f"part-{self.parts:05d}.parquet", table, columns))
             self.parts += 1
             done = end
         self._n = 0
@@ -221,9 +299,10 @@ class TimeSeriesWriter:
             self._pending = self._pool.submit(self._write, jobs)
 
     def _write(self, jobs) -> None:
-        for path, table, columns in jobs:
-            write_part(path, table)
+        for name, table, columns in jobs:
+            write_part(self._parts, name, table)
             self._write_csv(columns)
+            self.written_rows += table.num_rows
 
     def _shutdown(self) -> None:
         if self._pool is not None:
@@ -236,29 +315,29 @@ class TimeSeriesWriter:
         if pending is not None:
             pending.result()
 
-    def mark(self) -> tuple[int, int, int]:
-        """Where the series stands, after a :meth:`flush`: (parts, rows, bytes of the CSV),
-        for :meth:`rewind`."""
+    def mark(self) -> tuple:
+        """Where the series stands, after a :meth:`flush` (and the background write): a
+        token for :meth:`rewind`."""
         self.flush()
         self._wait()
-        csv = self.csv_path.stat().st_size if self.csv_path is not None else 0
-        return self.parts, self.rows, csv
+        csv = os.fstat(self._csv_fd).st_size if self._csv_fd is not None else 0
+        return self.parts, self.rows, csv, self.written_rows
 
-    def rewind(self, mark: tuple[int, int, int]) -> None:
+    def rewind(self, mark: tuple) -> None:
         """Drop every row recorded after :meth:`mark` returned ``mark`` (the parts written
         since, the buffered rows, the CSV lines), as if they had never been recorded."""
-        parts, rows, csv = mark
+        parts, rows, csv, written = mark
         try:
             self._wait()  # (a part written since the mark goes too; its error does not matter)
         except OSError:
             pass
-        for part in part_files(self.directory)[parts:]:
-            part.unlink()
+        for name in [n for n in self._parts.names() if _PART.match(n)]:
+            if int(name[len("part-"):-len(".parquet")]) >= parts:
+                self._parts.unlink(name)
         self._n = 0
-        self.parts, self.rows = parts, rows
-        if self.csv_path is not None:
-            with self.csv_path.open("r+b") as f:
-                f.truncate(csv)
+        self.parts, self.rows, self.written_rows = parts, rows, written
+        if self._csv_fd is not None:
+            os.ftruncate(self._csv_fd, csv)
 
     def _set_buffer(self, rows: int) -> None:
         self._buf = np.empty((rows, self._width))
@@ -273,15 +352,14 @@ class TimeSeriesWriter:
         return columns, pa.Table.from_arrays(arrays, schema=self.schema)
 
     def _write_csv(self, columns: np.ndarray) -> None:
-        if self.csv_path is not None:
-            with self.csv_path.open("a") as f:
-                np.savetxt(f, columns.T, delimiter=",", fmt="%.17g")
-                f.flush()
-                os.fsync(f.fileno())
+        if self._csv_fd is not None:
+            text = io.StringIO()
+            np.savetxt(text, columns.T, delimiter=",", fmt="%.17g")
+            _write_all(self._csv_fd, text.getvalue().encode())
+            os.fsync(self._csv_fd)
 
     def close(self) -> None:
-        """Flush and assemble ``timeseries.parquet`` from the parts; the parts go away (if
-        nothing was flushed yet, the block is written as ``timeseries.parquet`` directly).
+        """Flush and assemble ``timeseries.parquet`` from the parts; the parts go away.
 
         Raises :class:`ResultsError` if the rows cannot be written (the parts written so far
         stay, readable; :func:`recover` assembles them). A second call does nothing.
@@ -290,167 +368,285 @@ class TimeSeriesWriter:
             return
         self._closed = True
         try:
-            self._wait()
-        except BaseException:  # a part failed: the rows written so far still become the series
-            self._shutdown()
-            assemble(self.directory, self.schema)
-            raise
-        self._shutdown()
-        if self._n and self.parts == self._first_part == 0 and not part_files(self.directory):
-            # nothing flushed yet: the block is the whole series, written once
-            columns, table = self._table()
             try:
-                write_series(self.directory, [table], self.schema)
-            except ResultsError as exc:
-                try:  # keep the rows as a part if the disk allows it
-                    self.flush()
-                except OSError as again:
-                    raise ResultsError(f"{exc}; keeping them as a part failed too ({again})") from None
-                raise ResultsError(f"{exc}; the {self.rows} rows are kept in "
-                                   f"{self.parts_dir}, 'odin-cosim recover {self.directory}' "
-                                   f"assembles them") from None
-            self._write_csv(columns)
-            self._n = 0
-            self._remove_parts_dir()
-            return
-        try:
-            self.flush()
+                self._wait()
+            except BaseException:  # a part failed: the rows written so far still become the series
+                self._shutdown()
+                assemble(self._folder, self.schema)
+                self.assembled = True
+                raise
+            self._shutdown()
+            if self._n and self.parts == self._first_part == 0 and not part_names(self._folder):
+                self._write_once()
+                return
+            try:
+                self.flush()
+            finally:
+                self._n = 0  # rows that could not be written are not kept
+                assemble(self._folder, self.schema)
+                self.assembled = True
         finally:
-            assemble(self.directory, self.schema)
+            if self._csv_fd is not None:
+                os.close(self._csv_fd)
+                self._csv_fd = None
+            self._parts.close()
+            self._folder.close()
 
-    def _remove_parts_dir(self) -> None:
+
+    def _write_once(self) -> None:
+        """Nothing flushed yet: the block is the whole series, written once (no parts); if
+        that fails, the rows are kept as parts if the disk allows it."""
+        columns, table = self._table()
         try:
-            self.parts_dir.rmdir()
-        except OSError:
-            pass
+            write_series(self._folder, [table], self.schema)
+        except ResultsError as exc:
+            try:  # keep the rows as a part if the disk allows it
+                self.flush()
+            except OSError as again:
+                self._n = 0
+                raise ResultsError(f"{exc}; keeping them as a part failed too ({again})") from None
+            raise ResultsError(f"{exc}; the {self.rows} rows are kept in {self.parts_dir}, "
+                               f"'odin-cosim recover {self.directory}' assembles them") from None
+        self.written_rows += self._n
+        self.assembled = True
+        self._write_csv(columns)
+        self._n = 0
+        self._folder.rmdir(PARTS)
 
 
-def write_part(path: Path, table: pa.Table) -> None:
+def write_part(parts: Folder, name: str, table: pa.Table) -> None:
     """One part: a complete parquet file, via a synced temporary file and a rename.
 
     Neither compressed nor with column statistics: a part lives until the run's end, when
     :func:`assemble` writes the rows again (with both); on the series, compression gains
-    nothing and both cost time at every flush (docs/performance.md)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        pq.write_table(table, tmp, use_dictionary=False, compression="none",
-                       write_statistics=False)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    nothing and both cost time at every flush (docs/performance.md). Encoded in memory and
+    written with one call (faster than pyarrow writing through a file object)."""
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf, use_dictionary=False, compression="none", write_statistics=False)
+    parts.write_atomic(name, memoryview(buf.getvalue()))
 
 
-def _read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
-    """One parquet file as a table, through ``ParquetFile`` (``pq.read_table`` goes through
-    ``pyarrow.dataset``, which imports pandas: 0.3 to 0.9 s at the end of every run)."""
-    with pq.ParquetFile(path) as f:
+def _read_parquet(folder: Folder, name: str, columns: list[str] | None = None) -> pa.Table:
+    """One parquet file of ``folder`` as a table, through ``ParquetFile`` (``pq.read_table``
+    goes through ``pyarrow.dataset``, which imports pandas: 0.3 to 0.9 s at the end of every
+    run), opened by the link rule."""
+    with folder.open_read(name) as fh, pq.ParquetFile(fh) as f:
         return f.read(columns=columns)
 
 
+def parquet_rows(folder: Folder, name: str) -> int:
+    """Rows of a parquet file of ``folder``, from its footer."""
+    with folder.open_read(name) as fh, pq.ParquetFile(fh) as f:
+        return f.metadata.num_rows
+
+
+def part_names(folder: Folder) -> list[str]:
+    """The parts of a run folder (``.parts/part-NNNNN.parquet``), in order."""
+    if not folder.is_dir(PARTS):
+        return []
+    with folder.child(PARTS) as parts:
+        return [n for n in parts.names() if _PART.match(n)]
+
+
 def part_files(directory: Path) -> list[Path]:
-    return sorted((Path(directory) / PARTS).glob("part-*.parquet"))
+    """The paths of the parts of the run folder ``directory``, in order."""
+    with open_run_folder(directory) as folder:
+        return [folder.path / PARTS / n for n in part_names(folder)]
 
 
-def assemble(directory: Path, schema: pa.Schema | None = None) -> int:
-    """Join the parts of ``directory`` into ``timeseries.parquet``; returns its rows.
+@dataclass(frozen=True)
+class Joined:
+    """What :func:`assemble` did: the rows of ``timeseries.parquet``, the parts joined, and
+    (``prefix`` mode) the parts left in ``.parts`` from the first damaged one on."""
 
-    Without parts an existing ``timeseries.parquet`` is kept. On failure (a full disk) the
-    partial file is removed, the parts stay and :class:`ResultsError` says why.
+    rows: int
+    joined: int = 0
+    left: tuple[str, ...] = ()
+    damaged: str | None = None
+
+
+def assemble(directory: Path | Folder, schema: pa.Schema | None = None, *,
+             prefix: bool = False) -> Joined:
+    """Join the parts of ``directory`` into ``timeseries.parquet`` (module docstring).
+
+    Without parts an existing ``timeseries.parquet`` is kept. On a write failure (a full
+    disk) the partial file is removed, the parts stay and :class:`ResultsError` says why. A
+    part that cannot be read is a :class:`ResultsError` naming it; with ``prefix`` the parts
+    before it are joined instead, and it and the parts after it stay in ``.parts``.
     """
-    directory = Path(directory)
-    parts = part_files(directory)
-    target = directory / TIMESERIES
-    if not parts:
-        if target.exists():
-            return pq.ParquetFile(target).metadata.num_rows
+    with open_run_folder(directory) as folder:
+        return _assemble(folder, schema, prefix)
+
+
+def _assemble(folder: Folder, schema: pa.Schema | None, prefix: bool) -> Joined:
+    names = part_names(folder)
+    target = folder.path_of(TIMESERIES)
+    if not names:
+        if folder.is_file(TIMESERIES):
+            try:
+                return Joined(parquet_rows(folder, TIMESERIES))
+            except Exception as exc:  # pyarrow: ArrowInvalid, OSError...
+                raise ResultsError(f"{target}: unreadable ({type(exc).__name__}: {exc})") from None
         if schema is None:
-            return 0
-    rows = write_series(directory, (_read_parquet(part) for part in parts), schema, len(parts))
-    for part in parts:
-        part.unlink(missing_ok=True)
-    try:
-        (directory / PARTS).rmdir()
-    except OSError:
-        pass
-    return rows
+            return Joined(0)
+    joined, damaged = [], []
+    with folder.child(PARTS) if names else _no_parts() as parts:
+
+        def tables():
+            for name in names:
+                try:
+                    table = _read_parquet(parts, name)
+                    if joined and not table.schema.equals(first[0]):
+                        raise ValueError("its columns differ from the earlier parts'")
+                except Exception as exc:  # a damaged part
+                    damaged.append(f"{parts.path_of(name)}: unreadable ({type(exc).__name__}: {exc})")
+                    if not prefix:
+                        raise ResultsError(f"{damaged[0]}; the rows of the parts before it are "
+                                           f"readable, 'odin-cosim recover {folder.path}' joins "
+                                           f"them") from None
+                    return
+                if not joined:
+                    first.append(table.schema)
+                joined.append(name)
+                yield table
+
+        first: list = []
+        if schema is None and names:  # nothing to write if no part can be read
+            try:
+                first_table = _read_parquet(parts, names[0])
+            except Exception as exc:
+                damaged.append(f"{parts.path_of(names[0])}: unreadable ({type(exc).__name__}: {exc})")
+                if not prefix:
+                    raise ResultsError(f"{damaged[0]}; 'odin-cosim recover {folder.path}' keeps "
+                                       f"the parts") from None
+                rows = parquet_rows(folder, TIMESERIES) if folder.is_file(TIMESERIES) else 0
+                return Joined(rows, 0, tuple(names), damaged[0])
+            del first_table
+        rows = write_series(folder, tables(), schema, len(names))
+        for name in joined:
+            parts.unlink(name)
+    damaged_one = damaged[0] if damaged else None
+    left = tuple(n for n in names if n not in joined)
+    if not left:
+        folder.rmdir(PARTS)
+    return Joined(rows, len(joined), left, damaged_one)
 
 
-def write_series(directory: Path, tables, schema: pa.Schema | None = None, parts: int = 0) -> int:
+def write_series(directory: Path | Folder, tables, schema: pa.Schema | None = None, parts: int = 0) -> int:
     """Write ``timeseries.parquet`` of ``directory`` from ``tables`` (one row group each; the
-    schema of the first if ``schema`` is None), via a synced temporary file and a rename;
-    returns the rows. On failure the partial file is removed and :class:`ResultsError` says
-    why (and where the ``parts`` that keep the rows are, if any)."""
-    directory = Path(directory)
-    target = directory / TIMESERIES
-    tmp = directory / f".{TIMESERIES}.tmp"
-    rows = 0
-    try:
-        writer = None
+    schema of the first if ``schema`` is None), by the link rule (a new synced file renamed
+    into place); returns the rows. On failure the partial file is removed and
+    :class:`ResultsError` says why (and where the ``parts`` that keep the rows are, if any)."""
+    with open_run_folder(directory) as folder:
+        rows = 0
+
+        def write(fh) -> None:
+            nonlocal rows
+            writer = None
+            try:
+                for table in tables:
+                    if writer is None:
+                        writer = pq.ParquetWriter(fh, schema or table.schema, use_dictionary=False)
+                    writer.write_table(table)
+                    rows += table.num_rows
+                if writer is None:  # no rows at all: an empty, readable file
+                    writer = pq.ParquetWriter(fh, schema, use_dictionary=False)
+            finally:
+                if writer is not None:
+                    writer.close()
+
         try:
-            for table in tables:
-                if writer is None:
-                    writer = pq.ParquetWriter(tmp, schema or table.schema, use_dictionary=False)
-                writer.write_table(table)
-                rows += table.num_rows
-            if writer is None:  # no rows at all: an empty, readable file
-                writer = pq.ParquetWriter(tmp, schema, use_dictionary=False)
-        finally:
-            if writer is not None:
-                writer.close()
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-        _fsync_dir(directory)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        kept = (f"; the {parts} parts in {directory / PARTS} keep the rows, 'odin-cosim recover "
-                f"{directory}' assembles them") if parts else ""
-        raise ResultsError(f"{target}: the time series could not be written ({exc}){kept}") from None
-    return rows
+            folder.write_with(TIMESERIES, write, buffering=_ASSEMBLE_BUFFER)
+        except ResultsError:
+            raise
+        except OSError as exc:
+            kept = (f"; the {parts} parts in {folder.path / PARTS} keep the rows, 'odin-cosim "
+                    f"recover {folder.path}' assembles them") if parts else ""
+            raise ResultsError(f"{folder.path_of(TIMESERIES)}: the time series could not be "
+                               f"written ({exc}){kept}") from None
+        folder.fsync()
+        return rows
+
+
+class _no_parts:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return None
 
 
 class RunLock:
-    """An exclusive lock on a run directory (``.lock``, held while a process writes it)."""
+    """An exclusive lock on a run directory (``.lock``, held while a process writes it).
 
-    def __init__(self, directory: Path):
-        self.directory = Path(directory)
+    The lock file is opened by the link rule (never a link, never a hard link to another
+    file) and, once locked, checked to be still the folder's ``.lock`` (a process releasing
+    the lock removes the entry)."""
+
+    def __init__(self, directory: Path | Folder):
+        self._given = directory
+        self.directory = directory.path if isinstance(directory, Folder) else Path(directory)
         self.path = self.directory / LOCK
         self._fd: int | None = None
+        self._folder: Folder | None = None
 
     def acquire(self) -> "RunLock":
+        self._folder = (Folder(self._given.path, os.dup(self._given.fd), self._given.label)
+                        if isinstance(self._given, Folder) else Folder.open(self.directory, label="run folder"))
         try:
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            for _ in range(100):  # the entry replaced under us: a holder just released it
+                if self._try_lock():
+                    return self
+            raise ConfigError(f"{self.directory}: cannot take the lock {LOCK} (it keeps being replaced)")
+        except BaseException:
+            self._folder.close()
+            self._folder = None
+            raise
+
+    def _try_lock(self) -> bool:
+        folder = self._folder
+        try:
+            fd = folder.open_in_place(LOCK)
+        except FolderError:
+            raise
         except OSError as exc:
             raise ConfigError(f"{self.directory}: cannot write the run directory ({exc.strerror})") from None
         try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
-            os.close(self._fd)
-            self._fd = None
+            holder = ""
+            try:
+                text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+                holder = f" (pid {text})" if text.isdigit() else ""
+            except OSError:
+                pass
+            os.close(fd)
             if exc.errno in (errno.EAGAIN, errno.EACCES):
-                holder = ""
-                try:
-                    holder = f" (pid {self.path.read_text().strip()})"
-                except OSError:
-                    pass
                 raise ConfigError(f"{self.directory}: another run is writing this directory"
                                   f"{holder}; wait for it, or choose another --out") from None
             raise
-        os.ftruncate(self._fd, 0)
-        os.write(self._fd, f"{os.getpid()}\n".encode())
-        return self
+        st, now = os.fstat(fd), folder.lstat(LOCK)
+        if now is None or (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
+            os.close(fd)
+            return False
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return True
 
     def release(self) -> None:
         if self._fd is not None:
             try:
+                st, now = os.fstat(self._fd), self._folder.lstat(LOCK)
+                if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
+                    self._folder.unlink(LOCK)
                 fcntl.flock(self._fd, fcntl.LOCK_UN)
             finally:
                 os.close(self._fd)
                 self._fd = None
-            self.path.unlink(missing_ok=True)
+        if self._folder is not None:
+            self._folder.close()
+            self._folder = None
 
     def __enter__(self) -> "RunLock":
         return self.acquire()
@@ -459,40 +655,59 @@ class RunLock:
         self.release()
 
 
-def clear_run(directory: Path) -> None:
-    """Remove what an earlier run left in ``directory`` (its files and parts), nothing else."""
-    directory = Path(directory)
-    for name in RUN_FILES:
-        (directory / name).unlink(missing_ok=True)
-    for part in part_files(directory):
-        part.unlink()
-    for tmp in directory.glob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+def clear_run(directory: Path | Folder) -> None:
+    """Remove what an earlier run left in ``directory`` (its files, parts and temporary
+    files), nothing else; entries are unlinked, never followed."""
+    with open_run_folder(directory) as folder:
+        for name in RUN_FILES:
+            folder.unlink(name)
+        if folder.is_dir(PARTS):
+            with folder.child(PARTS) as parts:
+                for name in parts.names():
+                    parts.unlink(name)
+        for name in folder.names():
+            if is_temp(name):
+                folder.unlink(name)
 
 
 def recover(directory: str | Path) -> dict[str, Any]:
     """Make a run directory whole after a crash: assemble the parts, repair ``run.json``.
 
     A ``run.json`` that still says "running" (the process was killed: SIGKILL, power loss)
-    becomes "killed", with the rows recovered and where the run stopped. Refused while a
-    process holds the directory's lock. Returns the repaired metadata.
+    becomes "killed", with the rows recovered and where the run stopped. The readable parts
+    are joined up to the first damaged one, which stays in ``.parts`` with the parts after
+    it (``run.json``: ``parts_left``, ``damaged_part``). Refused while a process holds the
+    directory's lock. Returns the repaired metadata.
     """
-    directory = Path(directory)
-    if not (directory / "run.json").is_file():
-        raise ResultsError(f"{directory}: no run.json (not a run directory)")
-    with RunLock(directory):
-        meta = json.loads((directory / "run.json").read_text())
-        rows = assemble(directory)
-        if meta.get("status") == "running":
-            meta["status"] = "killed"
-            meta["error"] = "the run process ended without finishing (killed?); recovered"
-        meta["rows"] = rows
-        if rows:
-            t = _read_parquet(directory / TIMESERIES, columns=["time"]).column("time")
-            meta["end_time"] = float(t[rows - 1].as_py())
-            meta["stopped_at"] = f"after {rows} recorded rows, t = {meta['end_time']:g} s"
-        meta["recovered"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        write_json_atomic(directory / "run.json", meta)
+    with open_run_folder(directory) as folder:
+        if not folder.is_file(RUN_JSON):
+            raise ResultsError(f"{folder.path}: no run.json (not a run directory)")
+        meta = read_json_object(folder, RUN_JSON)
+        with RunLock(folder):
+            joined = assemble(folder, prefix=True)
+            if meta.get("status") == "running":
+                meta["status"] = "killed"
+                meta["error"] = "the run process ended without finishing (killed?); recovered"
+            meta["rows"] = joined.rows
+            meta.pop("rows_in_parts", None)
+            if joined.rows:
+                t = _read_parquet(folder, TIMESERIES, columns=["time"]).column("time")
+                meta["end_time"] = float(t[joined.rows - 1].as_py())
+                meta["stopped_at"] = f"after {joined.rows} recorded rows, t = {meta['end_time']:g} s"
+            if joined.left:
+                meta["parts_left"] = list(joined.left)
+                meta["damaged_part"] = joined.damaged
+                rows_note = f"{joined.rows} rows joined; {joined.damaged}: it and the parts after it stay in {PARTS}"
+                meta["error"] = f"{meta['error']}; {rows_note}" if meta.get("error") else rows_note
+            else:
+                meta.pop("parts_left", None)
+                meta.pop("damaged_part", None)
+            meta["recovered"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+            try:
+                write_json(folder, RUN_JSON, meta)
+            except OSError as exc:
+                raise ResultsError(f"{folder.path_of(RUN_JSON)}: could not be written ({exc.strerror}); "
+                                   f"timeseries.parquet holds {joined.rows} rows") from None
     return meta
 
 
@@ -501,13 +716,10 @@ def read_run(directory: str | Path, columns: list[str] | None = None):
 
     ``columns``: read only these (those the run did not record are left out), not all.
     """
-    import pandas as pd
-
-    directory = Path(directory)
-    meta = json.loads((directory / "run.json").read_text())
-    if columns is None:
-        return meta, pd.read_parquet(directory / TIMESERIES)
-    import pyarrow.parquet as pq
-
-    have = set(pq.ParquetFile(directory / TIMESERIES).schema_arrow.names)
-    return meta, pd.read_parquet(directory / TIMESERIES, columns=[c for c in columns if c in have])
+    with open_run_folder(directory) as folder:
+        meta = read_json_object(folder, RUN_JSON)
+        with folder.open_read(TIMESERIES) as fh, pq.ParquetFile(fh) as f:
+            if columns is not None:
+                have = set(f.schema_arrow.names)
+                columns = [c for c in columns if c in have]
+            return meta, f.read(columns=columns).to_pandas()

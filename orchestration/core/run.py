@@ -3,12 +3,17 @@
 :func:`run_scenario` writes a run directory (see :mod:`orchestration.core.results`).
 docs/guarantees.md says what survives which fault; in short:
 
-* the directory is locked while the run writes it (a second run into it is refused), and
-  what an earlier run left there is removed first, so its files never mix with this run's;
+* the directory is opened by the link rule (:mod:`orchestration.core.folders`: a link
+  planted among its entries is refused), locked while the run writes it (a second run into
+  it is refused), and what an earlier run left there is removed first, so its files never
+  mix with this run's;
 * whatever happens after the master is set up, the time series holds every recorded row
   up to the last completed step (up to the last flush, about a second, after SIGKILL) and
   ``run.json`` says whether the run is ``complete``, ``failed`` (with the error and the
-  time it stopped at) or ``interrupted`` (SIGINT, SIGTERM, SIGHUP);
+  time it stopped at) or ``interrupted`` (SIGINT, SIGTERM, SIGHUP), and how many rows a
+  reader finds in ``timeseries.parquet`` (``rows``; on a full disk the rows still in
+  ``.parts`` are ``rows_in_parts``, which ``odin-cosim recover`` joins);
+* a complete run records the SHA-256 of its files in ``run.json`` (``files``);
 * with ``checkpoint_every`` the FMU states are saved every that many simulated seconds
   (``checkpoint.json``), and :func:`resume_run` continues a run that was killed or
   interrupted from its last checkpoint, with results identical to an uninterrupted run;
@@ -25,7 +30,6 @@ from __future__ import annotations
 
 import base64
 import functools
-import json
 import logging
 import os
 import platform
@@ -42,16 +46,26 @@ import tomli_w
 
 from ..errors import ConfigError, MasterError, OdinCosimError, ScenarioError
 from .files import file_sha256, json_bytes
+from .folders import Folder, FolderError
 from .master import Master
 from .realtime import Pacer
 from .plan import Plan, json_value, plan_scenario
 from .results import (
+    CHECKPOINT,
+    CSV,
+    PARTS,
+    RUN_JSON,
+    SCENARIO,
+    TIMESERIES,
+    ResultsError,
     RunLock,
     TimeSeriesWriter,
     clear_run,
-    part_files,
-    write_bytes_atomic,
-    write_json_atomic,
+    open_run_folder,
+    part_names,
+    read_json_object,
+    write_json,
+    write_part,
 )
 from .scenario import Scenario
 
@@ -61,7 +75,6 @@ log = logging.getLogger("odin_cosim")
 
 #: Signals that stop a run between two steps, cleanly ("interrupted").
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-CHECKPOINT = "checkpoint.json"
 #: How often a run restarts from one checkpoint after a lost backend before it fails (a
 #: backend that dies again on the same way is a fault of the FMU, not of the process).
 RESTARTS_PER_CHECKPOINT = 2
@@ -92,8 +105,30 @@ class RunResult:
     error: str | None = None
     #: simulated seconds computed by this call (a resumed run: since the checkpoint)
     simulated: float = 0.0
+    #: rows a reader finds in timeseries.parquet, and rows left in .parts (a full disk)
+    rows: int = 0
+    rows_in_parts: int = 0
+    #: run.json could be written with the final status
+    metadata_written: bool = True
     #: a paced run's figures (run.json's ``real_time``), else None
     real_time: dict | None = None
+
+    @property
+    def kept(self) -> str:
+        """What the run directory holds, in words (the CLI's message)."""
+        where = self.directory
+        if self.rows:
+            text = f"{self.rows} rows readable in {where / TIMESERIES}"
+        elif self.rows_in_parts:
+            text = f"no rows in {where / TIMESERIES}"
+        else:
+            text = f"no rows were kept in {where}"
+        if self.rows_in_parts:
+            text += (f"; {self.rows_in_parts} rows kept in {where / PARTS}, which "
+                     f"'odin-cosim recover {where}' joins into {TIMESERIES}")
+        if not self.metadata_written:
+            text += f"; {where / RUN_JSON} could not be updated (it does not say {self.status!r})"
+        return text
 
 
 @functools.lru_cache(maxsize=1)
@@ -150,74 +185,89 @@ def build_master(scenario: Scenario, fmi_call_logger=None, record: bool = True,
         raise
 
 
-def _prepare(out_dir: Path) -> None:
-    """The run directory exists and is a writable folder; ConfigError naming it if not."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"--out {out_dir}: exists and is not a folder")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out {out_dir}: cannot create the folder ({exc.strerror})") from None
+def _prepare(out_dir: Path, resume: bool) -> Folder:
+    """The run directory, a writable folder opened by the link rule; ConfigError naming it
+    if not."""
+    folder = open_run_folder(out_dir, create=not resume, label="--out" if not resume else "run folder")
     if not os.access(out_dir, os.W_OK | os.X_OK):
+        folder.close()
         raise ConfigError(f"--out {out_dir}: the folder is not writable")
+    return folder
 
 
-def _checkpoint(master: Master, writer: TimeSeriesWriter, out_dir: Path, rows_before: int) -> tuple:
-    """Flush the rows, then save every FMU state and the master's position (atomic).
-    Returns (the checkpoint, with the states as bytes; where the writer stood), for a
-    restart in this process."""
-    writer.flush()
+def _checkpoint_steps(checkpoint_every: float | None, step: float) -> int:
+    return max(1, int(round(checkpoint_every / step))) if checkpoint_every else 0
+
+
+def check_checkpoint_every(checkpoint_every: float | None, scenario: Scenario) -> None:
+    """``--checkpoint-every``: seconds > 0 of which at least one falls inside the run."""
+    if checkpoint_every is None:
+        return
+    if not (checkpoint_every > 0 and checkpoint_every < float("inf")):
+        raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
+    if _checkpoint_steps(checkpoint_every, scenario.step) >= scenario.n_steps:
+        raise ScenarioError(f"--checkpoint-every {checkpoint_every:g}: no checkpoint would be "
+                            f"written (the run is {scenario.duration:g} s long, and none is "
+                            f"kept at its end); give fewer seconds than the duration")
+
+
+def _checkpoint(master: Master, writer: TimeSeriesWriter, folder: Folder, rows_before: int) -> tuple:
+    """Write the rows (and wait for a background write), then save every FMU state and the
+    master's position (atomic): a checkpoint covers only rows on disk. Returns (the
+    checkpoint, with the states as bytes; where the writer stood), for a restart in this
+    process."""
+    mark = writer.mark()
     cp = master.checkpoint()
     states = cp["states"]
     cp["states"] = {k: base64.b64encode(v).decode() for k, v in states.items()}
-    cp.update(parts=writer.parts, rows=rows_before + writer.rows,
+    cp.update(parts=writer.parts, rows=rows_before + writer.written_rows,
               saved=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    write_bytes_atomic(out_dir / CHECKPOINT, json_bytes(cp, indent=None))
-    return dict(cp, states=states), writer.mark()
+    folder.write_atomic(CHECKPOINT, json_bytes(cp, indent=None))
+    return dict(cp, states=states), mark
 
 
-def _load_checkpoint(out_dir: Path) -> dict[str, Any]:
-    path = out_dir / CHECKPOINT
+def _load_checkpoint(folder: Folder) -> dict[str, Any]:
+    if not folder.is_file(CHECKPOINT):
+        raise ConfigError(f"{folder.path}: no {CHECKPOINT} to resume from (run with "
+                          f"--checkpoint-every SECONDS)")
     try:
-        cp = json.loads(path.read_text())
+        cp = read_json_object(folder, CHECKPOINT, "checkpoint")
+    except ResultsError as exc:
+        raise ConfigError(f"{exc}; the run cannot be resumed") from None
+    try:
         cp["states"] = {k: base64.b64decode(v) for k, v in cp["states"].items()}
         return cp
-    except FileNotFoundError:
-        raise ConfigError(f"{out_dir}: no {CHECKPOINT} to resume from (run with "
-                          f"--checkpoint-every SECONDS)") from None
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"{path}: not a checkpoint ({exc})") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ConfigError(f"{folder.path_of(CHECKPOINT)}: not a checkpoint ({exc})") from None
 
 
-def _rows_up_to_checkpoint(out_dir: Path, cp: dict[str, Any]) -> None:
+def _rows_up_to_checkpoint(folder: Folder, cp: dict[str, Any]) -> None:
     """Leave exactly the rows of the checkpoint in the parts (the later ones are recomputed).
 
     The parts may have been assembled already (``odin-cosim recover``): the checkpoint's
     rows are then taken back from ``timeseries.parquet`` into the first part.
     """
-    import pyarrow.parquet as pq
+    from .results import _read_parquet
 
-    from .results import PARTS, TIMESERIES, write_part
-
-    parts = part_files(out_dir)
-    if len(parts) >= cp["parts"] and all(p.name == f"part-{i:05d}.parquet"
+    parts = part_names(folder)
+    if len(parts) >= cp["parts"] and all(p == f"part-{i:05d}.parquet"
                                          for i, p in enumerate(parts[:cp["parts"]])):
-        for extra in parts[cp["parts"]:]:
-            extra.unlink()
-        (out_dir / TIMESERIES).unlink(missing_ok=True)
+        with folder.child(PARTS) as pf:
+            for extra in parts[cp["parts"]:]:
+                pf.unlink(extra)
+        folder.unlink(TIMESERIES)
         return
-    series = out_dir / TIMESERIES
-    if not series.is_file():
-        raise ConfigError(f"{out_dir}: the rows before the checkpoint are gone (no parts, no "
+    if not folder.is_file(TIMESERIES):
+        raise ConfigError(f"{folder.path}: the rows before the checkpoint are gone (no parts, no "
                           f"{TIMESERIES}); the run cannot be resumed")
-    table = pq.read_table(series)
+    table = _read_parquet(folder, TIMESERIES)
     if table.num_rows < cp["rows"]:
-        raise ConfigError(f"{series}: {table.num_rows} rows, the checkpoint needs {cp['rows']}")
-    for part in parts:
-        part.unlink()
-    (out_dir / PARTS).mkdir(exist_ok=True)
-    write_part(out_dir / PARTS / "part-00000.parquet", table.slice(0, cp["rows"]))
-    series.unlink()
+        raise ConfigError(f"{folder.path_of(TIMESERIES)}: {table.num_rows} rows, the checkpoint needs {cp['rows']}")
+    with folder.child(PARTS, create=True) as pf:
+        for part in parts:
+            pf.unlink(part)
+        write_part(pf, "part-00000.parquet", table.slice(0, cp["rows"]))
+    folder.unlink(TIMESERIES)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
@@ -243,13 +293,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     (:func:`~orchestration.core.plan.plan_scenario`) before anything is written.
     """
     out_dir = Path(out_dir)
-    if checkpoint_every is not None and not (checkpoint_every > 0 and checkpoint_every < float("inf")):
-        raise ScenarioError(f"--checkpoint-every must be a number of seconds > 0, got {checkpoint_every!r}")
-    if checkpoint_every is not None and \
-            max(1, int(round(checkpoint_every / scenario.step))) >= scenario.n_steps:
-        raise ScenarioError(f"--checkpoint-every {checkpoint_every:g}: no checkpoint would be "
-                            f"written (the run is {scenario.duration:g} s long, and none is "
-                            f"kept at its end); give fewer seconds than the duration")
+    check_checkpoint_every(checkpoint_every, scenario)
     if real_time is not None:
         try:
             Pacer(scenario.step, real_time, policy=real_time_policy)
@@ -257,60 +301,118 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
             raise ScenarioError(str(exc)) from None
     master = build_master(scenario, fmi_call_logger, on_message=on_message, inputs=inputs,
                           unzip_dirs=unzip_dirs, rebuild_stale=rebuild_stale)  # checks
+    folder = lock = None
     try:
-        _prepare(out_dir)
-        lock = RunLock(out_dir).acquire()
+        folder = _prepare(out_dir, resume)
+        lock = RunLock(folder).acquire()
     except BaseException:
+        if folder is not None:
+            folder.close()
         master.close()
         master.plan.close()
         raise
     try:
         pacing = (real_time, real_time_policy) if real_time is not None else None
-        return _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume,
+        return _run_locked(scenario, master, folder, csv, progress, checkpoint_every, resume,
                            pacing)
     finally:
         lock.release()
+        folder.close()
 
 
-def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resume,
+def _new_run(scenario: Scenario, master: Master, folder: Folder, csv: bool,
+             checkpoint_every: float | None) -> dict[str, Any]:
+    """Clear the folder of an earlier run; write scenario.toml and the first run.json."""
+    plan = master.plan
+    toml = tomli_w.dumps(scenario.to_toml_dict()).encode()
+    meta: dict[str, Any] = {
+        "scenario": scenario.name,
+        "scenario_source": scenario.source,
+        "status": "running",
+        "scheme": scenario.scheme,
+        "step": scenario.step,
+        "start_time": scenario.start_time,
+        "duration": scenario.duration,
+        "seed": scenario.seed,
+        "record_every": scenario.record_every,
+        "csv": bool(csv),
+        "checkpoint_every": checkpoint_every,
+        "order": list(plan.order),
+        "fmus": {i.name: _fmu_record(plan, i.name) for i in plan.instances},
+        "parameters": {k: {p: json_value(x) for p, x in v.items()}
+                       for k, v in plan.parameters.items()},
+        "effective_parameters": {k: dict(v) for k, v in plan.effective_parameters.items()},
+        "parameter_sources": {k: dict(v) for k, v in plan.parameter_sources.items()},
+        "dropped_parameters": {k: list(v) for k, v in plan.dropped_parameters.items()},
+        "input_file": None if master.inputs is None else {
+            "file": str(master.inputs.path), "sha256": file_sha256(master.inputs.path),
+            "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
+        "versions": dict(_versions()),
+        "git_revision": _git_revision(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    units = list(plan.recording.units)
+    meta["columns"] = {"time": "s", **dict(zip(master.output_names, units))}
+    clear_run(folder)
+    try:
+        folder.write_atomic(SCENARIO, toml)
+        write_json(folder, RUN_JSON, meta)
+    except OSError as exc:
+        clear_run(folder)
+        raise ResultsError(f"{folder.path}: cannot write the run's files ({exc.strerror or exc}); "
+                           f"nothing was run, nothing is left there") from None
+    return meta
+
+
+def _file_record(folder: Folder, name: str) -> dict[str, Any]:
+    import hashlib
+
+    h, size = hashlib.sha256(), 0
+    with folder.open_read(name) as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+            size += len(chunk)
+    return {"sha256": h.hexdigest(), "bytes": size}
+
+
+def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_every, resume,
                 pacing=None) -> RunResult:
     plan = master.plan
-    cp = _load_checkpoint(out_dir) if resume else None
-    if cp is None:
-        clear_run(out_dir)
-        write_bytes_atomic(out_dir / "scenario.toml", tomli_w.dumps(scenario.to_toml_dict()).encode())
-        meta: dict[str, Any] = {
-            "scenario": scenario.name,
-            "scenario_source": scenario.source,
-            "status": "running",
-            "scheme": scenario.scheme,
-            "step": scenario.step,
-            "start_time": scenario.start_time,
-            "duration": scenario.duration,
-            "seed": scenario.seed,
-            "record_every": scenario.record_every,
-            "order": list(plan.order),
-            "fmus": {i.name: _fmu_record(plan, i.name) for i in plan.instances},
-            "parameters": {k: {p: json_value(x) for p, x in v.items()}
-                           for k, v in plan.parameters.items()},
-            "effective_parameters": {k: dict(v) for k, v in plan.effective_parameters.items()},
-            "parameter_sources": {k: dict(v) for k, v in plan.parameter_sources.items()},
-            "dropped_parameters": {k: list(v) for k, v in plan.dropped_parameters.items()},
-            "input_file": None if master.inputs is None else {
-                "file": str(master.inputs.path), "sha256": file_sha256(master.inputs.path),
-                "columns": master.inputs.columns, "interpolation": master.inputs.interpolation},
-            "versions": dict(_versions()),
-            "git_revision": _git_revision(),
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        }
+    out_dir = folder.path
+    cp = None
+    if not resume:
+        meta = _new_run(scenario, master, folder, csv, checkpoint_every)
     else:
-        meta = json.loads((out_dir / "run.json").read_text())
+        try:
+            meta = read_json_object(folder, RUN_JSON)
+        except (ResultsError, FolderError, OSError) as exc:
+            raise ConfigError(f"{exc}; the run cannot be resumed") from None
+        if meta.get("status") == "complete":
+            raise ConfigError(f"{out_dir}: the run is complete; nothing to resume")
+        if csv and not meta.get("csv"):
+            raise ConfigError(f"--csv: the run in {out_dir} did not write {CSV}; a resumed run "
+                              f"continues the files the run has (its CSV would start mid-run)")
+        csv = bool(meta.get("csv"))
+        if checkpoint_every is None and meta.get("checkpoint_every") is not None:
+            checkpoint_every = meta["checkpoint_every"]
+            try:
+                if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, (int, float)):
+                    raise ScenarioError(f"expected a number of seconds, got {checkpoint_every!r}")
+                check_checkpoint_every(checkpoint_every, scenario)
+            except ScenarioError as exc:
+                raise ConfigError(f"{folder.path_of(RUN_JSON)}: checkpoint_every: {exc}") from None
+        cp = _load_checkpoint(folder)
+        _rows_up_to_checkpoint(folder, cp)
         meta.update(status="running", resumed_from_step=cp["k"],
                     resumed=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-        _rows_up_to_checkpoint(out_dir, cp)
+        for key in ("error", "stopped_at", "rows_in_parts", "parts_left", "damaged_part", "files"):
+            meta.pop(key, None)
+        try:
+            write_json(folder, RUN_JSON, meta)
+        except OSError as exc:
+            raise ResultsError(f"{folder.path_of(RUN_JSON)}: cannot be written ({exc.strerror}); "
+                               f"nothing was run") from None
     units, descriptions = list(plan.recording.units), list(plan.recording.descriptions)
-    meta["columns"] = {"time": "s", **dict(zip(master.output_names, units))}
-    write_json_atomic(out_dir / "run.json", meta)
 
     writer = None
     status, error = "failed", None
@@ -335,7 +437,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
     bar = None
     n = scenario.n_steps
     every = scenario.record_every
-    cp_steps = max(1, int(round(checkpoint_every / scenario.step))) if checkpoint_every else 0
+    cp_steps = _checkpoint_steps(checkpoint_every, scenario.step)
     pacer = Pacer(scenario.step, pacing[0], policy=pacing[1]) if pacing is not None else None
     restarts: list[dict[str, Any]] = []
     try:
@@ -343,7 +445,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         if cp is not None:
             master.restore(cp)
         sources, select = master.record_layout()
-        writer = TimeSeriesWriter(out_dir, master.output_names, master.output_types(), sources,
+        writer = TimeSeriesWriter(folder, master.output_names, master.output_types(), sources,
                                   select, units=units, descriptions=descriptions, csv=csv,
                                   first_part=cp["parts"] if cp else 0,
                                   background=pacer is not None)
@@ -386,7 +488,7 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
             if steps % every == 0 or steps == n:
                 append(master.time)
             if cp_steps and steps % cp_steps == 0 and steps < n:
-                last_cp, from_last = _checkpoint(master, writer, out_dir, rows_before), 0
+                last_cp, from_last = _checkpoint(master, writer, folder, rows_before), 0
             if pacer is not None:
                 pacer.wait()
             if bar is not None and steps % 100 == 0:
@@ -418,7 +520,10 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         master.close()
         master.plan.close()  # an archive's private folder
     wall = time.perf_counter() - t_wall
-    rows = rows_before + (writer.rows if writer is not None else 0)
+    on_disk = rows_before + (writer.written_rows if writer is not None else 0)
+    # rows a reader finds in timeseries.parquet; the others are still parts (a full disk)
+    rows, in_parts = (on_disk, 0) if on_disk == 0 or (writer is not None and writer.assembled) \
+        else (0, on_disk)
     meta.update(
         status=status,
         error=error,
@@ -433,22 +538,35 @@ def _run_locked(scenario, master, out_dir, csv, progress, checkpoint_every, resu
         meta["restarts"] = meta.get("restarts", []) + restarts
     if pacer is not None:
         meta["real_time"] = pacer.stats()
+    if in_parts:
+        meta["rows_in_parts"] = in_parts
+        meta["recover"] = f"odin-cosim recover {out_dir}"
     if status != "complete":
         meta["stopped_at"] = (
             f"after {steps} of {scenario.n_steps} steps, t = {meta['end_time']:g} s"
         )
-        if (out_dir / CHECKPOINT).is_file():
+        if folder.is_file(CHECKPOINT):
             meta["resume"] = f"odin-cosim resume {out_dir}"
     else:
-        (out_dir / CHECKPOINT).unlink(missing_ok=True)
+        folder.unlink(CHECKPOINT)
+        meta.pop("resume", None)
+        try:
+            meta["files"] = {name: _file_record(folder, name) for name in (TIMESERIES, SCENARIO, CSV)
+                             if folder.is_file(name)}
+        except OSError as exc:  # pragma: no cover - read back what was just written
+            status, error = "failed", f"the files just written cannot be read back ({exc})"
+            meta.update(status=status, error=error)
+    written = True
     try:
-        write_json_atomic(out_dir / "run.json", meta)
+        write_json(folder, RUN_JSON, meta)
     except OSError as exc:
+        written = False
         error = f"{error}; run.json could not be written either ({exc})" if error else \
             f"run.json could not be written ({exc})"
         status = "failed"
     return RunResult(out_dir, status, steps, meta["end_time"], wall, error,
-                     simulated=(steps - k0) * scenario.step, real_time=meta.get("real_time"))
+                     simulated=(steps - k0) * scenario.step, rows=rows, rows_in_parts=in_parts,
+                     metadata_written=written, real_time=meta.get("real_time"))
 
 
 def _restart(master: Master, writer: TimeSeriesWriter, cp: dict, mark, lost: list[str], at: int,
@@ -470,18 +588,32 @@ def resume_run(out_dir: str | Path, csv: bool = False, progress: bool | None = N
     """Continue the run in ``out_dir`` from its ``checkpoint.json`` (same scenario, same FMUs).
 
     The rows after the checkpoint are recomputed; the result is identical to a run that
-    was never stopped.
+    was never stopped. The checkpoint is verified against the run first (module docstring);
+    ``checkpoint_every`` (default: the run's own) keeps saving checkpoints; ``csv`` is
+    refused for a run that wrote no CSV (a run that did continues its own).
     """
     from .scenario import scenario_from_dict, tomllib
 
     out_dir = Path(out_dir)
-    path = out_dir / "scenario.toml"
-    if not path.is_file():
-        raise ConfigError(f"{out_dir}: no scenario.toml (not a run directory)")
-    meta = json.loads((out_dir / "run.json").read_text()) if (out_dir / "run.json").is_file() else {}
+    with open_run_folder(out_dir) as folder:
+        if not folder.is_file(SCENARIO):
+            raise ConfigError(f"{out_dir}: no scenario.toml (not a run directory)")
+        try:
+            meta = read_json_object(folder, RUN_JSON) if folder.is_file(RUN_JSON) else {}
+            raw = folder.read_bytes(SCENARIO, limit=64 << 20)
+        except (ResultsError, FolderError) as exc:
+            raise ConfigError(f"{exc}; the run cannot be resumed") from None
     if meta.get("status") == "complete":
         raise ConfigError(f"{out_dir}: the run is complete; nothing to resume")
-    data = tomllib.loads(path.read_text())
-    scenario = scenario_from_dict(data, Path(meta.get("scenario_source", path)))
+    path = out_dir / SCENARIO
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text (a binary file?), expected the scenario the run "
+                          f"wrote") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    source = meta.get("scenario_source")
+    scenario = scenario_from_dict(data, Path(source) if isinstance(source, str) else path)
     return run_scenario(scenario, out_dir, csv=csv, progress=progress, resume=True,
                         checkpoint_every=checkpoint_every)
