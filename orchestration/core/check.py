@@ -403,3 +403,134 @@ def check_connections(
                 problems.append(f"component {inst}: {pname!r} has causality {v.causality!r}; cannot be set")
     problems += check_connectors(system, model_descriptions)
     return problems
+
+
+# ----------------------------------------------------------------------------- resume
+#: Tag of a run's checkpoint file (checkpoint.json); :func:`checkpoint_problem` checks one.
+RUN_CHECKPOINT_FORMAT = "odin-cosim run checkpoint 2"
+_HEX64 = frozenset("0123456789abcdef")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_sha256(v: Any) -> bool:
+    return isinstance(v, str) and len(v) == 64 and set(v) <= _HEX64
+
+
+def _is_base64(v: Any) -> bool:
+    import binascii
+    import base64
+
+    if not isinstance(v, str):
+        return False
+    try:
+        base64.b64decode(v, validate=True)
+    except (binascii.Error, ValueError):
+        return False
+    return True
+
+
+def checkpoint_digest(cp: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint's fields but ``digest`` (canonical JSON): an edited field is
+    found even where its value alone would pass."""
+    import hashlib
+    import json
+
+    body = {k: v for k, v in cp.items() if k != "digest"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"),
+                                     allow_nan=False).encode()).hexdigest()
+
+
+def rows_recorded(k: int, record_every: int) -> int:
+    """Rows a run has recorded after ``k`` of its steps (before its last): the start's row
+    and every ``record_every``-th step's."""
+    return 1 + k // record_every
+
+
+def checkpoint_problem(cp: Any, expect: dict[str, Any]) -> str | None:
+    """Why ``cp`` (checkpoint.json, as parsed) is not a checkpoint of the run ``expect``
+    describes, or None. Every field is checked, before anything of the run is changed:
+
+    ``format``; ``digest`` (of the other fields); the run's identity (``run_identity`` of
+    its run.json); the scenario (``scenario_sha256``, of the scenario.toml the run resumes
+    with); each instance's FMU (``fmus``: SHA-256, ``guids``); the grid (``t0``, ``h``,
+    ``n_steps``, ``record_every``); the step ``k`` (an integer, 0 < k < n_steps); the rows
+    (``rows`` = the rows k steps record) and the parts holding them (``parts``: consecutive
+    names from part-00000, each's rows > 0 and SHA-256 of its values, rows adding up); the
+    FMU states (one per instance, base64) and the value store (``real``, ``aux``: base64
+    of ``store_size`` and ``n_aux`` float64 values).
+
+    ``expect``: run_identity, scenario_sha256, fmus, guids, t0, h, n_steps, record_every,
+    store_size, n_aux (what the run folder and the plan say).
+    """
+    if not isinstance(cp, dict):
+        return f"a JSON {type(cp).__name__}, expected an object"
+    if cp.get("format") != RUN_CHECKPOINT_FORMAT:
+        return f"format {cp.get('format')!r}, expected {RUN_CHECKPOINT_FORMAT!r} (not a checkpoint of this version)"
+    keys = {"format", "digest", "run_identity", "scenario_sha256", "fmus", "guids", "t0", "h", "n_steps",
+            "record_every", "k", "rows", "parts", "states", "real", "aux", "saved"}
+    missing, unknown = sorted(keys - set(cp)), sorted(set(cp) - keys)
+    if missing:
+        return f"missing key(s) {', '.join(missing)}"
+    if unknown:
+        return f"unknown key(s) {', '.join(unknown)}"
+    if not _is_sha256(cp["digest"]):
+        return f"digest: expected 64 hexadecimal digits, got {cp['digest']!r}"
+    try:
+        digest = checkpoint_digest(cp)
+    except ValueError as exc:
+        return f"a value JSON cannot hold ({exc})"
+    if digest != cp["digest"]:
+        return "digest: the fields do not match it (the file was edited or damaged)"
+    if cp["run_identity"] != expect["run_identity"]:
+        return (f"run_identity {cp['run_identity']!r} is another run's (run.json of this folder: "
+                f"{expect['run_identity']!r}); a checkpoint resumes only the run that wrote it")
+    if cp["scenario_sha256"] != expect["scenario_sha256"]:
+        return ("scenario_sha256: scenario.toml changed since the checkpoint was written "
+                "(its SHA-256 differs); a run resumes only with its own scenario")
+    instances = sorted(expect["fmus"])
+    for key in ("fmus", "guids", "states"):
+        if not isinstance(cp[key], dict) or sorted(cp[key]) != instances:
+            got = sorted(cp[key]) if isinstance(cp[key], dict) else cp[key]
+            return f"{key}: expected one entry per instance {instances}, got {got!r}"
+    for inst in instances:
+        if cp["fmus"][inst] != expect["fmus"][inst]:
+            return (f"fmus.{inst}: SHA-256 {cp['fmus'][inst]!r}, the run's FMU has "
+                    f"{expect['fmus'][inst]!r} (a checkpoint resumes only with the same FMUs)")
+        if cp["guids"][inst] != expect["guids"][inst]:
+            return f"guids.{inst}: {cp['guids'][inst]!r}, the run's FMU has {expect['guids'][inst]!r}"
+        if not _is_base64(cp["states"][inst]) or not cp["states"][inst]:
+            return f"states.{inst}: expected the FMU's serialized state (base64)"
+    for key in ("t0", "h"):
+        if not isinstance(cp[key], float) or cp[key] != expect[key]:
+            return f"{key}: {cp[key]!r}, the run has {expect[key]!r}"
+    for key in ("n_steps", "record_every"):
+        if not _is_int(cp[key]) or cp[key] != expect[key]:
+            return f"{key}: {cp[key]!r}, the run has {expect[key]!r}"
+    k, n = cp["k"], expect["n_steps"]
+    if not _is_int(k) or not 0 < k < n:
+        return f"k: expected the step of the checkpoint, an integer in 1..{n - 1}, got {k!r}"
+    rows = rows_recorded(k, expect["record_every"])
+    if not _is_int(cp["rows"]) or cp["rows"] != rows:
+        return f"rows: {cp['rows']!r}, but {k} steps record {rows} rows"
+    parts = cp["parts"]
+    if not isinstance(parts, list) or not parts:
+        return f"parts: expected the list of parts holding the {rows} rows, got {parts!r}"
+    total = 0
+    for i, part in enumerate(parts):
+        name = f"part-{i:05d}.parquet"
+        if not (isinstance(part, dict) and set(part) == {"name", "rows", "sha256"}
+                and part["name"] == name and _is_int(part["rows"]) and part["rows"] > 0
+                and _is_sha256(part["sha256"])):
+            return f"parts[{i}]: expected {{name: {name!r}, rows: > 0, sha256: ...}}, got {part!r}"
+        total += part["rows"]
+    if total != rows:
+        return f"parts: they hold {total} rows, the checkpoint {rows}"
+    import base64
+
+    for key, size in (("real", expect["store_size"]), ("aux", expect["n_aux"])):
+        if not _is_base64(cp[key]) or len(base64.b64decode(cp[key])) != 8 * size:
+            return f"{key}: expected {size} float64 values (base64), the size of the run's value store"
+    return None

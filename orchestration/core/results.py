@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import hashlib
 import io
 import json
 import os
@@ -148,6 +149,17 @@ def _arrow_column(col: np.ndarray, kind: pa.DataType) -> pa.Array:
     return pa.Array.from_buffers(kind, n, [None, pa.py_buffer(np.ascontiguousarray(col))])
 
 
+def table_digest(table: pa.Table) -> str:
+    """SHA-256 of a table's column names, types and values (independent of how the file
+    that holds them is encoded): a checkpoint names the rows it covers by it."""
+    h = hashlib.sha256()
+    for name, col in zip(table.column_names, table.columns):
+        values = np.ascontiguousarray(col.to_numpy())
+        h.update(name.encode() + b"\0" + str(values.dtype).encode() + b"\0")
+        h.update(values.tobytes())
+    return h.hexdigest()
+
+
 def _folder_of(path: Path) -> Folder:
     return Folder.open(Path(path).parent, label="folder")
 
@@ -220,12 +232,16 @@ class TimeSeriesWriter:
         Write the parts in a thread of their own, so that a flush (its write and its sync,
         milliseconds on a busy disk) does not hold up the step loop: for paced runs. A
         failed write is raised by the next :meth:`flush`, :meth:`mark` or :meth:`close`.
+    digests : bool
+        Record the :func:`table_digest` of every part written (:attr:`part_records`; a run
+        with checkpoints binds each checkpoint to the rows before it).
     """
 
     def __init__(self, directory: Path | Folder, columns: list[str], types: list[str],
                  sources: list[np.ndarray], select: np.ndarray, *, units=None,
                  descriptions=None, csv: bool = False, block: int | None = None,
-                 flush_seconds: float = 1.0, first_part: int = 0, background: bool = False):
+                 flush_seconds: float = 1.0, first_part: int = 0, background: bool = False,
+                 digests: bool = False):
         self._folder = open_run_folder(directory, create=True)
         self.directory = self._folder.path
         self._parts = self._folder.child(PARTS, create=True)
@@ -253,6 +269,8 @@ class TimeSeriesWriter:
         self.rows = 0            # rows appended by this writer
         self.written_rows = 0    # rows of the parts this writer wrote (readable on disk)
         self.parts = first_part  # parts written so far (the next part's index)
+        self.part_records: list[dict[str, Any]] = []  # with digests: {name, rows, sha256}
+        self._digests = digests
         self.flush_seconds = float(flush_seconds)
         self._last_flush = time.monotonic()
         self._closed = False
@@ -302,6 +320,9 @@ class TimeSeriesWriter:
         for name, table, columns in jobs:
             write_part(self._parts, name, table)
             self._write_csv(columns)
+            if self._digests:
+                self.part_records.append({"name": name, "rows": table.num_rows,
+                                          "sha256": table_digest(table)})
             self.written_rows += table.num_rows
 
     def _shutdown(self) -> None:
@@ -321,12 +342,12 @@ class TimeSeriesWriter:
         self.flush()
         self._wait()
         csv = os.fstat(self._csv_fd).st_size if self._csv_fd is not None else 0
-        return self.parts, self.rows, csv, self.written_rows
+        return self.parts, self.rows, csv, self.written_rows, len(self.part_records)
 
     def rewind(self, mark: tuple) -> None:
         """Drop every row recorded after :meth:`mark` returned ``mark`` (the parts written
         since, the buffered rows, the CSV lines), as if they had never been recorded."""
-        parts, rows, csv, written = mark
+        parts, rows, csv, written, records = mark
         try:
             self._wait()  # (a part written since the mark goes too; its error does not matter)
         except OSError:
@@ -336,6 +357,7 @@ class TimeSeriesWriter:
                 self._parts.unlink(name)
         self._n = 0
         self.parts, self.rows, self.written_rows = parts, rows, written
+        del self.part_records[records:]
         if self._csv_fd is not None:
             os.ftruncate(self._csv_fd, csv)
 

@@ -16,7 +16,11 @@ docs/guarantees.md says what survives which fault; in short:
 * a complete run records the SHA-256 of its files in ``run.json`` (``files``);
 * with ``checkpoint_every`` the FMU states are saved every that many simulated seconds
   (``checkpoint.json``), and :func:`resume_run` continues a run that was killed or
-  interrupted from its last checkpoint, with results identical to an uninterrupted run;
+  interrupted from its last checkpoint, with results identical to an uninterrupted run. A
+  checkpoint is bound to its run: the run's identity, the SHA-256 of its scenario and of
+  each FMU, the grid, the step count, and the parts it covers (names, rows, a SHA-256 of
+  their values); all of it is verified before anything in the folder changes
+  (:func:`orchestration.core.check.checkpoint_problem`);
 * with ``checkpoint_every``, a step that fails because a proxy FMU lost its backend
   (docs/remote.md) does not end the run: every FMU goes back to the last checkpoint of
   this run (which starts a new backend), the rows after it are dropped, and the run goes
@@ -33,6 +37,7 @@ import functools
 import logging
 import os
 import platform
+import secrets
 import signal
 import subprocess
 import sys
@@ -42,12 +47,14 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from ..errors import ConfigError, MasterError, OdinCosimError, ScenarioError
-from .files import file_sha256, json_bytes
+from .check import RUN_CHECKPOINT_FORMAT, checkpoint_digest, checkpoint_problem
+from .files import bytes_sha256, file_sha256, json_bytes
 from .folders import Folder, FolderError
-from .master import Master
+from .master import CHECKPOINT_FORMAT, Master
 from .realtime import Pacer
 from .plan import Plan, json_value, plan_scenario
 from .results import (
@@ -64,6 +71,7 @@ from .results import (
     open_run_folder,
     part_names,
     read_json_object,
+    table_digest,
     write_json,
     write_part,
 )
@@ -211,22 +219,46 @@ def check_checkpoint_every(checkpoint_every: float | None, scenario: Scenario) -
                             f"kept at its end); give fewer seconds than the duration")
 
 
-def _checkpoint(master: Master, writer: TimeSeriesWriter, folder: Folder, rows_before: int) -> tuple:
-    """Write the rows (and wait for a background write), then save every FMU state and the
-    master's position (atomic): a checkpoint covers only rows on disk. Returns (the
-    checkpoint, with the states as bytes; where the writer stood), for a restart in this
-    process."""
+def _b64_floats(values) -> str:
+    return base64.b64encode(np.asarray(values, dtype="<f8").tobytes()).decode()
+
+
+def _floats_b64(text: str) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(text), dtype="<f8").copy()
+
+
+def _checkpoint(master: Master, writer: TimeSeriesWriter, folder: Folder, binding: dict[str, Any],
+                parts_before: list[dict[str, Any]], rows_before: int) -> tuple:
+    """Write the rows (and wait for a background write), then save every FMU state, the
+    master's position and what the checkpoint is bound to (module docstring), atomically:
+    a checkpoint covers only rows on disk. Returns (the master's checkpoint, states as
+    bytes; where the writer stood), for a restart in this process."""
     mark = writer.mark()
     cp = master.checkpoint()
-    states = cp["states"]
-    cp["states"] = {k: base64.b64encode(v).decode() for k, v in states.items()}
-    cp.update(parts=writer.parts, rows=rows_before + writer.written_rows,
-              saved=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
-    folder.write_atomic(CHECKPOINT, json_bytes(cp, indent=None))
-    return dict(cp, states=states), mark
+    out = {"format": RUN_CHECKPOINT_FORMAT, **binding, "k": int(cp["k"]),
+           "rows": rows_before + writer.written_rows,
+           "parts": [*parts_before, *writer.part_records],
+           "states": {k: base64.b64encode(v).decode() for k, v in cp["states"].items()},
+           "real": _b64_floats(cp["real"]), "aux": _b64_floats(cp["aux"]),
+           "guids": dict(cp["guids"]), "t0": float(cp["t0"]), "h": float(cp["h"]),
+           "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    out["digest"] = checkpoint_digest(out)
+    folder.write_atomic(CHECKPOINT, json_bytes(out, indent=None))
+    return cp, mark
 
 
-def _load_checkpoint(folder: Folder) -> dict[str, Any]:
+def _binding(plan: Plan, scenario: Scenario, identity: str, scenario_sha256: str) -> dict[str, Any]:
+    """What a checkpoint of this run is bound to (and what a resume expects of one)."""
+    return {"run_identity": identity, "scenario_sha256": scenario_sha256,
+            "fmus": {i.name: i.identity.sha256 for i in plan.instances},
+            "n_steps": int(scenario.n_steps), "record_every": int(scenario.record_every)}
+
+
+def _verified_checkpoint(folder: Folder, scenario: Scenario, master: Master,
+                         meta: dict[str, Any], scenario_sha256: str) -> dict[str, Any]:
+    """checkpoint.json of the run in ``folder``, every field and the rows it covers verified
+    (ConfigError naming the file and the field otherwise; nothing is changed here)."""
+    path = folder.path_of(CHECKPOINT)
     if not folder.is_file(CHECKPOINT):
         raise ConfigError(f"{folder.path}: no {CHECKPOINT} to resume from (run with "
                           f"--checkpoint-every SECONDS)")
@@ -234,40 +266,112 @@ def _load_checkpoint(folder: Folder) -> dict[str, Any]:
         cp = read_json_object(folder, CHECKPOINT, "checkpoint")
     except ResultsError as exc:
         raise ConfigError(f"{exc}; the run cannot be resumed") from None
-    try:
-        cp["states"] = {k: base64.b64decode(v) for k, v in cp["states"].items()}
-        return cp
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"{folder.path_of(CHECKPOINT)}: not a checkpoint ({exc})") from None
+    plan = master.plan
+    identity = meta.get("run_identity")
+    if not isinstance(identity, str):
+        raise ConfigError(f"{folder.path_of(RUN_JSON)}: no run_identity (a run of an earlier "
+                          f"version?); its checkpoint cannot be bound to it, the run cannot be resumed")
+    expect = {**_binding(plan, scenario, identity, scenario_sha256),
+              "guids": master.guids(), "t0": float(master.t0), "h": float(master.h),
+              "store_size": plan.layout.store_size, "n_aux": plan.layout.n_aux}
+    why = checkpoint_problem(cp, expect)
+    if why:
+        raise ConfigError(f"{path}: {why}; nothing was changed")
+    steps_done = meta.get("steps_completed")
+    if isinstance(steps_done, int) and cp["k"] > steps_done:
+        raise ConfigError(f"{path}: k = {cp['k']}, but run.json says only {steps_done} steps were "
+                          f"completed; nothing was changed")
+    _check_rows(folder, cp)
+    return cp
 
 
-def _rows_up_to_checkpoint(folder: Folder, cp: dict[str, Any]) -> None:
-    """Leave exactly the rows of the checkpoint in the parts (the later ones are recomputed).
-
-    The parts may have been assembled already (``odin-cosim recover``): the checkpoint's
-    rows are then taken back from ``timeseries.parquet`` into the first part.
-    """
+def _check_rows(folder: Folder, cp: dict[str, Any]) -> None:
+    """The rows the checkpoint covers are there, with the values it recorded: in its parts,
+    or (after ``odin-cosim recover``) at the start of timeseries.parquet."""
     from .results import _read_parquet
 
-    parts = part_names(folder)
-    if len(parts) >= cp["parts"] and all(p == f"part-{i:05d}.parquet"
-                                         for i, p in enumerate(parts[:cp["parts"]])):
+    parts = cp["parts"]
+    have = set(part_names(folder))
+    where = folder.path_of(CHECKPOINT)
+    if all(p["name"] in have for p in parts):
         with folder.child(PARTS) as pf:
-            for extra in parts[cp["parts"]:]:
-                pf.unlink(extra)
-        folder.unlink(TIMESERIES)
+            for p in parts:
+                try:
+                    table = _read_parquet(pf, p["name"])
+                except Exception as exc:
+                    raise ConfigError(f"{pf.path_of(p['name'])}: unreadable ({type(exc).__name__}: "
+                                      f"{exc}); the rows before the checkpoint are damaged, nothing "
+                                      f"was changed") from None
+                if table.num_rows != p["rows"] or table_digest(table) != p["sha256"]:
+                    raise ConfigError(f"{pf.path_of(p['name'])}: not the rows the checkpoint {where} "
+                                      f"covers (rows or SHA-256 differ); nothing was changed")
         return
-    if not folder.is_file(TIMESERIES):
-        raise ConfigError(f"{folder.path}: the rows before the checkpoint are gone (no parts, no "
-                          f"{TIMESERIES}); the run cannot be resumed")
-    table = _read_parquet(folder, TIMESERIES)
+    if any(p["name"] in have for p in parts) or not folder.is_file(TIMESERIES):
+        raise ConfigError(f"{folder.path}: the rows before the checkpoint are gone (not every part "
+                          f"it covers is in {PARTS}, and no {TIMESERIES} holds them); nothing was "
+                          f"changed, the run cannot be resumed")
+    try:
+        table = _read_parquet(folder, TIMESERIES)
+    except Exception as exc:
+        raise ConfigError(f"{folder.path_of(TIMESERIES)}: unreadable ({type(exc).__name__}: {exc}); "
+                          f"nothing was changed") from None
     if table.num_rows < cp["rows"]:
-        raise ConfigError(f"{folder.path_of(TIMESERIES)}: {table.num_rows} rows, the checkpoint needs {cp['rows']}")
-    with folder.child(PARTS, create=True) as pf:
-        for part in parts:
-            pf.unlink(part)
-        write_part(pf, "part-00000.parquet", table.slice(0, cp["rows"]))
+        raise ConfigError(f"{folder.path_of(TIMESERIES)}: {table.num_rows} rows, the checkpoint "
+                          f"covers {cp['rows']}; nothing was changed")
+    start = 0
+    for p in parts:
+        if table_digest(table.slice(start, p["rows"])) != p["sha256"]:
+            raise ConfigError(f"{folder.path_of(TIMESERIES)}: rows {start}..{start + p['rows'] - 1} "
+                              f"are not those of {p['name']} the checkpoint covers; nothing was changed")
+        start += p["rows"]
+
+
+def _csv_end(folder: Folder, lines: int) -> int:
+    """The byte offset after the first ``lines`` lines of timeseries.csv (ConfigError if it
+    has fewer)."""
+    n, offset = 0, 0
+    with folder.open_read(CSV) as fh:
+        while n < lines:
+            line = fh.readline()
+            if not line.endswith(b"\n"):
+                raise ConfigError(f"{folder.path_of(CSV)}: {n - 1 if n else 0} rows, the checkpoint "
+                                  f"covers {lines - 1}; nothing was changed")
+            offset += len(line)
+            n += 1
+    return offset
+
+
+def _rows_up_to_checkpoint(folder: Folder, cp: dict[str, Any], csv_end: int | None) -> None:
+    """Leave exactly the rows of the (verified) checkpoint in its parts: the later ones are
+    recomputed. Rows assembled into timeseries.parquet already (``odin-cosim recover``) are
+    written back as the parts the checkpoint names."""
+    from .results import _read_parquet
+
+    parts = cp["parts"]
+    covered = {p["name"] for p in parts}
+    names = part_names(folder)
+    if covered <= set(names):
+        with folder.child(PARTS) as pf:
+            for extra in names:
+                if extra not in covered:
+                    pf.unlink(extra)
+    else:
+        table = _read_parquet(folder, TIMESERIES)
+        with folder.child(PARTS, create=True) as pf:
+            for extra in names:
+                pf.unlink(extra)
+            start = 0
+            for p in parts:
+                write_part(pf, p["name"], table.slice(start, p["rows"]))
+                start += p["rows"]
     folder.unlink(TIMESERIES)
+    if csv_end is not None:
+        fd = folder.open_in_place(CSV)
+        try:
+            os.ftruncate(fd, csv_end)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
@@ -328,6 +432,7 @@ def _new_run(scenario: Scenario, master: Master, folder: Folder, csv: bool,
     meta: dict[str, Any] = {
         "scenario": scenario.name,
         "scenario_source": scenario.source,
+        "run_identity": secrets.token_hex(16),
         "status": "running",
         "scheme": scenario.scheme,
         "step": scenario.step,
@@ -337,6 +442,7 @@ def _new_run(scenario: Scenario, master: Master, folder: Folder, csv: bool,
         "record_every": scenario.record_every,
         "csv": bool(csv),
         "checkpoint_every": checkpoint_every,
+        "scenario_sha256": bytes_sha256(toml),
         "order": list(plan.order),
         "fmus": {i.name: _fmu_record(plan, i.name) for i in plan.instances},
         "parameters": {k: {p: json_value(x) for p, x in v.items()}
@@ -380,11 +486,13 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
     plan = master.plan
     out_dir = folder.path
     cp = None
+    parts_before: list[dict[str, Any]] = []
     if not resume:
         meta = _new_run(scenario, master, folder, csv, checkpoint_every)
     else:
         try:
             meta = read_json_object(folder, RUN_JSON)
+            toml = folder.read_bytes(SCENARIO)
         except (ResultsError, FolderError, OSError) as exc:
             raise ConfigError(f"{exc}; the run cannot be resumed") from None
         if meta.get("status") == "complete":
@@ -401,8 +509,10 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
                 check_checkpoint_every(checkpoint_every, scenario)
             except ScenarioError as exc:
                 raise ConfigError(f"{folder.path_of(RUN_JSON)}: checkpoint_every: {exc}") from None
-        cp = _load_checkpoint(folder)
-        _rows_up_to_checkpoint(folder, cp)
+        cp = _verified_checkpoint(folder, scenario, master, meta, bytes_sha256(toml))
+        csv_end = _csv_end(folder, cp["rows"] + 1) if csv else None
+        parts_before = list(cp["parts"])
+        _rows_up_to_checkpoint(folder, cp, csv_end)
         meta.update(status="running", resumed_from_step=cp["k"],
                     resumed=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         for key in ("error", "stopped_at", "rows_in_parts", "parts_left", "damaged_part", "files"):
@@ -413,6 +523,7 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
             raise ResultsError(f"{folder.path_of(RUN_JSON)}: cannot be written ({exc.strerror}); "
                                f"nothing was run") from None
     units, descriptions = list(plan.recording.units), list(plan.recording.descriptions)
+    binding = _binding(plan, scenario, meta["run_identity"], meta["scenario_sha256"])
 
     writer = None
     status, error = "failed", None
@@ -443,11 +554,14 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
     try:
         master.setup()
         if cp is not None:
-            master.restore(cp)
+            master.restore({"format": CHECKPOINT_FORMAT, "k": cp["k"], "t0": cp["t0"], "h": cp["h"],
+                            "guids": cp["guids"],
+                            "states": {k: base64.b64decode(v) for k, v in cp["states"].items()},
+                            "real": _floats_b64(cp["real"]), "aux": _floats_b64(cp["aux"])})
         sources, select = master.record_layout()
         writer = TimeSeriesWriter(folder, master.output_names, master.output_types(), sources,
                                   select, units=units, descriptions=descriptions, csv=csv,
-                                  first_part=cp["parts"] if cp else 0,
+                                  first_part=len(parts_before), digests=bool(cp_steps),
                                   background=pacer is not None)
         if cp is None:
             writer.append(master.time)
@@ -488,7 +602,8 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
             if steps % every == 0 or steps == n:
                 append(master.time)
             if cp_steps and steps % cp_steps == 0 and steps < n:
-                last_cp, from_last = _checkpoint(master, writer, folder, rows_before), 0
+                last_cp = _checkpoint(master, writer, folder, binding, parts_before, rows_before)
+                from_last = 0
             if pacer is not None:
                 pacer.wait()
             if bar is not None and steps % 100 == 0:
