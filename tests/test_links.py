@@ -229,7 +229,7 @@ def test_a_parts_folder_linked_to_a_foreign_tree_keeps_the_tree(tmp_path, outsid
     assert snapshot(outside) == before
 
 
-@settings(max_examples=60, deadline=None,
+@settings(max_examples=100, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.sampled_from(sorted(RUN_ENTRIES) + [
     ".parts/part-00000.parquet", ".parts/junk", ".x.123.tmp", "notes.txt", "plot-time.png"]),
@@ -305,3 +305,179 @@ def test_a_full_disk_error_is_no_link_problem(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert f.names() == []  # the temporary file went
     f.close()
+
+
+# --------------------------------------------------------------------------- campaign folders
+
+
+@pytest.fixture
+def campaign(tmp_path):
+    """A sweep of two runs (open-loop, a thrust each) and its points; nothing run."""
+    from orchestration.campaign.plan import expand
+    from orchestration.campaign.spec import load_sweep
+
+    p = tmp_path / "sweep.toml"
+    p.write_text("base = 'station-hinf'\nduration = 0.1\n[grid]\nseed = [1, 2]\n")
+    s = load_sweep(p)
+    return s, expand(s)
+
+
+def exercise_campaign_folder(out: Path, sweep, points) -> None:
+    """What a campaign does to its folder, without Dask or runs: plan the resume, lock,
+    write sweep.toml, campaign.json and every task, take each run folder's lock, fake one
+    complete run, rebuild the dataset, write the summary and the report."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from orchestration.campaign.dataset import rebuild_dataset
+    from orchestration.campaign.executor import _CampaignLock, _task, _write_campaign, write_summary
+    from orchestration.campaign.folder import open_campaign
+    from orchestration.campaign.plan import plan_resume
+    from orchestration.campaign.report import make_report
+
+    plan_resume(sweep, out)
+    open_campaign(out, [p.run_id for p in points], create=True).close()
+    with _CampaignLock(out):
+        _write_campaign(sweep, points, out)
+        tasks = [_task(sweep, p, out) for p in points]
+        for t in tasks:  # what the run process does first (worker._wait_for_run_dir)
+            RunLock(t.parent).acquire().release()
+        run = tasks[0].parent
+        with open_run_folder(run, extra={"task.json": "file", "metrics.json": "file"}) as f:
+            f.write_with("timeseries.parquet", lambda fh: pq.write_table(pa.table({"time": [0.0]}), fh))
+            write_json(f, "run.json", {"scenario": points[0].run_id, "status": "complete", "rows": 1})
+            write_json(f, "metrics.json", {"run_id": points[0].run_id, "status": "complete", "samples": 1})
+        rebuild_dataset(out, {points[0].run_id})
+        write_summary(sweep, points, out)
+    make_report(out)
+
+
+def refused_in_campaign(rel: str, how: str, run_ids: list[str]) -> bool:
+    """What the rule says of an entry ``rel`` planted as ``how`` in a campaign folder."""
+    from orchestration.campaign.folder import CAMPAIGN_ENTRIES, RUN_EXTRAS
+
+    parts = rel.split("/")
+    special = how.startswith("symlink") or how == "fifo"
+    if parts[0] == "timeseries" and len(parts) > 1:
+        return special  # the campaign's through and through: links and special files refused
+    if parts[0] == "report" and len(parts) > 1:
+        return special or how == "dir"  # the report's files
+    if parts[0] == "runs" and len(parts) > 1:
+        if parts[1] not in run_ids:
+            return False  # not a run of this campaign: never touched
+        if len(parts) == 2:
+            return special or how in ("file", "hardlink")
+        inner = "/".join(parts[2:])
+        extra = frozenset({".lock"})
+        if parts[2] in RUN_EXTRAS:
+            return special or how == "dir"
+        return refused_by_rule(inner, how, extra)
+    top = parts[0]
+    if top in CAMPAIGN_ENTRIES:
+        want = "dir" if CAMPAIGN_ENTRIES[top] == "folder" else "file"
+    elif top.startswith(".") and top.endswith(".tmp"):
+        want = "file"
+    else:
+        return False
+    if special:
+        return True
+    if how == "hardlink":
+        return want == "dir" or top == ".sweep.lock"
+    return (how == "dir") != (want == "dir")
+
+
+def test_the_campaign_lock_planted_as_a_link_is_refused(tmp_path, outside, campaign, capsys):
+    """The reproduction of issue 20 ("the campaign lock does the same")."""
+    before = snapshot(outside)
+    out = tmp_path / "C"
+    out.mkdir()
+    (out / ".sweep.lock").symlink_to(outside / "keep.txt")
+    p = tmp_path / "sweep.toml"
+    assert cli.main(["sweep", str(p), "--out", str(out), "--quiet", "--workers", "1"]) == 2
+    line = capsys.readouterr().err.strip().splitlines()
+    assert len(line) == 1 and f"{out / '.sweep.lock'}: is a symbolic link" in line[0], line
+    assert snapshot(outside) == before
+    assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]
+
+
+def test_a_dataset_linked_to_a_foreign_tree_keeps_the_tree(tmp_path, outside, campaign):
+    """``timeseries -> ~/tree``: rebuilding the dataset deleted every folder of the target
+    that was not a run of the campaign (the whole foreign tree)."""
+    from orchestration.campaign.dataset import rebuild_dataset
+
+    s, points = campaign
+    before = snapshot(outside)
+    out = tmp_path / "C"
+    out.mkdir()
+    (out / "timeseries").symlink_to(outside / "tree", target_is_directory=True)
+    with pytest.raises(FolderError, match=r"timeseries: is a symbolic link"):
+        exercise_campaign_folder(out, s, points)
+    with pytest.raises(FolderError, match=r"timeseries: is a symbolic link"):
+        rebuild_dataset(out, set())
+    assert snapshot(outside) == before
+
+
+@pytest.mark.parametrize("rel, how", [
+    ("runs", "symlink-dir"), ("runs/{rid}", "symlink-dir"), ("runs/{rid}/task.json", "symlink-file"),
+    ("runs/{rid}/metrics.json", "symlink-file"), ("runs/{rid}/worker.log", "hardlink"),
+    ("runs/{rid}/.lock", "symlink-file"), ("summary.csv", "symlink-file"), ("summary.parquet", "fifo"),
+    ("campaign.json", "symlink-file"), ("sweep.toml", "symlink-file"), ("report", "symlink-dir"),
+    ("report/report.md", "symlink-file"), ("timeseries/run_id={rid}", "symlink-dir"),
+    ("timeseries/run_id={rid}/part-0.parquet", "symlink-file"), (".summary.csv.1.tmp", "symlink-file"),
+])
+def test_every_entry_of_a_campaign_folder_planted_as_a_link(tmp_path, outside, campaign, rel, how):
+    s, points = campaign
+    rel = rel.format(rid=points[0].run_id)
+    out = tmp_path / "C"
+    out.mkdir()
+    plant(out, rel, how, outside)
+    before = snapshot(outside)
+    expected = refused_in_campaign(rel, how, [p.run_id for p in points])
+    if expected:
+        with pytest.raises(FolderError) as exc:
+            exercise_campaign_folder(out, s, points)
+        assert str(out / rel) in str(exc.value) and "\n" not in str(exc.value)
+    else:  # a hard link is replaced or unlinked, never written through
+        exercise_campaign_folder(out, s, points)
+    assert snapshot(outside) == before
+
+
+@settings(max_examples=80, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_any_entries_planted_in_a_campaign_folder(tmp_path_factory, campaign, data):
+    """Property: whatever is planted in a campaign folder, nothing outside changes; the folder
+    is refused iff the rule refuses one of the planted entries."""
+    s, points = campaign
+    rid = points[0].run_id
+    names = ["runs", f"runs/{rid}", f"runs/{rid}/task.json", f"runs/{rid}/metrics.json",
+             f"runs/{rid}/.lock", f"runs/{rid}/run.json", "runs/other-run", "timeseries",
+             f"timeseries/run_id={rid}", f"timeseries/run_id={rid}/part-0.parquet", "timeseries/stray",
+             "report", "report/report.md", "summary.csv", "summary.parquet", "campaign.json",
+             "sweep.toml", ".sweep.lock", ".summary.csv.9.tmp", "notes.txt"]
+    plants = data.draw(st.lists(st.tuples(st.sampled_from(names), st.sampled_from(HOWS)), min_size=1,
+                                max_size=3, unique_by=lambda t: t[0]))
+    # a planted entry whose parent is planted too as something other than a folder is moot
+    plants = [(r, h) for r, h in plants
+              if not any(r.startswith(q + "/") and hq != "dir" for q, hq in plants)]
+    plants.sort(key=lambda t: t[0].count("/"))
+    base = tmp_path_factory.mktemp("camp")
+    outside = base / "outside"
+    (outside / "tree").mkdir(parents=True)
+    (outside / "keep.txt").write_text("precious\n")
+    out = base / "C"
+    out.mkdir()
+    for rel, how in plants:
+        if (out / rel).exists() or (out / rel).is_symlink():
+            continue
+        plant(out, rel, how, outside)
+    before = snapshot(outside)
+    expected = any(refused_in_campaign(rel, how, [p.run_id for p in points]) for rel, how in plants)
+    try:
+        exercise_campaign_folder(out, s, points)
+        refused = False
+    except FolderError as exc:
+        refused = True
+        assert "\n" not in str(exc)
+    assert refused == expected, plants
+    assert snapshot(outside) == before

@@ -31,7 +31,10 @@ Where hard links are impossible (another file system, a file system without them
 entry is a reflink (copy-on-write clone, btrfs/XFS) or, failing that, a full copy. Every
 entry is created under a temporary name and renamed into place, so a reader never sees a
 missing or half-written entry; entries of runs that are not complete and verified are
-removed.
+removed. All of it goes through the link rule (:mod:`orchestration.core.folders`): the
+run's file must be a regular file (a link is never linked or copied), the dataset's
+folders are opened without following links, and what is removed is unlinked, never
+followed.
 """
 
 from __future__ import annotations
@@ -42,16 +45,22 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from ..core.folders import DIR, FILE, Folder
+from ..core.results import MAX_METADATA_BYTES
+from ..errors import OdinCosimError
+
 RUN_SERIES = "timeseries.parquet"
 DATASET = "timeseries"
 PART = "part-0.parquet"
 
 
 def read_json(path: Path) -> dict | None:
-    """A JSON object from ``path``, or None if missing or unreadable."""
+    """A JSON object from ``path`` (opened by the link rule), or None if missing or unreadable."""
+    path = Path(path)
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+        with Folder.open(path.parent) as folder:
+            data = json.loads(folder.read_bytes(path.name, limit=MAX_METADATA_BYTES))
+    except (OSError, ValueError, OdinCosimError):
         return None
     return data if isinstance(data, dict) else None
 
@@ -61,17 +70,18 @@ def parquet_rows(path: Path) -> int:
 
     Checks the footer and that every column chunk it lists lies inside the file (a
     file cut short, or whose footer belongs to other data, fails); data pages are not
-    decompressed.
+    decompressed. The file is opened by the link rule (a link is "unreadable").
     """
     import pyarrow.parquet as pq
 
     path = Path(path)
     try:
-        size = path.stat().st_size
-        md = pq.ParquetFile(path).metadata
+        with Folder.open(path.parent) as folder, folder.open_read(path.name) as fh:
+            size = os.fstat(fh.fileno()).st_size
+            md = pq.ParquetFile(fh).metadata
     except FileNotFoundError:
         raise ValueError(f"{path.name} is missing") from None
-    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
+    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...; a link FolderError
         raise ValueError(f"{path.name} is unreadable ({type(exc).__name__}: {exc})") from None
     for i in range(md.num_row_groups):
         rg = md.row_group(i)
@@ -114,57 +124,95 @@ def verify_run(run_dir: Path, row: dict) -> str | None:
 # --------------------------------------------------------------------------- dataset links
 
 
-def _clone(src: Path, dst: Path) -> None:
-    """``dst`` a copy of ``src``: a reflink where the file system can (FICLONE), else a copy."""
-    try:
-        import fcntl
+def _copy_into(src: Folder, name: str, dst: Folder, tmp: str) -> None:
+    """``dst/tmp`` a new copy of the regular file ``src/name``: a reflink where the file
+    system can (FICLONE), else a copy."""
+    with src.open_read(name) as fin, os.fdopen(dst.create_new(tmp), "wb") as fout:
+        try:
+            import fcntl
 
-        FICLONE = 0x40049409
-        with open(src, "rb") as fs, open(dst, "wb") as fd:
-            fcntl.ioctl(fd.fileno(), FICLONE, fs.fileno())
-        return
-    except (OSError, ImportError, AttributeError):
-        pass
-    shutil.copyfile(src, dst)
+            FICLONE = 0x40049409
+            fcntl.ioctl(fout.fileno(), FICLONE, fin.fileno())
+            return
+        except (OSError, ImportError, AttributeError):
+            pass
+        shutil.copyfileobj(fin, fout, 1 << 20)
+
+
+def _dataset_dir(out_dataset: Path, name: str) -> tuple[Folder, Folder]:
+    root = Folder.open(out_dataset, create=True, label="dataset")
+    try:
+        return root, root.child(name, create=True)
+    except BaseException:
+        root.close()
+        raise
 
 
 def link_entry(run_file: Path, entry: Path) -> str:
     """Make ``entry`` the run's file (hard link, else reflink or copy), atomically.
 
-    Returns how: ``"link"`` or ``"copy"``.
+    Returns how: ``"link"`` or ``"copy"``. The run's file must be a regular file (a link
+    is refused: :class:`~orchestration.core.folders.FolderError`).
     """
-    entry.parent.mkdir(parents=True, exist_ok=True)
-    tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
-    tmp.unlink(missing_ok=True)
+    run_file, entry = Path(run_file), Path(entry)
+    root, dst = _dataset_dir(entry.parent.parent, entry.parent.name)
     try:
-        try:
-            os.link(run_file, tmp)
-            how = "link"
-        except OSError:
-            _clone(run_file, tmp)
-            how = "copy"
-        os.replace(tmp, entry)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        with Folder.open(run_file.parent, label="run folder") as src:
+            src.check({run_file.name: FILE})
+            if not src.is_file(run_file.name):
+                raise FileNotFoundError(run_file)
+            tmp = dst._temp_name(entry.name)
+            try:
+                try:
+                    src.link_to(run_file.name, dst, tmp)
+                    how = "link"
+                except OSError:
+                    _copy_into(src, run_file.name, dst, tmp)
+                    how = "copy"
+                dst.replace(tmp, entry.name)
+            except BaseException:
+                dst.unlink(tmp)
+                raise
+    finally:
+        dst.close()
+        root.close()
     return how
 
 
+def remove_entry(dataset: Path, run_id: str) -> None:
+    """Remove the dataset entry of ``run_id`` (nothing if there is none; never followed)."""
+    dataset = Path(dataset)
+    if not os.path.lexists(dataset):
+        return
+    with Folder.open(dataset, label="dataset") as root:
+        name = f"run_id={run_id}"
+        if root.kind(name) == DIR:
+            with root.child(name) as d:
+                d.unlink(PART)
+        elif root.kind(name) is not None:
+            root.unlink(name)
+
+
 def entry_is_current(run_file: Path, entry: Path) -> bool:
-    """``entry`` is the run's file: the same inode, or a copy of equal size and footer."""
+    """``entry`` is the run's file: the same inode, or a copy of equal size and footer
+    (neither followed through a link)."""
+    run_file, entry = Path(run_file), Path(entry)
     try:
-        if os.path.samefile(run_file, entry):
-            return True
-        a, b = run_file.stat().st_size, entry.stat().st_size
-    except OSError:
+        with Folder.open(run_file.parent) as a, Folder.open(entry.parent) as b:
+            sa, sb = a.lstat(run_file.name), b.lstat(entry.name)
+            if sa is None or sb is None or a.kind(run_file.name) != FILE or b.kind(entry.name) != FILE:
+                return False
+            if (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino):
+                return True
+            if sa.st_size != sb.st_size:
+                return False
+            n = min(sa.st_size, 1 << 16)
+            with a.open_read(run_file.name) as fa, b.open_read(entry.name) as fb:
+                fa.seek(sa.st_size - n)
+                fb.seek(sb.st_size - n)
+                return fa.read(n) == fb.read(n)
+    except (OSError, OdinCosimError):
         return False
-    if a != b:
-        return False
-    n = min(a, 1 << 16)
-    with open(run_file, "rb") as fa, open(entry, "rb") as fb:
-        fa.seek(a - n)
-        fb.seek(b - n)
-        return fa.read(n) == fb.read(n)
 
 
 def entry_path(out: Path, run_id: str) -> Path:
@@ -175,27 +223,22 @@ def rebuild_dataset(out: Path, keep: set[str]) -> dict[str, Any]:
     """Make ``OUT/timeseries`` hold exactly one current entry per run id of ``keep``.
 
     ``keep``: the complete, verified runs. Entries of other runs (not complete, failed
-    verification, not part of this campaign) and stray files are removed; missing or
-    outdated entries are (re)linked. Returns the counts (``kept``, ``linked``, ``removed``).
+    verification, not part of this campaign) and stray files are removed (unlinked, links
+    never followed); missing or outdated entries are (re)linked. Returns the counts
+    (``kept``, ``linked``, ``removed``).
     """
-    root = Path(out) / DATASET
-    root.mkdir(parents=True, exist_ok=True)
     removed = linked = 0
-    for d in list(root.iterdir()):
-        rid = d.name[len("run_id="):] if d.name.startswith("run_id=") else None
-        if rid is None or rid not in keep or not d.is_dir() or d.is_symlink():
-            if d.is_dir() and not d.is_symlink():
-                shutil.rmtree(d, ignore_errors=True)
-            else:
-                d.unlink(missing_ok=True)
-            removed += 1
-            continue
-        for f in d.iterdir():
-            if f.name != PART:
-                if f.is_dir() and not f.is_symlink():
-                    shutil.rmtree(f, ignore_errors=True)
-                else:
-                    f.unlink(missing_ok=True)
+    with Folder.open(out, label="--out") as top, top.child(DATASET, create=True) as root:
+        for name in root.names():
+            rid = name[len("run_id="):] if name.startswith("run_id=") else None
+            if rid is None or rid not in keep or root.kind(name) != DIR:
+                root.remove_tree(name)
+                removed += 1
+                continue
+            with root.child(name) as d:
+                for f in d.names():
+                    if f != PART or d.kind(f) != FILE:
+                        d.remove_tree(f)
     for rid in sorted(keep):
         run_file = Path(out) / "runs" / rid / RUN_SERIES
         entry = entry_path(out, rid)

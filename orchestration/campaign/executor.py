@@ -46,10 +46,12 @@ from typing import Any, Mapping
 import tomli_w
 
 from ..core.files import json_safe
-from ..core.results import write_json_atomic
+from ..core.folders import Folder
+from ..core.results import write_json, write_json_atomic
 from ..errors import ConfigError, SweepError
 from ..studies.metrics import METRIC_COLUMNS
 from .dataset import rebuild_dataset
+from .folder import DATASET, RUNS, campaign_lock, open_campaign, open_run
 from .launch import GRACE, execute_task, fmu_dir_env, stop_runs
 from .plan import Point, check_parameters, default_out, plan_resume, read_row
 from .spec import Sweep, load_sweep
@@ -137,42 +139,39 @@ def summary_frame(sweep: Sweep, points: list[Point], out: Path, rows: Mapping[st
 
 
 def write_summary(sweep: Sweep, points: list[Point], out: Path, rows: Mapping[str, dict] | None = None):
-    """``summary.parquet`` and ``summary.csv`` (each replaced atomically)."""
+    """``summary.parquet`` and ``summary.csv`` (each replaced atomically, by the link rule)."""
     out = Path(out)
     df = summary_frame(sweep, points, out, rows)
-    for name, write in (("summary.parquet", lambda p: df.to_parquet(p, index=False)),
-                        ("summary.csv", lambda p: df.to_csv(p, index=False))):
-        tmp = out / f".{name}.{os.getpid()}.tmp"
-        try:
-            write(tmp)
-            os.replace(tmp, out / name)
-        finally:
-            tmp.unlink(missing_ok=True)
+    with Folder.open(out, label="--out") as folder:
+        folder.write_with("summary.parquet", lambda fh: df.to_parquet(fh, index=False))
+        folder.write_atomic("summary.csv", df.to_csv(index=False).encode())
     return df
 
 
 def _write_campaign(sweep: Sweep, points: list[Point], out: Path) -> None:
-    (out / "sweep.toml").write_text(sweep.text or "")
-    write_json_atomic(out / "campaign.json", {
-        "name": sweep.name, "source": sweep.source, "description": sweep.description,
-        "baseline": sweep.baseline_label, "controllers": [dataclasses.asdict(c) for c in sweep.controllers],
-        "swept": [p.key for p in (*sweep.grid, *sweep.sample)],
-        "points": [{"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
-                    "values": p.values} for p in points]})
+    with Folder.open(out, label="--out") as folder:
+        folder.write_atomic("sweep.toml", (sweep.text or "").encode())
+        write_json(folder, "campaign.json", {
+            "name": sweep.name, "source": sweep.source, "description": sweep.description,
+            "baseline": sweep.baseline_label, "controllers": [dataclasses.asdict(c) for c in sweep.controllers],
+            "swept": [p.key for p in (*sweep.grid, *sweep.sample)],
+            "points": [{"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller,
+                        "values": p.values} for p in points]})
 
 
 def _task(sweep: Sweep, p: Point, out: Path, session: str | None = None, reason: str | None = None) -> Path:
-    run_dir = out / "runs" / p.run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
+    """``runs/<run_id>/task.json``: what the run process runs (the folder made, checked)."""
+    out = Path(out)
     session = session or f"{time.time():.6f}-{os.getpid()}"
     task = {"run_id": p.run_id, "point_id": p.point_id, "controller": p.controller, "values": p.values,
             "campaign": sweep.name, "session": session, "attempt": f"{session}-{p.run_id}",
             "scenario_toml": tomli_w.dumps(p.scenario.to_toml_dict()), "scenario_source": p.scenario.source,
-            "timeseries_dir": str((out / "timeseries").resolve())}
+            "timeseries_dir": str(out.resolve() / DATASET)}
     if reason:
         task["rerun_reason"] = reason
-    write_json_atomic(run_dir / "task.json", task)
-    return run_dir / "task.json"
+    with Folder.open(out, create=True, label="--out") as folder, open_run(folder, p.run_id, create=True) as run:
+        write_json(run, "task.json", task)
+        return run.path_of("task.json")
 
 
 def _mark_pending(out: Path, p: Point, reason: str) -> None:
@@ -504,49 +503,35 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, workers:
 
 
 class _CampaignLock:
-    """``OUT/.sweep.lock``: one ``odin-cosim sweep`` at a time on a campaign folder."""
+    """``OUT/.sweep.lock`` (:func:`.folder.campaign_lock`) as a context manager on a path."""
 
     def __init__(self, out: Path):
-        self.path = Path(out) / ".sweep.lock"
-        self.fd: int | None = None
+        self.out = Path(out)
+        self._folder: Folder | None = None
+        self._lock = None
 
     def __enter__(self):
-        import errno
-        import fcntl
-
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        self._folder = Folder.open(self.out, label="--out")
         try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(self.fd)
-            self.fd = None
-            if exc.errno not in (errno.EAGAIN, errno.EACCES):
-                raise
-            try:
-                holder = f" (pid {self.path.read_text().strip()})"
-            except OSError:
-                holder = ""
-            raise ConfigError(f"{self.path.parent}: another 'odin-cosim sweep' is running on this "
-                              f"campaign folder{holder}; wait for it, or choose another --out") from None
-        os.ftruncate(self.fd, 0)
-        os.write(self.fd, f"{os.getpid()}\n".encode())
+            self._lock = campaign_lock(self._folder).acquire()
+        except BaseException:
+            self._folder.close()
+            raise
         return self
 
     def __exit__(self, *exc):
-        import fcntl
-
-        if self.fd is not None:
-            fcntl.flock(self.fd, fcntl.LOCK_UN)
-            os.close(self.fd)
-            self.fd = None
+        if self._lock is not None:
+            self._lock.release()
+        if self._folder is not None:
+            self._folder.close()
 
 
 def _run(sweep, out, workers, scheduler, client, retry_failed, progress, report, summary_every, security,
          connect_timeout, t0) -> SweepResult:
     with _StopSignals() as stop:
-        rp = plan_resume(sweep, out, retry_failed)
+        rp = plan_resume(sweep, out, retry_failed)  # refuses a folder that breaks the link rule
         check_parameters(sweep, rp.points)
-        out.mkdir(parents=True, exist_ok=True)
+        open_campaign(out, [p.run_id for p in rp.points], create=True).close()
         with _CampaignLock(out):
             result = _run_locked(sweep, out, rp, stop, workers, scheduler, client, progress,
                                  summary_every, security, connect_timeout, t0)
@@ -561,7 +546,8 @@ def _run_locked(sweep, out, rp, stop, workers, scheduler, client, progress, summ
                 connect_timeout, t0) -> SweepResult:
     """The campaign with its folder locked: mark rejected runs, rebuild the dataset, run."""
     points, todo, kept = rp.points, rp.todo, rp.kept
-    (out / "runs").mkdir(exist_ok=True)
+    with Folder.open(out, label="--out") as folder:
+        folder.child(RUNS, create=True).close()
     _write_campaign(sweep, points, out)
     for p in todo:
         if p.run_id in rp.rejected:

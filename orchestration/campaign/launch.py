@@ -48,7 +48,8 @@ from ..core.files import file_sha256
 from ..core.results import write_json_atomic
 from ..procs import run_and_exit
 from . import syspath
-from .worker import base_row
+from ..errors import OdinCosimError
+from .worker import base_row, read_task
 
 #: Seconds a run has to stop after SIGTERM (timeout, campaign stopped) before SIGKILL.
 GRACE = 10.0
@@ -270,7 +271,7 @@ def _forked_run(task_path: str, log_path: str, env: dict[str, str], launched: fl
         fs._forkserver._forkserver_alive_fd = None
     os.environ.update(env)
     os.environ.pop(PRELOAD_ENV, None)
-    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    fd = _new_log(Path(log_path))
     os.dup2(fd, 2)
     os.close(fd)
     run_and_exit(lambda: worker.main([task_path], launched=launched, unzip_dirs=unzip, launch=launch))
@@ -328,9 +329,9 @@ def _launch(task_path: Path, timeout: float | None, env: dict[str, str], session
             syspath.export(penv)
             penv.pop(PRELOAD_ENV, None)
             try:
-                with open(log, "wb") as fh:
+                with os.fdopen(_new_log(log), "wb") as fh:
                     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, env=penv)
-            except OSError as exc:
+            except (OSError, OdinCosimError) as exc:
                 return None, f"could not start the run process: {exc}", False
         else:
             proc = ctx.Process(target=_forked_run, args=(str(task_path), str(log), env, launched, unzip,
@@ -350,8 +351,30 @@ def _launch(task_path: Path, timeout: float | None, env: dict[str, str], session
     finally:
         with _LOCK:
             _ACTIVE.pop(proc.pid, None)
-    text = log.read_text(errors="replace") if log.is_file() else ""
-    return _exit_code(proc), text, timed_out
+    return _exit_code(proc), _read_log(log), timed_out
+
+
+def _new_log(log: Path) -> int:
+    """A new, empty ``worker.log`` (the old entry unlinked first, never written through: the
+    link rule, :mod:`orchestration.core.folders`)."""
+    from ..core.folders import Folder
+
+    with Folder.open(log.parent, label="run folder") as folder:
+        folder.unlink(log.name)
+        return folder.create_new(log.name)
+
+
+def _read_log(log: Path) -> str:
+    """The end of ``worker.log`` (at most 1 MiB), "" if there is none."""
+    from ..core.folders import Folder
+
+    try:
+        with Folder.open(log.parent, label="run folder") as folder, folder.open_read(log.name) as fh:
+            size = os.fstat(fh.fileno()).st_size
+            fh.seek(max(0, size - (1 << 20)))
+            return fh.read().decode(errors="replace")
+    except (OSError, OdinCosimError):
+        return ""
 
 
 def stop_runs(session: str) -> int:
@@ -407,6 +430,13 @@ def _recover(run_dir: Path) -> str:
         return f"; its rows could not be recovered ({type(exc).__name__}: {exc})"
 
 
+def _unlink(path: Path) -> None:
+    from ..core.folders import Folder
+
+    with Folder.open(path.parent, label="run folder") as folder:
+        folder.unlink(path.name)
+
+
 def execute_task(task_path: str, timeout: float | None = None, env: dict[str, str] | None = None,
                  fmus: list[str] | None = None) -> dict:
     """Run one task in a process of its own (the Dask task). Always returns the run's metrics row.
@@ -417,7 +447,7 @@ def execute_task(task_path: str, timeout: float | None = None, env: dict[str, st
     """
     task_path = Path(task_path)
     run_dir = task_path.parent
-    task = json.loads(task_path.read_text())
+    task = read_task(task_path)
     session = task.get("session", task["attempt"])
     with _LOCK:
         stopped = session in _STOPPED
@@ -429,16 +459,13 @@ def execute_task(task_path: str, timeout: float | None = None, env: dict[str, st
     with _env(env):
         unzip = prepare_fmus(fmus)
     metrics_path = run_dir / "metrics.json"
-    metrics_path.unlink(missing_ok=True)
+    _unlink(metrics_path)
     t0 = time.time()
     launch = f"{time.time_ns()}-{os.getpid()}-{threading.get_ident()}"
     rc, err, timed_out = _launch(task_path, timeout, env, session, unzip, launch)
-    row = None
-    if metrics_path.is_file():
-        try:
-            row = json.loads(metrics_path.read_text())
-        except ValueError:
-            row = None
+    from .dataset import read_json
+
+    row = read_json(metrics_path)
     if row is not None and (row.get("attempt") != task["attempt"] or row.get("launch") != launch):
         row = None  # an earlier start's row (a rescheduled task), not this process's
     tail = "\n".join((err or "").strip().splitlines()[-15:])

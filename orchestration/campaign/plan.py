@@ -29,6 +29,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import os
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +42,7 @@ from ..core.scenario import Scenario, load_scenario
 from ..core.validate import type_ok
 from ..errors import ScenarioError, SweepError, SystemFileError
 from .dataset import read_json, verify_run
+from .folder import open_campaign
 from .spec import Controller, Sweep
 
 #: Statuses a resume keeps (``failed`` only without ``retry_failed``).
@@ -257,9 +259,12 @@ def plan_resume(sweep: Sweep, out: Path, retry_failed: bool = False,
                 points: list[Point] | None = None) -> ResumePlan:
     """The runs of ``sweep`` in ``out``: which are kept (verified) and which run, and why.
 
-    Reads only; :func:`orchestration.campaign.executor.run_sweep` acts on it.
+    Reads only; :func:`orchestration.campaign.executor.run_sweep` acts on it. A folder
+    ``out`` that breaks the link rule is refused first (:func:`.folder.open_campaign`).
     """
     points = expand(sweep) if points is None else points
+    if os.path.lexists(out):
+        open_campaign(out, [p.run_id for p in points]).close()
     keep = ("complete",) if retry_failed else DONE
     todo, kept, reasons, rejected = [], [], {}, {}
     for p in points:

@@ -87,6 +87,9 @@ def read_campaign(out: Path):
     hint = "expected the folder 'odin-cosim sweep SWEEP.toml --out OUT' writes"
     if not out.is_dir():
         raise ReportError(f"{out}: no such folder ({hint})")
+    from .folder import open_campaign
+
+    open_campaign(out).close()  # the link rule: nothing below reads through a planted link
     summary = out / "summary.parquet"
     if not summary.is_file():
         raise ReportError(f"{out}: not a campaign folder: no summary.parquet ({hint})")
@@ -115,10 +118,24 @@ def make_report(out: str | Path) -> dict[str, Any]:
     import matplotlib.pyplot as plt
     import pandas as pd
 
+    from .folder import REPORT, open_campaign
+
     out = Path(out)
     df, camp = read_campaign(out)
-    rep = out / "report"
-    rep.mkdir(exist_ok=True)
+    with open_campaign(out) as folder, folder.child(REPORT, create=True) as rep:
+        return _write_report(df, camp, out, rep, plt, pd)
+
+
+def _png(rep, name: str, fig) -> None:
+    """A figure written by the link rule (rendered in memory, renamed into place)."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    rep.write_atomic(name, buf.getvalue())
+
+
+def _write_report(df, camp, out: Path, rep, plt, pd) -> dict[str, Any]:
     controllers = [c["label"] for c in camp.get("controllers", [])] or sorted(df["controller"].unique())
     baseline = camp.get("baseline", controllers[0])
     ok = df[df["status"] == "complete"]
@@ -130,7 +147,7 @@ def make_report(out: str | Path) -> dict[str, Any]:
         for key, label in REPORT_METRICS:
             mrows.append({"controller": c, "metric": key, "label": label, **_stats(sub[key])})
     mtab = pd.DataFrame(mrows)
-    mtab.to_csv(rep / "metrics_by_controller.csv", index=False)
+    rep.write_atomic("metrics_by_controller.csv", mtab.to_csv(index=False).encode())
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
     for ax, (key, label) in zip(axes.flat, REPORT_METRICS):
@@ -143,12 +160,12 @@ def make_report(out: str | Path) -> dict[str, Any]:
         ax.set_title(label, fontsize=9)
     fig.suptitle(f"{camp.get('name', out.name)}: metrics per controller ({len(ok)} complete runs)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(rep / "metrics.png", dpi=110)
+    _png(rep, "metrics.png", fig)
     plt.close(fig)
 
     # --- paired ratios
     pairs = paired_ratios(df, baseline)
-    pairs.to_csv(rep / "ratios.csv", index=False)
+    rep.write_atomic("ratios.csv", pairs.to_csv(index=False).encode())
     ratio_stats: dict[str, Any] = {}
     others = [c for c in controllers if c != baseline]
     fig, axes = plt.subplots(1, len(RATIOS), figsize=(6 * len(RATIOS), 4), squeeze=False)
@@ -169,7 +186,7 @@ def make_report(out: str | Path) -> dict[str, Any]:
         else:
             ax.text(0.5, 0.5, "no complete pairs", transform=ax.transAxes, ha="center")
     fig.tight_layout()
-    fig.savefig(rep / "ratios.png", dpi=110)
+    _png(rep, "ratios.png", fig)
     plt.close(fig)
 
     # --- markdown
@@ -220,5 +237,5 @@ def make_report(out: str | Path) -> dict[str, Any]:
               f"`../summary.parquet`. Run wall time (process start to metrics): median "
               f"{_fmt(float(wall.median()) if len(wall) else np.nan)} s over {len(wall)} runs.", ""]
     text = "\n".join(lines)
-    (rep / "report.md").write_text(text)
+    rep.write_atomic("report.md", text.encode())
     return {"baseline": baseline, "ratios": ratio_stats, "metrics": mtab, "pairs": pairs, "text": text}

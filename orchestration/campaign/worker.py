@@ -65,6 +65,15 @@ def _early_signals() -> None:
                 pass
 
 
+def read_task(task_path: Path) -> dict:
+    """``task.json`` (opened by the link rule: :mod:`orchestration.core.folders`)."""
+    from ..core.folders import Folder
+
+    task_path = Path(task_path)
+    with Folder.open(task_path.parent, label="run folder") as folder:
+        return json.loads(folder.read_bytes(task_path.name, limit=64 << 20))
+
+
 def base_row(task: dict) -> dict:
     """The identity fields of a task's metrics row (status and error still None)."""
     import socket
@@ -121,16 +130,17 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
     """
     import resource
 
-    from ..core.results import write_json_atomic
+    from ..core.results import open_run_folder, write_json_atomic
     from ..core.run import run_scenario
     from ..core.scenario import scenario_from_dict, tomllib
     from ..errors import ConfigError
-    from .dataset import RUN_SERIES, link_entry
+    from .dataset import RUN_SERIES, link_entry, remove_entry
+    from .folder import RUN_EXTRAS
 
     t_start = time.time()
     task_path = Path(task_path)
     run_dir = task_path.parent
-    task = json.loads(task_path.read_text())
+    task = read_task(task_path)
     row = base_row(task)
     row["started"] = t_start
     if launch is not None:
@@ -145,9 +155,10 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
         write_json_atomic(run_dir / "metrics.json", row)
         return row
     part = Path(task["timeseries_dir"]) / f"run_id={task['run_id']}" / "part-0.parquet"
-    part.unlink(missing_ok=True)
-    for stale in ("run.json", RUN_SERIES):
-        (run_dir / stale).unlink(missing_ok=True)
+    remove_entry(Path(task["timeseries_dir"]), task["run_id"])
+    with open_run_folder(run_dir, extra=RUN_EXTRAS) as folder:
+        for stale in ("run.json", RUN_SERIES):
+            folder.unlink(stale)
     try:
         scenario = scenario_from_dict(tomllib.loads(task["scenario_toml"]), Path(task["scenario_source"]))
         scenario = dataclasses.replace(scenario, name=task["run_id"])

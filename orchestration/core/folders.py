@@ -39,7 +39,7 @@ from typing import IO, Any
 
 from ..errors import ConfigError
 
-__all__ = ["FILE", "DIR", "Folder", "FolderError", "kind_of"]
+__all__ = ["FILE", "DIR", "EntryLock", "Folder", "FolderError", "kind_of"]
 
 #: Kinds of entries :meth:`Folder.check` expects.
 FILE, DIR = "file", "folder"
@@ -216,6 +216,17 @@ class Folder:
         for name in self.names():
             self._refuse_unless(name, want)
 
+    def check_tree(self) -> None:
+        """Refuse the folder if anything in it, at any depth, is a link or a special file (a
+        folder that is the tool's through and through, such as a campaign's dataset)."""
+        for name in self.names():
+            kind = self.kind(name)
+            if kind == DIR:
+                with self.child(name) as sub:
+                    sub.check_tree()
+            elif kind != FILE:
+                self._refuse_unless(name, FILE)
+
     def _refuse_unless(self, name: str, want: str) -> None:
         kind = self.kind(name)
         if kind is not None and kind != want:
@@ -349,3 +360,71 @@ class Folder:
             for entry in sub.names():
                 sub.remove_tree(entry)
         self.rmdir(name)
+
+
+class EntryLock:
+    """An exclusive ``flock`` on the entry ``name`` of a folder (a lock file: ``.lock`` of a
+    run, ``.sweep.lock`` of a campaign), held while a process works on the folder.
+
+    The file is opened by the link rule (:meth:`Folder.open_in_place`: never a link, never
+    a hard link to another file) and, once locked, checked to be still the folder's entry:
+    a process releasing the lock removes the entry, and one that opened the old file just
+    before must not believe it holds the lock. ``busy(holder)`` makes the error raised when
+    another process holds it (``holder``: " (pid N)" or "").
+    """
+
+    def __init__(self, folder: Folder, name: str, busy: Callable[[str], Exception]):
+        self.folder, self.name, self.busy = folder, name, busy
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> EntryLock:
+        import fcntl
+
+        for _ in range(100):  # the entry replaced under us: a holder was just releasing it
+            try:
+                fd = self.folder.open_in_place(self.name)
+            except FolderError:
+                raise
+            except OSError as exc:
+                raise FolderError(f"{self.folder.path}: cannot write the folder ({exc.strerror})") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                holder = ""
+                try:
+                    text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+                    holder = f" (pid {text})" if text.isdigit() else ""
+                except OSError:
+                    pass
+                _close(fd)
+                if exc.errno in (errno.EAGAIN, errno.EACCES):
+                    raise self.busy(holder) from None
+                raise
+            st, now = os.fstat(fd), self.folder.lstat(self.name)
+            if now is None or (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
+                _close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            self._fd = fd
+            return self
+        raise FolderError(f"{self.folder.path_of(self.name)}: cannot be locked (it keeps being replaced)")
+
+    def release(self) -> None:
+        """Remove the entry (if it is still this lock's file), unlock, close."""
+        import fcntl
+
+        if self._fd is None:
+            return
+        try:
+            st, now = os.fstat(self._fd), self.folder.lstat(self.name)
+            if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
+                self.folder.unlink(self.name)
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+        finally:
+            _close(self._fd)
+            self._fd = None

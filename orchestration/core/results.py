@@ -39,8 +39,6 @@ place, or (the lock, the CSV) written in place only if it is no hard link to ano
 
 from __future__ import annotations
 
-import errno
-import fcntl
 import hashlib
 import io
 import json
@@ -57,7 +55,7 @@ import pyarrow.parquet as pq
 
 from ..errors import ConfigError, OdinCosimError
 from .files import json_bytes
-from .folders import DIR, FILE, Folder, FolderError
+from .folders import DIR, FILE, EntryLock, Folder, FolderError
 
 _ARROW = {"Real": pa.float64(), "Integer": pa.int64(), "Enumeration": pa.int64(), "Boolean": pa.bool_()}
 PARTS = ".parts"
@@ -599,73 +597,37 @@ class _no_parts:
 
 
 class RunLock:
-    """An exclusive lock on a run directory (``.lock``, held while a process writes it).
-
-    The lock file is opened by the link rule (never a link, never a hard link to another
-    file) and, once locked, checked to be still the folder's ``.lock`` (a process releasing
-    the lock removes the entry)."""
+    """An exclusive lock on a run directory (``.lock``, held while a process writes it):
+    :class:`~orchestration.core.folders.EntryLock` on the folder's ``.lock``."""
 
     def __init__(self, directory: Path | Folder):
         self._given = directory
         self.directory = directory.path if isinstance(directory, Folder) else Path(directory)
         self.path = self.directory / LOCK
-        self._fd: int | None = None
         self._folder: Folder | None = None
+        self._lock: EntryLock | None = None
 
     def acquire(self) -> "RunLock":
-        self._folder = (Folder(self._given.path, os.dup(self._given.fd), self._given.label)
-                        if isinstance(self._given, Folder) else Folder.open(self.directory, label="run folder"))
+        given = self._given
+        self._folder = (Folder(given.path, os.dup(given.fd), given.label) if isinstance(given, Folder)
+                        else Folder.open(self.directory, label="run folder"))
+
+        def busy(holder: str) -> Exception:
+            return ConfigError(f"{self.directory}: another run is writing this directory{holder}; "
+                               f"wait for it, or choose another --out")
+
         try:
-            for _ in range(100):  # the entry replaced under us: a holder just released it
-                if self._try_lock():
-                    return self
-            raise ConfigError(f"{self.directory}: cannot take the lock {LOCK} (it keeps being replaced)")
+            self._lock = EntryLock(self._folder, LOCK, busy).acquire()
         except BaseException:
             self._folder.close()
             self._folder = None
             raise
-
-    def _try_lock(self) -> bool:
-        folder = self._folder
-        try:
-            fd = folder.open_in_place(LOCK)
-        except FolderError:
-            raise
-        except OSError as exc:
-            raise ConfigError(f"{self.directory}: cannot write the run directory ({exc.strerror})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            holder = ""
-            try:
-                text = os.pread(fd, 64, 0).decode(errors="replace").strip()
-                holder = f" (pid {text})" if text.isdigit() else ""
-            except OSError:
-                pass
-            os.close(fd)
-            if exc.errno in (errno.EAGAIN, errno.EACCES):
-                raise ConfigError(f"{self.directory}: another run is writing this directory"
-                                  f"{holder}; wait for it, or choose another --out") from None
-            raise
-        st, now = os.fstat(fd), folder.lstat(LOCK)
-        if now is None or (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
-            os.close(fd)
-            return False
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._fd = fd
-        return True
+        return self
 
     def release(self) -> None:
-        if self._fd is not None:
-            try:
-                st, now = os.fstat(self._fd), self._folder.lstat(LOCK)
-                if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
-                    self._folder.unlink(LOCK)
-                fcntl.flock(self._fd, fcntl.LOCK_UN)
-            finally:
-                os.close(self._fd)
-                self._fd = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
         if self._folder is not None:
             self._folder.close()
             self._folder = None
