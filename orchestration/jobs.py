@@ -69,15 +69,39 @@ def _toml(v: Any) -> str:
     return repr(float(v)) if isinstance(v, float) else repr(v)
 
 
-def _write(path: Path, text: str) -> Path:
-    """Write ``text`` (atomically); unchanged files keep their time stamp."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.is_file() and path.read_text() == text:
-        return path
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
+def open_paper_folder(out: Path) -> None:
+    """Make the paper folder ``out`` (if missing) and check it by the link rule
+    (:mod:`orchestration.core.folders`): the folder is the job's through and through (its run
+    folders, campaign folders and report files), so a link or a special file at its top is
+    refused (FolderError, exit 2) before anything runs; the run and campaign folders inside
+    are checked by the run and the campaign themselves."""
+    from .core.folders import DIR, FILE, Folder
+
+    with Folder.open(out, create=True, label="--out") as folder:
+        for name in folder.names():
+            if folder.kind(name) not in (FILE, DIR):
+                folder.check({name: FILE})
+
+
+def _write(folder: Path, name: str, text: str, sub: str | None = None) -> Path:
+    """Write ``text`` to ``folder/[sub/]name`` atomically, by the link rule (``folder`` and
+    ``sub`` made if missing, never through a link); unchanged files keep their time stamp."""
+    from .core.folders import FILE, Folder
+
+    data = text.encode()
+    with Folder.open(folder, create=True, label="folder") as top:
+        target = top.child(sub, create=True) if sub else top
+        try:
+            target.check({name: FILE})
+            if target.is_file(name):
+                with target.open_read(name) as fh:
+                    if fh.read() == data:
+                        return target.path_of(name)
+            target.write_atomic(name, data)
+            return target.path_of(name)
+        finally:
+            if target is not top:
+                target.close()
 
 
 def recording_scenario(folder: Path, scenario: str, record: list[str], every: int) -> str:
@@ -86,9 +110,10 @@ def recording_scenario(folder: Path, scenario: str, record: list[str], every: in
     Returns the path relative to ``folder`` (a sweep file there refers to it).
     """
     rel = f"scenarios/{scenario}.toml"
-    _write(folder / rel, f'extends = "{scenario}"\nname = "{scenario}"\n'
-                         f"description = \"{scenario}, recording only what the paper report reads\"\n"
-                         f"record = {_toml(record)}\nrecord_every = {every}\n")
+    _write(folder, f"{scenario}.toml",
+           f'extends = "{scenario}"\nname = "{scenario}"\n'
+           f"description = \"{scenario}, recording only what the paper report reads\"\n"
+           f"record = {_toml(record)}\nrecord_every = {every}\n", sub="scenarios")
     return rel
 
 
@@ -114,7 +139,7 @@ def seeds_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
              "hinf": (recording_scenario(folder, prop, RECORD_SEEDS, 1), {})}
     text = sweep_text("table1-seeds", "Table 1 (station keeping) over seeds: set-point vs region H-inf",
                       ctrls, "setpoint", list(range(1, seeds + 1)), duration)
-    return _write(folder / "sweep.toml", text)
+    return _write(folder, "sweep.toml", text)
 
 
 def lawnmower_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
@@ -125,7 +150,7 @@ def lawnmower_sweep(folder: Path, seeds: int, duration: float | None) -> Path:
     text = sweep_text("seeds-lawnmower", "The lawnmower with set-point, region and region H-inf "
                       "tracking, eq. (11) as printed and without the restoring-moment feed-forward",
                       ctrls, "setpoint", list(range(1, seeds + 1)), duration)
-    return _write(folder / "sweep.toml", text)
+    return _write(folder, "sweep.toml", text)
 
 
 def grid_sweep(folder: Path, grid: assumptions.Grid, variants: list[assumptions.Variant], seeds: int,
@@ -144,8 +169,8 @@ def grid_sweep(folder: Path, grid: assumptions.Grid, variants: list[assumptions.
             ctrls[label] = (recording_scenario(folder, scenario, RECORD, SUBSAMPLE), v.overrides_of(role))
     text = sweep_text(grid.name, grid.description, ctrls, grid_labels(variants[0])[0],
                       list(range(1, seeds + 1)), duration)
-    _write(folder / "variants.json", json_bytes(pairs, indent=1).decode())
-    return _write(folder / "sweep.toml", text)
+    _write(folder, "variants.json", json_bytes(pairs, indent=1).decode())
+    return _write(folder, "sweep.toml", text)
 
 
 def _say(progress: bool, msg: str) -> None:
@@ -169,7 +194,7 @@ def paper_job(out: Path | str | None = None, *, duration: float | None = None,
     from .studies.paper import default_out_dir, make_report, run_one
 
     out = Path(out) if out is not None else default_out_dir()
-    out.mkdir(parents=True, exist_ok=True)
+    open_paper_folder(out)
     say = progress is not False  # stage lines also in logs; the campaigns' bars only on a terminal
     t0 = time.perf_counter()
     if build:

@@ -481,3 +481,35 @@ def test_any_entries_planted_in_a_campaign_folder(tmp_path_factory, campaign, da
         assert "\n" not in str(exc)
     assert refused == expected, plants
     assert snapshot(outside) == before
+
+
+# --------------------------------------------------------------------------- the paper job
+@pytest.mark.parametrize("rel, how", [("summary.md", "symlink-file"), ("station-hinf", "symlink-dir"),
+                                      ("seeds", "symlink-dir"), ("figures_data.json", "fifo")])
+def test_the_paper_folder_refuses_links_before_anything_runs(tmp_path, outside, rel, how):
+    from orchestration.jobs import paper_job
+
+    out = tmp_path / "paper"
+    out.mkdir()
+    plant(out, rel, how, outside)
+    before, listing = snapshot(outside), snapshot(out)
+    with pytest.raises(FolderError, match=f"{out / rel}: is a"):
+        paper_job(out, quick=True, build=False, progress=False)
+    assert snapshot(outside) == before and snapshot(out) == listing
+
+
+def test_the_paper_jobs_scenario_files_are_written_by_the_link_rule(tmp_path, outside):
+    from orchestration.jobs import recording_scenario
+
+    folder = tmp_path / "seeds"
+    plant(folder, "scenarios", "symlink-dir", outside)
+    before = snapshot(outside)
+    with pytest.raises(FolderError, match="scenarios: is a symbolic link"):
+        recording_scenario(folder, "station-hinf", ["plant.eta[*]"], 1)
+    (folder / "scenarios").unlink()
+    plant(folder, "scenarios/station-hinf.toml", "symlink-file", outside)
+    with pytest.raises(FolderError, match="station-hinf.toml: is a symbolic link"):
+        recording_scenario(folder, "station-hinf", ["plant.eta[*]"], 1)
+    (folder / "scenarios" / "station-hinf.toml").unlink()
+    assert recording_scenario(folder, "station-hinf", ["plant.eta[*]"], 1) == "scenarios/station-hinf.toml"
+    assert snapshot(outside) == before
