@@ -75,14 +75,29 @@ def client():
 # --------------------------------------------------------------------------- fast: no runs
 
 
+def _record(run_dir: Path, row: dict) -> dict:
+    """Record the run's content hashes as the run process does (run.json, metrics.json)."""
+    from orchestration.campaign.worker import content_hashes
+    from orchestration.core.folders import Folder
+    from orchestration.core.results import file_record
+
+    meta = json.loads((run_dir / "run.json").read_text())
+    if (run_dir / "timeseries.parquet").is_file():
+        with Folder.open(run_dir) as f:
+            meta["files"] = {"timeseries.parquet": file_record(f, "timeseries.parquet")}
+        (run_dir / "run.json").write_text(json.dumps(meta))
+    row["files"] = content_hashes(run_dir, row["status"])
+    (run_dir / "metrics.json").write_text(json.dumps(row))
+    return row
+
+
 def _fake_run(run_dir: Path, rows: int, status: str = "complete", samples: int | None = None) -> dict:
     run_dir.mkdir(parents=True)
     t = pa.table({"time": np.arange(rows) * 0.01, "x": np.ones(rows)})
     pq.write_table(t, run_dir / "timeseries.parquet", row_group_size=max(1, rows // 3))
     (run_dir / "run.json").write_text(json.dumps({"scenario": run_dir.name, "status": status, "rows": rows}))
     row = {"run_id": run_dir.name, "status": status, "samples": rows if samples is None else samples}
-    (run_dir / "metrics.json").write_text(json.dumps(row))
-    return row
+    return _record(run_dir, row)
 
 
 def test_verify_run_catches_damaged_or_inconsistent_files(tmp_path):
@@ -95,21 +110,56 @@ def test_verify_run_catches_damaged_or_inconsistent_files(tmp_path):
     # another attempt's file (fewer rows than the metrics counted)
     row = _fake_run(tmp_path / "b", 300, samples=301)
     assert verify_run(tmp_path / "b", row) == "timeseries.parquet has 300 rows, metrics.json samples says 301"
-    # statuses that disagree, a run.json of another run, files missing
+    # an edited run.json: its hash; statuses that disagree, a run.json of another run (the
+    # records rewritten with them), files missing
     row = _fake_run(tmp_path / "c", 10)
     (tmp_path / "c" / "run.json").write_text(json.dumps({"scenario": "c", "status": "interrupted", "rows": 10}))
+    assert verify_run(tmp_path / "c", row).startswith("run.json is not the file the run wrote (SHA-256")
+    row = _record(tmp_path / "c", row)
     assert verify_run(tmp_path / "c", row) == "run.json says 'interrupted', metrics.json 'complete'"
     (tmp_path / "c" / "run.json").write_text(json.dumps({"scenario": "zz", "status": "complete"}))
+    row = _record(tmp_path / "c", row)
     assert "of run 'zz'" in verify_run(tmp_path / "c", row)
     (tmp_path / "c" / "run.json").unlink()
-    assert verify_run(tmp_path / "c", row) == "run.json is missing or unreadable"
+    assert verify_run(tmp_path / "c", row) == "run.json is missing"
     row = _fake_run(tmp_path / "d", 10)
     (tmp_path / "d" / "timeseries.parquet").unlink()
     assert verify_run(tmp_path / "d", row) == "timeseries.parquet is missing"
+    # a run recorded by an earlier version (no content hashes): run again
+    row = _fake_run(tmp_path / "f", 10)
+    del row["files"]
+    assert "records no content hashes" in verify_run(tmp_path / "f", row)
     # a failed run needs no time series, only agreeing statuses
     row = _fake_run(tmp_path / "e", 5, status="failed")
     (tmp_path / "e" / "timeseries.parquet").unlink()
     assert verify_run(tmp_path / "e", row) is None
+
+
+def test_flipped_bytes_or_another_runs_file_of_equal_length_are_not_kept(tmp_path):
+    """Issue 20, item 3: 2000 flipped bytes in the middle of a run's timeseries.parquet, or
+    another run's file of the same length copied over it, were kept (the footer and the
+    row count are unchanged). The recorded SHA-256 finds both."""
+    rng = np.random.default_rng(3)
+    for name in ("a", "b"):
+        d = tmp_path / name
+        d.mkdir()
+        t = pa.table({"time": np.arange(5000) * 0.01, "x": rng.normal(size=5000)})
+        pq.write_table(t, d / "timeseries.parquet", compression="none")
+        (d / "run.json").write_text(json.dumps({"scenario": name, "status": "complete", "rows": 5000}))
+        _record(d, {"run_id": name, "status": "complete", "samples": 5000})
+    rows = {n: json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("a", "b")}
+    assert verify_run(tmp_path / "a", rows["a"]) is None
+    f = tmp_path / "a" / "timeseries.parquet"
+    data = bytearray(f.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 2000] = bytes(b ^ 0xFF for b in data[mid:mid + 2000])
+    f.write_bytes(bytes(data))
+    assert parquet_rows(f) == 5000  # what the old verification looked at: still fine
+    assert "timeseries.parquet is not the file the run wrote" in verify_run(tmp_path / "a", rows["a"])
+    other = (tmp_path / "b" / "timeseries.parquet").read_bytes()
+    assert len(other) == len(data)  # the same length, the same rows
+    f.write_bytes(other)
+    assert "timeseries.parquet is not the file the run wrote" in verify_run(tmp_path / "a", rows["a"])
 
 
 def test_rebuild_dataset_keeps_exactly_the_verified_runs(tmp_path):
@@ -342,6 +392,21 @@ def test_truncated_parquet_is_detected_rerun_and_the_dataset_is_readable(tmp_pat
     assert r3.executed == [victim] and "has 100 rows, metrics.json samples says 301" in r3.rejected[victim]
     assert os.path.samefile(entry_path(out, other), out / "runs" / other / "timeseries.parquet")
     assert dataset_table(out).groupby("run_id", observed=True).size().to_dict() == {victim: 301, other: 301}
+
+    # 2000 flipped bytes in the middle (footer and rows intact), then the other run's file
+    # over it (issue 20, item 3): both found by the recorded SHA-256, both re-run
+    data = bytearray(f.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 2000] = bytes(b ^ 0xFF for b in data[mid:mid + 2000])
+    f.write_bytes(bytes(data))
+    assert parquet_rows(f) == 301
+    r4 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert r4.executed == [victim] and "is not the file the run wrote" in r4.rejected[victim]
+    os.unlink(f)  # not in place: the dataset entry keeps the run's own file
+    shutil.copyfile(out / "runs" / other / "timeseries.parquet", f)
+    r5 = run_sweep(s, out, client=client, progress=False, report=False)
+    assert r5.executed == [victim] and "is not the file the run wrote" in r5.rejected[victim]
+    assert summary(out).loc[victim, "table1_total_N"] == pytest.approx(before, rel=1e-12)
 
 
 def _kill_when_running(out: Path, sig=signal.SIGKILL, after_rows: bool = True, timeout: float = 60.0):

@@ -1,17 +1,23 @@
 """What a resume may keep, and the campaign's parquet dataset of complete runs.
 
 **Verification** (:func:`verify_run`): a run a resume would keep (``metrics.json`` says
-``complete`` or ``failed``) is checked first, without reading its data pages:
+``complete`` or ``failed``) is checked first:
 
+- ``metrics.json`` records the SHA-256 and size of the run's files as the run left them
+  (``files``: ``run.json``, and for a complete run ``timeseries.parquet``); each file's
+  content must have them (``run.json`` records the series' too, and must agree);
 - ``run.json`` is readable JSON, names the run (``scenario`` = the run id) and has the
   status of ``metrics.json``;
 - for a complete run, ``timeseries.parquet`` opens with pyarrow (footer, schema), every
   column chunk the footer lists lies inside the file, and its row count equals
   ``metrics.json``'s ``samples`` and ``run.json``'s ``rows``.
 
-A truncated or half-copied file fails the first check (its footer is gone), a file of
-another attempt the row count. A run that fails is run again; the reason goes into its
-summary row (``rerun_reason``).
+A truncated or half-copied file fails the footer check, a file of another attempt the row
+count, flipped bytes in its middle or another run's file of the same length the SHA-256
+(the hashes find damage and mix-ups; they are no signature: someone who rewrites the
+records along with the files is not detected). A run of an earlier version, without the
+records, is run again. A run that fails is run again; the reason goes into its summary
+row (``rerun_reason``).
 
 **The dataset** ``OUT/timeseries/run_id=<id>/part-0.parquet`` is a *hard link* to the
 run's ``timeseries.parquet``. The run writer never rewrites a file in place: it writes a
@@ -94,10 +100,36 @@ def parquet_rows(path: Path) -> int:
     return md.num_rows
 
 
+def _hash_problem(run_dir: Path, name: str, recorded: Any, by: str) -> str | None:
+    """Why ``run_dir/name`` is not the file ``recorded`` ({sha256, bytes}) describes, or None."""
+    from ..core.results import file_record
+
+    if not (isinstance(recorded, dict) and isinstance(recorded.get("sha256"), str)):
+        return f"{by} records no SHA-256 of {name} (a run of an earlier version?)"
+    try:
+        with Folder.open(run_dir) as folder:
+            found = file_record(folder, name)
+    except FileNotFoundError:
+        return f"{name} is missing"
+    except (OSError, OdinCosimError) as exc:
+        return f"{name} is unreadable ({exc})"
+    if found != {"sha256": recorded["sha256"], "bytes": recorded.get("bytes")}:
+        return (f"{name} is not the file the run wrote (SHA-256 {found['sha256'][:12]}..., "
+                f"{found['bytes']} bytes; {by} records {recorded['sha256'][:12]}..., "
+                f"{recorded.get('bytes')} bytes)")
+    return None
+
+
 def verify_run(run_dir: Path, row: dict) -> str | None:
     """None if the run of ``row`` (its ``metrics.json``) may be kept, else why not."""
     run_dir = Path(run_dir)
     status = row.get("status")
+    files = row.get("files")
+    if not isinstance(files, dict):
+        return "metrics.json records no content hashes of the run's files (a run of an earlier version?)"
+    bad = _hash_problem(run_dir, "run.json", files.get("run.json"), "metrics.json")
+    if bad:
+        return bad
     meta = read_json(run_dir / "run.json")
     if meta is None:
         return "run.json is missing or unreadable"
@@ -118,6 +150,11 @@ def verify_run(run_dir: Path, row: dict) -> str | None:
     for label, n in expected:
         if n != rows:
             return f"{RUN_SERIES} has {rows} rows, {label} says {n}"
+    for by, recorded in (("metrics.json", files.get(RUN_SERIES)),
+                         ("run.json", (meta.get("files") or {}).get(RUN_SERIES))):
+        bad = _hash_problem(run_dir, RUN_SERIES, recorded, by)
+        if bad:
+            return bad
     return None
 
 

@@ -74,6 +74,17 @@ def read_task(task_path: Path) -> dict:
         return json.loads(folder.read_bytes(task_path.name, limit=64 << 20))
 
 
+def content_hashes(run_dir: Path, status: str | None) -> dict:
+    """What a resume verifies the run's files against (:func:`.dataset.verify_run`): the
+    SHA-256 and size of ``run.json`` and, for a complete run, of ``timeseries.parquet``."""
+    from ..core.results import file_record, open_run_folder
+    from .folder import RUN_EXTRAS
+
+    names = ("run.json", "timeseries.parquet") if status == "complete" else ("run.json",)
+    with open_run_folder(run_dir, extra=RUN_EXTRAS) as folder:
+        return {name: file_record(folder, name) for name in names if folder.is_file(name)}
+
+
 def base_row(task: dict) -> dict:
     """The identity fields of a task's metrics row (status and error still None)."""
     import socket
@@ -185,6 +196,7 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
         except Exception as exc:
             row["metrics_error"] = f"{type(exc).__name__}: {exc}"
         link_entry(run_dir / RUN_SERIES, part)
+    row["files"] = content_hashes(run_dir, row["status"])
     row["finished"] = time.time()
     row["wall_time_s"] = row["finished"] - (launched if launched is not None else t_start)
     ru = resource.getrusage(resource.RUSAGE_SELF)

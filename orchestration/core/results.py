@@ -158,6 +158,17 @@ def table_digest(table: pa.Table) -> str:
     return h.hexdigest()
 
 
+def file_record(folder: Folder, name: str) -> dict[str, Any]:
+    """``{"sha256": ..., "bytes": ...}`` of the regular file ``folder/name`` (read by the
+    link rule): what a complete run records of its files, and a campaign of each run's."""
+    h, size = hashlib.sha256(), 0
+    with folder.open_read(name) as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+            size += len(chunk)
+    return {"sha256": h.hexdigest(), "bytes": size}
+
+
 def _folder_of(path: Path) -> Folder:
     return Folder.open(Path(path).parent, label="folder")
 

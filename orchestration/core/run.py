@@ -68,6 +68,7 @@ from .results import (
     RunLock,
     TimeSeriesWriter,
     clear_run,
+    file_record,
     open_run_folder,
     part_names,
     read_json_object,
@@ -470,17 +471,6 @@ def _new_run(scenario: Scenario, master: Master, folder: Folder, csv: bool,
     return meta
 
 
-def _file_record(folder: Folder, name: str) -> dict[str, Any]:
-    import hashlib
-
-    h, size = hashlib.sha256(), 0
-    with folder.open_read(name) as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-            size += len(chunk)
-    return {"sha256": h.hexdigest(), "bytes": size}
-
-
 def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_every, resume,
                 pacing=None) -> RunResult:
     plan = master.plan
@@ -666,7 +656,7 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
         folder.unlink(CHECKPOINT)
         meta.pop("resume", None)
         try:
-            meta["files"] = {name: _file_record(folder, name) for name in (TIMESERIES, SCENARIO, CSV)
+            meta["files"] = {name: file_record(folder, name) for name in (TIMESERIES, SCENARIO, CSV)
                              if folder.is_file(name)}
         except OSError as exc:  # pragma: no cover - read back what was just written
             status, error = "failed", f"the files just written cannot be read back ({exc})"
