@@ -159,7 +159,6 @@ def extract_cached(fmu: str | Path) -> tuple[str, Path]:
     FMU's content (the folder's name: a SHA-256 prefix).
     """
     import shutil
-    import zipfile
 
     fmu = os.path.realpath(fmu)
     st = os.stat(fmu)
@@ -171,13 +170,15 @@ def extract_cached(fmu: str | Path) -> tuple[str, Path]:
         if shared is not None:
             _EXTRACTED[key] = (shared.name, shared)
             return _EXTRACTED[key]
+        from ..core.ssp.archive import extract_zip
+
         sha = file_sha256(fmu)
         target = _cache_root() / sha[:24]
         if not target.is_dir():
             tmp = target.with_name(f".{target.name}.tmp")
             shutil.rmtree(tmp, ignore_errors=True)
-            with zipfile.ZipFile(fmu) as z:
-                z.extractall(tmp)
+            tmp.mkdir()
+            extract_zip(fmu, tmp)  # the archive rules: members checked, bounded, room first
             _read_only(tmp)
             os.rename(tmp, target)
         _EXTRACTED[key] = (target.name, target)
@@ -202,7 +203,7 @@ def prepare_fmus(refs: list[str] | None) -> dict[str, str]:
             path = locate_fmu(ref)
             if path is not None:
                 out[path] = str(extract_cached(path)[1])
-        except (OSError, ValueError, RuntimeError) as exc:  # a bad zip: the run reports it
+        except (OSError, ValueError, RuntimeError, OdinCosimError) as exc:  # a bad zip: the run reports it
             print(f"odin-cosim: cannot cache FMU {ref}: {exc}", file=sys.stderr)
     return out
 

@@ -30,7 +30,9 @@ Two things a run needs of every FMU file are done once, not once per run:
   user owns it or others may write it), and it keeps the :data:`UNPACK_CACHE_KEEP` most
   recently used FMUs (older ones go when they have been unused for a day). The FMUs'
   Python sources are byte-compiled there when unpacked (``__pycache__``): a fresh folder
-  cost a compilation of every module of every FMU at each run (docs/performance.md).
+  cost a compilation of every module of every FMU at each run (docs/performance.md). Every
+  unpacking goes by the archive rules (:func:`orchestration.core.ssp.archive.extract_zip`:
+  members checked, bounded, room first).
 
 Log messages of every instance reach ``on_message(instance, status, category, message)``.
 fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages
@@ -128,25 +130,40 @@ def _private_dir(folder: Path) -> bool:
             and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
 
 
+def _extract_private(fmu: str | os.PathLike) -> str:
+    """The FMU unzipped into a new private temporary folder (the caller removes it)."""
+    from .ssp.archive import extract_zip
+
+    tmp = tempfile.mkdtemp(prefix="odin-fmu-")
+    try:
+        extract_zip(fmu, tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return tmp
+
+
 def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
     """(folder, owned): the FMU unzipped. From the cache (``owned`` False: never remove
-    it) or, without a usable cache, a new temporary folder the caller removes."""
-    from fmpy import extract
+    it) or, without a usable cache, a new temporary folder the caller removes. A malformed
+    FMU (not a zip, a member the archive rules refuse, over the limit) is a
+    SystemFileError naming it."""
+    from .ssp.archive import extract_zip
 
     cache = unpack_cache_dir()
     if cache is None or not _private_dir(cache):
-        return str(extract(str(fmu))), True
+        return _extract_private(fmu), True
     target = cache / file_sha256(fmu)[:32]
     if not target.is_dir():
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=cache))
         try:
-            extract(str(fmu), tmp)
+            extract_zip(fmu, tmp)
             _compile(tmp / "resources")
             os.rename(tmp, target)
         except OSError:
             if not target.is_dir():  # not a lost race: a real failure
                 shutil.rmtree(tmp, ignore_errors=True)
-                return str(extract(str(fmu))), True
+                return _extract_private(fmu), True
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         _prune(cache)

@@ -18,7 +18,18 @@ returns an :class:`Extraction` that owns it:
   two members of the same name are refused, before anything is written;
 * **checked**: a file that is not a zip, a corrupt one (bad CRC, truncated data) and one
   without ``SystemStructure.ssd`` at its top are a :class:`SystemFileError` naming the
-  archive.
+  archive;
+* **nested archives** (the FMUs inside an ``.ssp``, which are zip files themselves) are
+  held to the same rules when the ``.ssp`` is unpacked: each must be a zip holding
+  ``modelDescription.xml``, its members pass :func:`member_problem`, and the bytes it
+  unpacks to count against the ``.ssp``'s limit (``x.ssp!resources/X.fmu`` in messages);
+* **room first**: before anything is written, the file system must have the bytes the
+  archive declares (plus a margin) free; a full disk is a :class:`ConfigError` saying so,
+  never an archive unpacked until the disk is full.
+
+Every FMU the tool unpacks (:func:`extract_zip`, used by
+:func:`orchestration.core.fmi.unpack`) follows the same rules, with its own limit
+(:meth:`ArchiveLimits.for_fmu`: 1 GiB, ``$ODIN_COSIM_FMU_MAX_BYTES``).
 
 The folder is removed by :meth:`Extraction.close` (idempotent), when the extraction is
 garbage collected, or at the exit of the interpreter; a process that leaves through
@@ -47,6 +58,13 @@ DEFAULT_MAX_BYTES = 2 * 1024**3
 DEFAULT_MAX_MEMBERS = 10_000
 #: Environment variable overriding :data:`DEFAULT_MAX_BYTES` (an integer number of bytes).
 MAX_BYTES_ENV = "ODIN_COSIM_SSP_MAX_BYTES"
+#: Default limit of the bytes one FMU unpacks to (the project's FMUs: about 1 MB each).
+DEFAULT_FMU_MAX_BYTES = 1024**3
+#: Environment variable overriding :data:`DEFAULT_FMU_MAX_BYTES`.
+FMU_MAX_BYTES_ENV = "ODIN_COSIM_FMU_MAX_BYTES"
+MODEL_DESCRIPTION = "modelDescription.xml"
+#: Bytes kept free beyond what an archive declares (file system overhead, other writers).
+FREE_MARGIN = 16 * 1024**2
 _CHUNK = 1 << 20
 
 
@@ -57,19 +75,31 @@ class ArchiveLimits:
     max_bytes: int = DEFAULT_MAX_BYTES
     max_members: int = DEFAULT_MAX_MEMBERS
 
+    #: the variable that raises max_bytes (named by the messages)
+    env: str = MAX_BYTES_ENV
+
     @classmethod
     def default(cls) -> ArchiveLimits:
         """The defaults, with ``$ODIN_COSIM_SSP_MAX_BYTES`` if set (read when called)."""
-        env = os.environ.get(MAX_BYTES_ENV)
-        if not env:
-            return cls()
-        try:
-            value = int(env)
-        except ValueError:
-            value = -1
-        if value <= 0:
-            raise ConfigError(f"${MAX_BYTES_ENV}={env!r}: expected a positive integer number of bytes")
-        return cls(max_bytes=value)
+        return cls(max_bytes=_env_bytes(MAX_BYTES_ENV, DEFAULT_MAX_BYTES))
+
+    @classmethod
+    def for_fmu(cls) -> ArchiveLimits:
+        """The limits of one FMU: :data:`DEFAULT_FMU_MAX_BYTES` (``$ODIN_COSIM_FMU_MAX_BYTES``)."""
+        return cls(max_bytes=_env_bytes(FMU_MAX_BYTES_ENV, DEFAULT_FMU_MAX_BYTES), env=FMU_MAX_BYTES_ENV)
+
+
+def _env_bytes(name: str, default: int) -> int:
+    env = os.environ.get(name)
+    if not env:
+        return default
+    try:
+        value = int(env)
+    except ValueError:
+        value = -1
+    if value <= 0:
+        raise ConfigError(f"${name}={env!r}: expected a positive integer number of bytes")
+    return value
 
 
 def _size(n: int) -> str:
@@ -147,8 +177,10 @@ def _open(archive: Path) -> zipfile.ZipFile:
         raise SystemFileError(f"{archive}: cannot be read as an SSP archive (zip): {exc}") from None
 
 
-def check_members(archive: Path, infos: list[zipfile.ZipInfo], limits: ArchiveLimits) -> None:
-    """Refuse the archive (SystemFileError) if a member or the whole breaks a rule."""
+def check_members(archive: Path | str, infos: list[zipfile.ZipInfo], limits: ArchiveLimits,
+                  required: str = SSD_NAME) -> int:
+    """Refuse the archive (SystemFileError) if a member or the whole breaks a rule, or if it
+    lacks ``required`` at its top; returns the bytes it declares."""
     if len(infos) > limits.max_members:
         raise SystemFileError(f"{archive}: {len(infos)} members, more than the limit of "
                               f"{limits.max_members}")
@@ -167,10 +199,68 @@ def check_members(archive: Path, infos: list[zipfile.ZipInfo], limits: ArchiveLi
             raise SystemFileError(
                 f"{archive}: uncompressed size more than the limit of {_size(limits.max_bytes)} "
                 f"(member {info.filename!r} declares {_size(info.file_size)}); "
-                f"raise ${MAX_BYTES_ENV} if the archive is trusted")
-    if SSD_NAME not in seen:
-        raise SystemFileError(f"{archive}: no {SSD_NAME} at the top of the archive "
-                              f"(an SSP archive must hold one)")
+                f"raise ${limits.env} if the archive is trusted")
+    if required not in seen:
+        what = "an SSP archive" if required == SSD_NAME else "an FMU"
+        raise SystemFileError(f"{archive}: no {required} at the top of the archive "
+                              f"({what} must hold one)")
+    return total
+
+
+def check_free_space(directory: Path, need: int, archive: Path | str) -> None:
+    """ConfigError unless the file system of ``directory`` has ``need`` bytes (plus
+    :data:`FREE_MARGIN`) free for a non-root user."""
+    try:
+        st = os.statvfs(directory)
+    except OSError:  # pragma: no cover - a file system that cannot say
+        return
+    free = st.f_bavail * st.f_frsize
+    if need + FREE_MARGIN > free:
+        raise ConfigError(f"{archive}: unpacks to {_size(need)}, but only {_size(free)} are free in "
+                          f"{directory}; free some space (or set $TMPDIR to a folder with room)")
+
+
+def _open_named(archive: Path, label: str) -> zipfile.ZipFile:
+    """An FMU (or any zip) opened; SystemFileError naming ``label`` if it is not a zip."""
+    try:
+        return zipfile.ZipFile(archive)
+    except zipfile.BadZipFile as exc:
+        raise SystemFileError(f"{label}: not an FMU (expected a zip file holding "
+                              f"{MODEL_DESCRIPTION}): {exc}") from None
+    except (OSError, EOFError, ValueError, NotImplementedError) as exc:
+        raise SystemFileError(f"{label}: cannot be read as an FMU (zip): {exc}") from None
+
+
+def extract_zip(archive: str | Path, root: str | Path, limits: ArchiveLimits | None = None,
+                required: str = MODEL_DESCRIPTION, label: str | None = None) -> tuple[str, ...]:
+    """Unpack the zip ``archive`` (an FMU) into the existing, empty folder ``root`` by the
+    rules of the module docstring (members checked, ``required`` at its top, the limit,
+    room first, sizes counted while writing). ``label`` names it in messages (default: its
+    path). Returns the members written; nothing is removed on failure (the caller owns
+    ``root``)."""
+    archive, root = Path(archive), Path(root)
+    label = label or str(archive)
+    limits = limits or ArchiveLimits.for_fmu()
+    with _open_named(archive, label) as z:
+        infos = z.infolist()
+        total = check_members(label, infos, limits, required)
+        check_free_space(root, total, label)
+        return _extract(label, z, infos, root.resolve(), limits)
+
+
+def _check_nested(archive: Path, root: Path, members: tuple[str, ...], limits: ArchiveLimits,
+                  written: int) -> None:
+    """The FMUs inside an extracted ``.ssp``: zips holding a model description, their members
+    by the rules, and what they unpack to counted against the archive's limit."""
+    total = written
+    for member in members:
+        if not member.lower().endswith(".fmu"):
+            continue
+        label = f"{archive}!{member}"
+        with _open_named(root / member, label) as z:
+            remaining = ArchiveLimits(max_bytes=max(0, limits.max_bytes - total),
+                                      max_members=limits.max_members, env=limits.env)
+            total += check_members(label, z.infolist(), remaining, MODEL_DESCRIPTION)
 
 
 def extract_archive(archive: str | Path, limits: ArchiveLimits | None = None,
@@ -200,21 +290,23 @@ def extract_archive(archive: str | Path, limits: ArchiveLimits | None = None,
         raise SystemFileError(f"{archive}: no such SSP archive")
     with _open(archive) as z:
         infos = z.infolist()
-        check_members(archive, infos, limits)
+        total = check_members(archive, infos, limits)
         try:
             root = Path(tempfile.mkdtemp(prefix=f"odin-ssp-{archive.stem[:40]}-", dir=directory))
         except OSError as exc:
             raise ConfigError(f"{archive}: cannot create a temporary folder to extract it "
                               f"({exc.strerror}); set $TMPDIR to a writable folder") from None
         try:
+            check_free_space(root, total, archive)
             members = _extract(archive, z, infos, root.resolve(), limits)
+            _check_nested(archive, root, members, limits, total)
         except BaseException:
             shutil.rmtree(root, ignore_errors=True)
             raise
     return Extraction(archive, root, members)
 
 
-def _extract(archive: Path, z: zipfile.ZipFile, infos: list[zipfile.ZipInfo], root: Path,
+def _extract(archive: Path | str, z: zipfile.ZipFile, infos: list[zipfile.ZipInfo], root: Path,
              limits: ArchiveLimits) -> tuple[str, ...]:
     written = 0
     members = []

@@ -1,0 +1,140 @@
+"""Unpacking FMUs: the archive rules for every FMU (nested ones too).
+
+Expected values: docs/guarantees.md. An FMU (alone or inside an ``.ssp``) that breaks a rule
+of orchestration/core/ssp/archive.py (a member over the limit, a link, ``..``) is refused
+before anything is written.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from orchestration.core.fmi import unpack
+from orchestration.core.ssp.archive import FMU_MAX_BYTES_ENV, extract_archive
+from orchestration.errors import ConfigError, SystemFileError
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch) -> Path:
+    d = tmp_path / "cache"
+    monkeypatch.setenv("ODIN_COSIM_UNPACK_CACHE", str(d))
+    return d
+
+
+def _copy_with(fmu: Path, out: Path, extra: dict[str, bytes] | None = None, *, big: int = 0,
+               link: str | None = None) -> Path:
+    """``fmu``'s members into a new zip ``out``, plus ``extra`` members, a member of ``big``
+    zero bytes (deflated), or a symbolic-link member named ``link``."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as dst:
+        for info in src.infolist():
+            dst.writestr(info, src.read(info))
+        for name, data in (extra or {}).items():
+            dst.writestr(name, data)
+        if big:
+            with dst.open("resources/big.bin", "w", force_zip64=True) as f:
+                chunk = bytes(1 << 24)
+                for _ in range(big // len(chunk)):
+                    f.write(chunk)
+        if link:
+            info = zipfile.ZipInfo(link)
+            info.external_attr = (0o120777 << 16)
+            dst.writestr(info, "/etc/passwd")
+    return out
+
+
+# --------------------------------------------------------------------------- the archive rules
+@pytest.fixture(scope="module")
+def big_fmu(tmp_path_factory, fmu_dir) -> Path:
+    """OdinPlant.fmu with one more member of 1.5 GiB of zeros (7 MB deflated)."""
+    return _copy_with(fmu_dir / "OdinPlant.fmu", tmp_path_factory.mktemp("big") / "Big.fmu", big=3 * 2**29)
+
+
+def test_an_fmu_unpacking_to_1_5_gib_is_refused_before_anything_is_written(cache, big_fmu, tmp_path,
+                                                                           monkeypatch):
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    for empty_cache in (False, True):
+        if empty_cache:
+            monkeypatch.setenv("ODIN_COSIM_UNPACK_CACHE", "")
+        with pytest.raises(SystemFileError, match=r"more than the limit of 1 GiB .*ODIN_COSIM_FMU_MAX_BYTES"):
+            unpack(big_fmu)
+    assert not any(cache.iterdir()) and not any((tmp_path / "tmp").iterdir())
+
+
+def test_an_ssp_whose_fmu_holds_1_5_gib_is_refused(big_fmu, tmp_path, monkeypatch):
+    """Issue 20: an .ssp whose FMU member held a 1.5 GiB entry passed the archive limit and
+    was unpacked until the disk was full. The FMU's content now counts against the .ssp's
+    limit (here 1 GiB) when the .ssp is unpacked, before any FMU is."""
+    ssp = tmp_path / "big.ssp"
+    with zipfile.ZipFile(ssp, "w") as z:
+        z.writestr("SystemStructure.ssd", "<x/>")
+        z.write(big_fmu, "resources/Big.fmu")
+    monkeypatch.setenv("ODIN_COSIM_SSP_MAX_BYTES", str(2**30))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    with pytest.raises(SystemFileError, match=rf"{ssp}!resources/Big.fmu: uncompressed size more than the limit"):
+        extract_archive(ssp)
+    assert not any((tmp_path / "tmp").iterdir())
+
+
+def test_an_fmu_limit_is_configurable(cache, fmu_paths, monkeypatch):
+    monkeypatch.setenv(FMU_MAX_BYTES_ENV, "1000")
+    with pytest.raises(SystemFileError, match="limit of 1000 bytes"):
+        unpack(fmu_paths["OdinPlant"])
+    monkeypatch.setenv(FMU_MAX_BYTES_ENV, "many")
+    with pytest.raises(ConfigError, match="ODIN_COSIM_FMU_MAX_BYTES='many'"):
+        unpack(fmu_paths["OdinPlant"])
+
+
+@pytest.mark.parametrize("member", ["../escape.txt", "/abs.txt", "link"])
+def test_an_fmu_with_a_member_the_rules_refuse(cache, fmu_paths, tmp_path, member):
+    src = fmu_paths["OdinPlant"]
+    fmu = (_copy_with(src, tmp_path / "x.fmu", link="resources/link") if member == "link"
+           else _copy_with(src, tmp_path / "x.fmu", {member: b"x"}))
+    with pytest.raises(SystemFileError, match=r"x\.fmu: member"):
+        unpack(fmu)
+    assert not (tmp_path / "escape.txt").exists()
+
+
+def test_a_full_disk_refuses_an_fmu_before_writing(tmp_path, fmu_paths, monkeypatch):
+    """Room first: a 40 MB member on a 16 MB file system is refused with what it needs."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(disk)]).returncode:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        fmu = _copy_with(fmu_paths["OdinPlant"], tmp_path / "x.fmu", big=40 * 2**20)
+        monkeypatch.setenv("ODIN_COSIM_UNPACK_CACHE", "")
+        monkeypatch.setattr(tempfile, "tempdir", str(disk))
+        with pytest.raises(ConfigError, match=r"x\.fmu: unpacks to .* but only .* are free"):
+            unpack(fmu)
+        assert not any(disk.iterdir())
+    finally:
+        subprocess.run(["umount", "-l", str(disk)])
+
+
+def test_an_ssp_with_a_member_fmu_that_is_no_zip_names_the_member(tmp_path, capsys, fmu_dir):
+    """Issue 20, item 8: the message named a temporary folder; exit 2 either way."""
+    from orchestration import cli
+
+    ssp = tmp_path / "s.ssp"
+    assert cli.main(["export-ssp", "lawnmower-hinf", "--out", str(ssp)]) == 0
+    capsys.readouterr()
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(ssp) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            dst.writestr(info, b"junk" if info.filename.endswith("OdinPlant.fmu") else src.read(info))
+    sc = tmp_path / "sc.toml"
+    sc.write_text(f'system = "{bad}"\nduration = 0.2\nstep = 0.01\n')
+    assert cli.main(["run", str(sc), "--quiet", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{bad}!resources/OdinPlant.fmu: not an FMU" in err[0], err
