@@ -1,22 +1,31 @@
-"""Unpacking FMUs: the archive rules for every FMU (nested ones too).
+"""Unpacking FMUs: the archive rules for every FMU (nested ones too), and a cache that is
+verified against the FMU before each use.
 
 Expected values: docs/guarantees.md. An FMU (alone or inside an ``.ssp``) that breaks a rule
 of orchestration/core/ssp/archive.py (a member over the limit, a link, ``..``) is refused
-before anything is written.
+before anything is written; a cached unpacked copy that differs from the FMU in any file
+(deleted, edited, added, a link) is unpacked again, so a run from it is bit for bit the run
+of the FMU whose SHA-256 run.json records (compared with a run from a fresh cache).
 """
 
 from __future__ import annotations
 
+import json
+import logging
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
-from orchestration.core.fmi import unpack
+from orchestration.core.fmi import MANIFEST, unpack, verify_unpacked
+from orchestration.core.run import run_scenario
+from orchestration.core.scenario import load_scenario
 from orchestration.core.ssp.archive import FMU_MAX_BYTES_ENV, extract_archive
 from orchestration.errors import ConfigError, SystemFileError
 
@@ -47,6 +56,77 @@ def _copy_with(fmu: Path, out: Path, extra: dict[str, bytes] | None = None, *, b
             info.external_attr = (0o120777 << 16)
             dst.writestr(info, "/etc/passwd")
     return out
+
+
+# --------------------------------------------------------------------------- the cache
+@pytest.mark.parametrize("tamper", ["delete", "edit", "add", "link", "pyc"])
+def test_a_tampered_cache_is_found_and_unpacked_again(cache, fmu_paths, caplog, tamper):
+    fmu = fmu_paths["OdinPlant"]
+    folder, owned = unpack(fmu)
+    folder = Path(folder)
+    assert not owned and verify_unpacked(fmu, folder) is None
+    resources = folder / "resources"
+    module = sorted(resources.glob("odin_model_*/dynamics.py"))[0]
+    if tamper == "delete":
+        module.unlink()
+    elif tamper == "edit":  # the same size, one digit changed
+        text = module.read_bytes()
+        i = text.index(b"1")
+        module.write_bytes(text[:i] + b"2" + text[i + 1:])
+    elif tamper == "add":  # a module that would shadow the FMU's own
+        (resources / "numpy.py").write_text("raise SystemExit('not numpy')\n")
+    elif tamper == "link":
+        module.unlink()
+        module.symlink_to("/etc/hostname")
+    elif tamper == "pyc":
+        pyc = sorted(resources.rglob(f"*.{sys.implementation.cache_tag}.pyc"))[0]
+        data = bytearray(pyc.read_bytes())
+        data[-1] ^= 0xFF
+        pyc.write_bytes(bytes(data))
+    why = verify_unpacked(fmu, folder)
+    assert why, tamper
+    with caplog.at_level(logging.WARNING, logger="odin_cosim"):
+        again, _ = unpack(fmu)
+    assert Path(again) == folder and verify_unpacked(fmu, folder) is None
+    assert "was changed" in caplog.text and why in caplog.text
+
+
+def test_another_interpreters_byte_code_is_left_alone(cache, fmu_paths):
+    fmu = fmu_paths["OdinPlant"]
+    folder = Path(unpack(fmu)[0])
+    pyc = sorted(folder.rglob(f"*.{sys.implementation.cache_tag}.pyc"))[0]
+    shutil.copyfile(pyc, pyc.with_name(pyc.name.replace(sys.implementation.cache_tag, "cpython-399")))
+    assert verify_unpacked(fmu, folder) is None
+
+
+def test_a_run_from_an_edited_cache_is_the_run_of_the_fmu(cache, tmp_path, fmu_dir):
+    """Issue 20: an edited unpack cache ran with different results while run.json recorded
+    the pinned SHA-256; a resource deleted made the host crash. Both now run the FMU."""
+    scenario = load_scenario("lawnmower-hinf").with_overrides(duration=2.0)
+    assert run_scenario(scenario, tmp_path / "a", progress=False).status == "complete"
+    ref = pd.read_parquet(tmp_path / "a" / "timeseries.parquet")
+    folders = [p for p in cache.iterdir() if not p.name.startswith(".")]
+    assert len(folders) == 4
+    for folder in folders:
+        for py in folder.glob("resources/odin_model_*/params.py"):
+            py.write_text(py.read_text().replace("125.0", "925.0"))  # ODIN's mass: a new vehicle
+        for py in folder.glob("resources/odin_model_*/kernels/plant.py"):
+            py.unlink()
+    res = run_scenario(scenario, tmp_path / "b", progress=False)
+    assert res.status == "complete"
+    assert pd.read_parquet(tmp_path / "b" / "timeseries.parquet").equals(ref)
+    meta = json.loads((tmp_path / "b" / "run.json").read_text())
+    assert meta["fmus"]["plant"]["sha256"] == json.loads((tmp_path / "a" / "run.json").read_text())[
+        "fmus"]["plant"]["sha256"]
+
+
+def test_a_manifest_of_another_fmu_is_refused(cache, fmu_paths):
+    fmu = fmu_paths["OdinPlant"]
+    folder = Path(unpack(fmu)[0])
+    m = json.loads((folder / MANIFEST).read_text())
+    m["fmu_sha256"] = "0" * 64
+    (folder / MANIFEST).write_text(json.dumps(m))
+    assert "of another FMU" in verify_unpacked(fmu, folder)
 
 
 # --------------------------------------------------------------------------- the archive rules

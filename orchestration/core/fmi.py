@@ -24,15 +24,23 @@ Two things a run needs of every FMU file are done once, not once per run:
 * :func:`unpack` unzips an FMU once per file content into a cache folder kept between
   runs (``$ODIN_COSIM_UNPACK_CACHE``, default ``$XDG_CACHE_HOME/odin-cosim/unpacked`` or
   ``~/.cache/odin-cosim/unpacked``; set it empty for a fresh temporary folder per run, the
-  old behaviour), named by the SHA-256 of the FMU file. A folder is unzipped under a
-  temporary name and renamed into place (a killed run leaves no half folder; two runs
-  racing agree on one), the cache is private to the user (mode 0700, refused if another
-  user owns it or others may write it), and it keeps the :data:`UNPACK_CACHE_KEEP` most
-  recently used FMUs (older ones go when they have been unused for a day). The FMUs'
-  Python sources are byte-compiled there when unpacked (``__pycache__``): a fresh folder
-  cost a compilation of every module of every FMU at each run (docs/performance.md). Every
-  unpacking goes by the archive rules (:func:`orchestration.core.ssp.archive.extract_zip`:
-  members checked, bounded, room first).
+  old behaviour), named by the SHA-256 of the FMU file and the interpreter's bytecode tag.
+  A folder is unzipped under a temporary name and renamed into place (a killed run leaves
+  no half folder; two runs racing agree on one), the cache is private to the user (mode
+  0700, refused if another user owns it or others may write it), and it keeps the
+  :data:`UNPACK_CACHE_KEEP` most recently used FMUs (older ones go when they have been
+  unused for a day). The FMUs' Python sources are byte-compiled there when unpacked
+  (``__pycache__``): a fresh folder cost a compilation of every module of every FMU at
+  each run (docs/performance.md). Every unpacking goes by the archive rules
+  (:func:`orchestration.core.ssp.archive.extract_zip`: members checked, bounded, room
+  first).
+
+  **The cached copy is verified before each use** (:func:`verify_unpacked`), against the
+  FMU itself: exactly the FMU's files, each of its size and CRC-32 (from the FMU's
+  central directory), no link and no other entry, and the byte-compiled files those the
+  folder's manifest (``.odin-cosim-unpacked.json``) lists with their SHA-256. A copy that
+  differs (a resource deleted or edited, a file added) is removed and unpacked again,
+  with a warning; so run.json's SHA-256 of the FMU is what ran.
 
 Log messages of every instance reach ``on_message(instance, status, category, message)``.
 fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages
@@ -45,9 +53,12 @@ Types are named as in FMI 2.0 (``Real``, ``Integer``, ``Boolean``, ``String``); 
 from __future__ import annotations
 
 import ctypes
+import json
+import logging
 import os
 import shutil
 import stat
+import sys
 import tempfile
 import time
 from ctypes import byref
@@ -67,7 +78,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from .files import file_sha256
+from .files import file_sha256, json_bytes
 
 #: fmpy's type name of a model variable -> the master's kind.
 TYPE_OF = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
@@ -130,6 +141,11 @@ def _private_dir(folder: Path) -> bool:
             and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
 
 
+#: The manifest of a cached unpacked FMU (the FMU's SHA-256, the byte-compiled files').
+MANIFEST = ".odin-cosim-unpacked.json"
+log = logging.getLogger("odin_cosim")
+
+
 def _extract_private(fmu: str | os.PathLike) -> str:
     """The FMU unzipped into a new private temporary folder (the caller removes it)."""
     from .ssp.archive import extract_zip
@@ -145,33 +161,130 @@ def _extract_private(fmu: str | os.PathLike) -> str:
 
 def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
     """(folder, owned): the FMU unzipped. From the cache (``owned`` False: never remove
-    it) or, without a usable cache, a new temporary folder the caller removes. A malformed
-    FMU (not a zip, a member the archive rules refuse, over the limit) is a
-    SystemFileError naming it."""
+    it), verified against the FMU first (module docstring), or, without a usable cache, a
+    new temporary folder the caller removes. A malformed FMU (not a zip, a member the
+    archive rules refuse, over the limit) is a SystemFileError naming it."""
     from .ssp.archive import extract_zip
 
     cache = unpack_cache_dir()
     if cache is None or not _private_dir(cache):
         return _extract_private(fmu), True
-    target = cache / file_sha256(fmu)[:32]
-    if not target.is_dir():
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=cache))
-        try:
-            extract_zip(fmu, tmp)
-            _compile(tmp / "resources")
-            os.rename(tmp, target)
-        except OSError:
-            if not target.is_dir():  # not a lost race: a real failure
-                shutil.rmtree(tmp, ignore_errors=True)
-                return _extract_private(fmu), True
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        _prune(cache)
+    sha = file_sha256(fmu)
+    target = cache / f"{sha[:32]}-{sys.implementation.cache_tag}"
+    if target.is_dir() or target.is_symlink():
+        why = verify_unpacked(fmu, target, sha)
+        if why is None:
+            try:
+                os.utime(target)  # last use, for _prune
+            except OSError:
+                pass
+            return str(target), False
+        log.warning("%s: its unpacked copy %s was changed (%s); unpacked again", fmu, target, why)
+        _discard(target)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=cache))
     try:
-        os.utime(target)  # last use, for _prune
+        extract_zip(fmu, tmp)
+        _compile(tmp / "resources")
+        _write_manifest(tmp, sha)
+        os.rename(tmp, target)
     except OSError:
-        pass
+        if target.is_dir() and verify_unpacked(fmu, target, sha) is None:
+            pass  # a lost race: another process put the same FMU there
+        else:  # a real failure of the cache: a private folder instead
+            shutil.rmtree(tmp, ignore_errors=True)
+            return _extract_private(fmu), True
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    _prune(cache)
     return str(target), False
+
+
+def _discard(target: Path) -> None:
+    """Move a cached folder that failed verification aside (renamed, then removed: a
+    process that still runs from it keeps its files until it ends)."""
+    aside = target.with_name(f".{target.name}.{os.getpid()}.discarded.tmp")
+    try:
+        os.rename(target, aside)
+    except OSError:
+        aside = target
+    if aside.is_symlink() or not aside.is_dir():
+        aside.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(aside, ignore_errors=True)
+
+
+def _pyc_files(folder: Path) -> list[Path]:
+    """The byte-compiled files of this interpreter under ``folder`` (``__pycache__``)."""
+    tag = sys.implementation.cache_tag
+    return sorted(p for p in folder.rglob(f"*.{tag}*.pyc") if p.parent.name == "__pycache__")
+
+
+def _write_manifest(folder: Path, sha: str) -> None:
+    pycs = {str(p.relative_to(folder)): file_sha256(p) for p in _pyc_files(folder)}
+    (folder / MANIFEST).write_bytes(json_bytes({"fmu_sha256": sha, "pyc": pycs}))
+
+
+def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None) -> str | None:
+    """Why ``folder`` is not the unpacked copy of ``fmu`` (module docstring), or None."""
+    import zipfile
+    import zlib
+
+    folder = Path(folder)
+    if folder.is_symlink() or not folder.is_dir():
+        return "it is not a folder"
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return f"no readable {MANIFEST}"
+    if not isinstance(manifest, dict) or manifest.get("fmu_sha256") != (sha or file_sha256(fmu)):
+        return f"{MANIFEST} is of another FMU"
+    pyc = manifest.get("pyc")
+    if not isinstance(pyc, dict):
+        return f"{MANIFEST} lists no byte-compiled files"
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            members = {i.filename.rstrip("/"): i for i in z.infolist()}
+    except (zipfile.BadZipFile, OSError) as exc:
+        return f"the FMU cannot be read ({exc})"
+    for dirpath, dirnames, filenames in os.walk(folder):
+        for name in dirnames + filenames:
+            path = Path(dirpath) / name
+            rel = str(path.relative_to(folder))
+            st = os.lstat(path)
+            if stat.S_ISLNK(st.st_mode):
+                return f"{rel} is a symbolic link"
+            if stat.S_ISDIR(st.st_mode):
+                continue
+            if not stat.S_ISREG(st.st_mode):
+                return f"{rel} is not a regular file"
+            if rel == MANIFEST:
+                continue
+            if Path(rel).parent.name == "__pycache__":
+                if rel not in pyc:
+                    if name.endswith(".pyc") and f".{sys.implementation.cache_tag}" not in name:
+                        continue  # another interpreter's byte code: never loaded by this one
+                    return f"{rel} is not a file of the FMU"
+                if file_sha256(path) != pyc[rel]:
+                    return f"{rel} was changed"
+                continue
+            info = members.get(rel)
+            if info is None or info.is_dir():
+                return f"{rel} is not a file of the FMU"
+            if st.st_size != info.file_size:
+                return f"{rel} has {st.st_size} bytes, the FMU's {info.file_size}"
+            crc = 0
+            with open(path, "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    crc = zlib.crc32(chunk, crc)
+            if crc != info.CRC:
+                return f"{rel} was changed (its CRC-32 differs from the FMU's)"
+    for rel, info in members.items():
+        if not info.is_dir() and not (folder / rel).is_file():
+            return f"{rel} is missing"
+    for rel in pyc:
+        if not (folder / rel).is_file():
+            return f"{rel} is missing"
+    return None
 
 
 def _compile(folder: Path) -> None:
