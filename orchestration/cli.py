@@ -156,12 +156,23 @@ def cmd_recover(args) -> int:
 def cmd_paper(args) -> int:
     from .jobs import paper_job
 
+    from . import jobs
+    from .campaign.executor import check_workers
+    from .campaign.spec import max_runs
+
     for key in ("seeds", "sensitivity_seeds", "lawnmower_seeds"):
         if getattr(args, key) is not None and getattr(args, key) < 2:
             raise CliError(f"--{key.replace('_', '-')} must be at least 2 (an interval needs two seeds), "
                            f"got {getattr(args, key)}")
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers must be at least 1, got {args.workers}")
+    check_workers(args.workers)
+    for key, controllers in (("seeds", lambda: 2), ("lawnmower_seeds", lambda: len(jobs.LAWNMOWER_LAWS)),
+                             ("sensitivity_seeds", _grid_controllers)):
+        n = getattr(args, key)
+        if n is not None and n * controllers() > max_runs():
+            raise CliError(f"--{key.replace('_', '-')} {n}: {n * controllers()} runs in one campaign, "
+                           f"more than the limit of {max_runs()} ($ODIN_COSIM_MAX_RUNS)")
     report = paper_job(Path(args.out) if args.out else None, duration=args.duration, seeds=args.seeds,
                        sensitivity_seeds=args.sensitivity_seeds, lawnmower_seeds=args.lawnmower_seeds,
                        workers=args.workers, progress=False if args.quiet else None, quick=args.quick)
@@ -178,6 +189,13 @@ def cmd_paper(args) -> int:
                   f"{format_interval(report['seeds']['interval'])}")
         print(f"report in {out} ({report['wall_time']:.0f} s)")
     return 0
+
+
+def _grid_controllers() -> int:
+    """Controllers of the paper job's grid campaign (two per variant at most)."""
+    from .studies import assumptions
+
+    return 2 * len(assumptions.load_grid().variants)
 
 
 def cmd_export_ssp(args) -> int:

@@ -212,12 +212,26 @@ def campaign_fmus(points: list[Point]) -> list[str]:
 # --------------------------------------------------------------------------- options, client
 
 
+#: Local worker processes per CPU at most: each is a Python process with the FMUs loaded,
+#: and the runs are CPU-bound, so more only cost memory.
+WORKERS_PER_CPU = 4
+
+
+def max_workers() -> int:
+    return WORKERS_PER_CPU * (os.cpu_count() or 1)
+
+
 def check_workers(workers: Any) -> int | None:
-    """``--workers``: None or an integer >= 1; :class:`SweepError` naming the option otherwise."""
+    """``--workers``: None or an integer in 1..:func:`max_workers`; :class:`SweepError`
+    naming the option otherwise."""
     if workers is None:
         return None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise SweepError(f"--workers: expected an integer >= 1 (worker processes), got {workers!r}")
+    if workers > max_workers():
+        raise SweepError(f"--workers: {workers} worker processes, more than {max_workers()} "
+                         f"({WORKERS_PER_CPU} per CPU of this machine: each is a Python process with "
+                         f"the FMUs loaded, and the runs need a CPU each)")
     return workers
 
 
@@ -601,8 +615,9 @@ def _execute(sweep, out, points, todo, kept, reasons, rows, executed, stop, clie
 
     session = f"{time.time():.6f}-{os.getpid()}"
     try:
-        if own:
-            client, cluster = start_client(workers, scheduler, security=security,
+        if own:  # no more local workers than runs to do: an idle worker only costs memory
+            local = None if scheduler is not None else min(workers or os.cpu_count() or 1, len(todo))
+            client, cluster = start_client(local, scheduler, security=security,
                                            connect_timeout=connect_timeout)
         env = fmu_dir_env()
         fmus = campaign_fmus(points)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +59,40 @@ _CONTROLLER_KEYS = {"scenario": str, "fmu": str, "components": dict, "parameters
 _SAMPLE_KEYS = {"n": int, "seed": int, "params": dict}
 DISTRIBUTIONS = ("uniform", "normal", "randint", "choice")
 _LABEL = re.compile(r"^[A-Za-z0-9_-]+$")
+#: Runs one campaign may have (controllers x grid points x sample points): each run is a
+#: point in memory when the campaign is planned, a folder on disk and a summary row.
+DEFAULT_MAX_RUNS = 10_000
+#: Environment variable raising :data:`DEFAULT_MAX_RUNS`.
+MAX_RUNS_ENV = "ODIN_COSIM_MAX_RUNS"
+#: The largest sweep file read [bytes] (a sweep is a few kB).
+MAX_FILE_BYTES = 16 * 1024**2
+
+
+def max_runs() -> int:
+    """The limit of runs per campaign (:data:`MAX_RUNS_ENV`, default :data:`DEFAULT_MAX_RUNS`)."""
+    env = os.environ.get(MAX_RUNS_ENV)
+    if not env:
+        return DEFAULT_MAX_RUNS
+    try:
+        value = int(env)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise SweepError(f"${MAX_RUNS_ENV}={env!r}: expected a positive integer number of runs")
+    return value
+
+
+def check_run_count(where: str, controllers: int, grid: list[int], n_sample: int) -> int:
+    """The runs of a campaign (controllers x grid values x sample points); SweepError naming
+    ``where`` if more than :func:`max_runs`."""
+    count = controllers * math.prod(grid) * max(1, n_sample)
+    limit = max_runs()
+    if count > limit:
+        parts = " x ".join(str(x) for x in (controllers, *grid, *([n_sample] if n_sample else [])))
+        raise SweepError(f"{where}: {count} runs ({parts}: controllers, grid values"
+                         f"{', sample points' if n_sample else ''}), more than the limit of {limit} "
+                         f"runs per campaign; raise ${MAX_RUNS_ENV} if you mean it")
+    return count
 
 
 @dataclass(frozen=True)
@@ -194,7 +229,13 @@ def load_sweep(path: str | Path) -> Sweep:
     if not path.is_file():
         shipped = ", ".join(sorted(q.stem for q in SWEEP_DIR.glob("*.toml")))
         raise SweepError(f"{path}: no such sweep file (shipped: {shipped})")
-    text = path.read_text()
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise SweepError(f"{path}: {path.stat().st_size} bytes, more than a sweep file may have "
+                         f"({MAX_FILE_BYTES} bytes)")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise SweepError(f"{path}: not a text file (a sweep is TOML)") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -266,6 +307,7 @@ def sweep_from_dict(data: dict[str, Any], path: Path, text: str = "") -> Sweep:
         if not s.get("params"):
             raise SweepError(f"{where}: missing or empty table 'sample.params' (the distributions)")
         sample = tuple(_sample_spec(where, k, v) for k, v in s["params"].items())
+    check_run_count(where, len(controllers), [len(p.values) for p in grid], n)
     both = {p.key for p in grid} & {p.key for p in sample}
     if both:
         raise SweepError(f"{where}: {sorted(both)} both in [grid] and in [sample.params]")

@@ -16,12 +16,18 @@ before t_k (``"zoh"``). Before the first row the first value holds, after the la
 last one. Problems (no time column, times decreasing, a value that is not a finite number,
 a column that is not an unconnected Real input) are :class:`ScenarioError` s naming the
 file, line and column.
+
+**Memory in proportion to the values.** The rows are parsed by numpy's C reader
+(``numpy.loadtxt``) straight into one float array, 8 bytes a value: a 41 MB file of nine
+columns takes some 40 MB, not the 1.35 GB a list of Python rows took. Only a file with a
+problem (or blank lines) is read again, row by row in blocks, to name the line.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +36,61 @@ import numpy as np
 from ..errors import ScenarioError
 
 INTERPOLATIONS = ("linear", "zoh")
+#: Rows parsed at a time by the row-by-row reader.
+_BLOCK = 1 << 14
+
+
+def _header(path: Path, fh) -> tuple[list[str], int]:
+    """(input columns, fields per row) from the header line."""
+    line = fh.readline()
+    header = [c.strip() for c in next(csv.reader([line]), [])] if line.strip() else []
+    if header[:1] != ["time"]:
+        raise ScenarioError(f"{path}: the first line must be a header starting with 'time'")
+    columns = header[1:]
+    if not columns:
+        raise ScenarioError(f"{path}: no input columns after 'time'")
+    for c in columns:
+        if "." not in c:
+            raise ScenarioError(f"{path}: column {c!r} is not named instance.variable")
+    if len(set(columns)) != len(columns):
+        raise ScenarioError(f"{path}: a column appears twice")
+    return columns, len(header)
+
+
+def _valid(arr: np.ndarray) -> bool:
+    """Every value finite and the times non-decreasing."""
+    return bool(np.isfinite(arr).all()) and bool((np.diff(arr[:, 0]) >= 0).all())
+
+
+def _rows(path: Path, fh, columns: list[str], width: int) -> np.ndarray:
+    """The rows, read one by one into blocks of floats (memory: 8 bytes a value); a
+    ScenarioError naming the line of the first problem."""
+    header = ["time", *columns]
+    blocks, block, n = [], np.empty((_BLOCK, width)), 0
+    last = None
+    for line, row in enumerate(csv.reader(fh), start=2):
+        if not row or all(not x.strip() for x in row):
+            continue
+        if len(row) != width:
+            raise ScenarioError(f"{path}, line {line}: {len(row)} fields, the header has {width}")
+        try:
+            numbers = [float(x) for x in row]
+        except ValueError:
+            raise ScenarioError(f"{path}, line {line}: every field must be a number") from None
+        for name, x in zip(header, numbers):
+            if not math.isfinite(x):
+                raise ScenarioError(f"{path}, line {line}, column {name}: {x!r} is not finite")
+        if last is not None and numbers[0] < last:
+            raise ScenarioError(f"{path}, line {line}: time {numbers[0]!r} is before the "
+                                f"previous row's {last!r} (times must not decrease)")
+        last = numbers[0]
+        block[n] = numbers
+        n += 1
+        if n == _BLOCK:
+            blocks.append(block)
+            block, n = np.empty((_BLOCK, width)), 0
+    blocks.append(block[:n])
+    return np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
 
 
 @dataclass
@@ -49,44 +110,29 @@ class InputTable:
             raise ScenarioError(f"--input-interpolation must be one of {', '.join(INTERPOLATIONS)}, "
                                 f"got {interpolation!r}")
         try:
-            with path.open(newline="") as fh:
-                rows = list(csv.reader(fh))
+            with path.open(newline="", encoding="utf-8") as fh:
+                columns, width = _header(path, fh)
+                start = fh.tell()
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+                        arr = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2, comments=None,
+                                         quotechar='"')
+                except ValueError:
+                    arr = None  # a field that is no number, a row of another width...
+                if arr is not None and arr.size == 0:
+                    arr = np.empty((0, width))
+                if arr is None or arr.shape[1] != width or not _valid(arr):
+                    fh.seek(start)
+                    arr = _rows(path, fh, columns, width)  # names the line, or reads blank lines
         except UnicodeDecodeError:
             raise ScenarioError(f"{path}: not a text (CSV) file") from None
         except OSError as exc:
             raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
-        if not rows or [c.strip() for c in rows[0]][:1] != ["time"]:
-            raise ScenarioError(f"{path}: the first line must be a header starting with 'time'")
-        header = [c.strip() for c in rows[0]]
-        columns = header[1:]
-        if not columns:
-            raise ScenarioError(f"{path}: no input columns after 'time'")
-        for c in columns:
-            if "." not in c:
-                raise ScenarioError(f"{path}: column {c!r} is not named instance.variable")
-        if len(set(columns)) != len(columns):
-            raise ScenarioError(f"{path}: a column appears twice")
-        data = []
-        for line, row in enumerate(rows[1:], start=2):
-            if not row or all(not x.strip() for x in row):
-                continue
-            if len(row) != len(header):
-                raise ScenarioError(f"{path}, line {line}: {len(row)} fields, the header has {len(header)}")
-            try:
-                numbers = [float(x) for x in row]
-            except ValueError:
-                raise ScenarioError(f"{path}, line {line}: every field must be a number") from None
-            for name, x in zip(header, numbers):
-                if not math.isfinite(x):
-                    raise ScenarioError(f"{path}, line {line}, column {name}: {x!r} is not finite")
-            if data and numbers[0] < data[-1][0]:
-                raise ScenarioError(f"{path}, line {line}: time {numbers[0]!r} is before the "
-                                    f"previous row's {data[-1][0]!r} (times must not decrease)")
-            data.append(numbers)
-        if not data:
+        if not len(arr):
             raise ScenarioError(f"{path}: no rows")
-        arr = np.array(data, dtype=float)
-        return cls(path, columns, arr[:, 0].copy(), arr[:, 1:].copy(), interpolation)
+        return cls(path, columns, np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1:]),
+                   interpolation)
 
     def at(self, t: float) -> np.ndarray:
         """The values of every column at time ``t`` (see the module docstring)."""

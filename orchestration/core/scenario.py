@@ -204,8 +204,15 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+#: The largest scenario file read [bytes] (a scenario is a few kB).
+MAX_FILE_BYTES = 16 * 1024**2
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: {path.stat().st_size} bytes, more than a scenario file may "
+                                f"have ({MAX_FILE_BYTES} bytes)")
         text = path.read_text()
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a text file (a scenario is TOML)") from None

@@ -72,8 +72,15 @@ def _parameter_set(ps: ET.Element, where: str, comp: str, prefix: str) -> dict[s
     return params
 
 
+#: The largest system file read [bytes] (the shipped ones: a few tens of kB).
+MAX_SSD_BYTES = 64 * 1024**2
+
+
 def _read_xml(path: Path, where: str) -> ET.Element:
     try:
+        if path.stat().st_size > MAX_SSD_BYTES:
+            raise SystemFileError(f"{where}: {path.stat().st_size} bytes, more than a system file may "
+                                  f"have ({MAX_SSD_BYTES} bytes)")
         return ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise SystemFileError(f"{where}: not valid XML: {exc}") from None
