@@ -64,7 +64,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from fmpy import read_model_description
+    from .core.fmi import read_model_description
 
     path = Path(args.fmu)
     if not path.is_file():
@@ -201,9 +201,31 @@ def _grid_controllers() -> int:
 def cmd_export_ssp(args) -> int:
     from .interop.ssp import export_ssp
 
+    out = Path(args.out)
+    _check_out_file(out, ".ssp")
     scenario = _scenario(args)
-    print(f"wrote {export_ssp(scenario, Path(args.out), rebuild_stale=True)}")
+    try:
+        written = export_ssp(scenario, out, rebuild_stale=True)
+    except OSError as exc:
+        raise CliError(f"--out {out}: cannot be written ({exc.strerror or exc})") from None
+    print(f"wrote {written}")
     return 0
+
+
+def _check_out_file(out: Path, what: str) -> None:
+    """``--out`` names a file to write: not a folder, in an existing, writable folder."""
+    import os
+
+    if out.is_dir():
+        raise CliError(f"--out {out}: is a folder, expected the {what} file to write")
+    parent = out.parent
+    for p in (parent, *parent.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise CliError(f"--out {out}: {p} is not a folder")
+            break
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise CliError(f"--out {out}: the folder {parent} is not writable")
 
 
 def cmd_crosscheck(args) -> int:

@@ -188,7 +188,7 @@ def check_parameters(sweep: Sweep, points: list[Point]) -> None:
 
 
 def _check_point(sweep: Sweep, p: Point, system, mds: dict[str, Any]) -> None:
-    from fmpy import read_model_description
+    from ..core.fmi import read_model_description
 
     unknown = [i for i in p.scenario.components if i not in system.components]
     if unknown:

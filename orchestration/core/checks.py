@@ -17,10 +17,20 @@ def check_fmu(path: str | Path) -> list[str]:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
+    from ..errors import SystemFileError
+    from .fmi import read_model_description as read_md
+
     path = Path(path)
     if not path.is_file():
         return [f"{path}: no such FMU file"]
-    problems = [f"{path.name}: {p}" for p in validate_fmu(str(path))]
+    try:
+        read_md(path)  # not a zip, no or bad model description: one problem naming the file
+    except SystemFileError as exc:
+        return [str(exc)]
+    try:
+        problems = [f"{path.name}: {p}" for p in validate_fmu(str(path))]
+    except Exception as exc:  # fmpy's validation of a file it cannot read
+        return [f"{path}: cannot be validated ({type(exc).__name__}: {exc})"]
     if problems:
         return problems
     md = read_model_description(str(path))

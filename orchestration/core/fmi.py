@@ -102,15 +102,51 @@ def _file_key(path: str | os.PathLike) -> tuple:
     return real, st.st_size, st.st_mtime_ns, st.st_ino
 
 
-def read_model_description(path: str | os.PathLike):
+#: The largest modelDescription.xml read [bytes] (the project's: about 100 kB).
+MAX_MODEL_DESCRIPTION_BYTES = 256 * 1024**2
+
+
+def read_model_description(path: str | os.PathLike, label: str | None = None):
     """fmpy's ``read_model_description`` (validated) of an FMU file, parsed once per process
-    and file version; the object is shared: read it, never change it."""
+    and file version; the object is shared: read it, never change it.
+
+    A file that is not an FMU (no zip, no or an oversized ``modelDescription.xml``, XML that
+    does not parse or that fmpy's schema validation refuses, a description fmpy cannot
+    read) is a :class:`~orchestration.errors.SystemFileError` of one line naming ``label``
+    (default: the path) and the first problem."""
+    import zipfile
+
     from fmpy import read_model_description as read
 
-    key = _file_key(path)
+    from ..errors import SystemFileError
+
+    label = label or str(path)
+    try:
+        key = _file_key(path)
+    except OSError as exc:
+        raise SystemFileError(f"{label}: cannot be read ({exc.strerror})") from None
     md = _MODEL_DESCRIPTIONS.get(key)
-    if md is None:
-        md = _MODEL_DESCRIPTIONS[key] = read(key[0])
+    if md is not None:
+        return md
+    try:
+        with zipfile.ZipFile(key[0]) as z:
+            size = z.getinfo("modelDescription.xml").file_size
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise SystemFileError(f"{label}: not an FMU (expected a zip file holding "
+                              f"modelDescription.xml): {exc}") from None
+    except KeyError:
+        raise SystemFileError(f"{label}: not an FMU (no modelDescription.xml in the zip)") from None
+    if size > MAX_MODEL_DESCRIPTION_BYTES:
+        raise SystemFileError(f"{label}: modelDescription.xml of {size} bytes, more than the limit "
+                              f"of {MAX_MODEL_DESCRIPTION_BYTES} bytes")
+    try:
+        md = read(key[0])
+    except Exception as exc:  # fmpy: ValidationError, lxml errors, AttributeError on odd XML...
+        lines = [ln.strip(" -") for ln in str(exc).splitlines() if ln.strip(" -")]
+        first = "; ".join(lines[:2])[:400] if lines else type(exc).__name__
+        raise SystemFileError(f"{label}: not a valid FMU model description ({type(exc).__name__}: "
+                              f"{first})") from None
+    _MODEL_DESCRIPTIONS[key] = md
     return md
 
 

@@ -390,7 +390,8 @@ class EntryLock:
             except FolderError:
                 raise
             except OSError as exc:
-                raise FolderError(f"{self.folder.path}: cannot write the folder ({exc.strerror})") from None
+                raise FolderError(f"{self.folder.label} {self.folder.path}: cannot write the folder "
+                                  f"({exc.strerror})") from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:

@@ -84,7 +84,8 @@ def _models(system: System) -> tuple[dict, dict, dict]:
     """(identities, files, model descriptions) of every component; pins checked first."""
     identities = {name: system.fmu_identity(name) for name in system.components}
     fmus = {name: ident.path for name, ident in identities.items()}
-    models = {name: read_model_description(path) for name, path in fmus.items()}
+    models = {name: read_model_description(path, f"component {name!r}: {identities[name].origin}")
+              for name, path in fmus.items()}
     return identities, fmus, models
 
 

@@ -122,12 +122,12 @@ def portability_problems(system: System, where: str) -> list[str]:
 
 def fmu_problems(system: System, where: str) -> list[str]:
     """Each component's FMU found and matching its pin; the wiring and connectors fit them."""
-    from fmpy import read_model_description
+    from ..fmi import read_model_description
 
     problems, mds = [], {}
     for name in system.components:
         try:
-            mds[name] = read_model_description(str(system.fmu_path(name)))
+            mds[name] = read_model_description(system.fmu_path(name), f"{where}: component {name!r}")
         except OdinCosimError as exc:
             problems.append(str(exc))
         except Exception as exc:  # noqa: BLE001 - fmpy's own errors on a broken FMU
