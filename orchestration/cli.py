@@ -106,8 +106,12 @@ def cmd_run(args) -> int:
     from .core.inputs import InputTable
     from .core.run import log_fmu_message, run_scenario
 
+    if args.input_interpolation is not None and not args.input:
+        raise CliError(f"--input-interpolation {args.input_interpolation}: no --input file to "
+                       f"interpolate, so the value would have no effect")
     scenario = _scenario(args)
-    inputs = InputTable.from_csv(args.input, args.input_interpolation) if args.input else None
+    inputs = (InputTable.from_csv(args.input, args.input_interpolation or "linear")
+              if args.input else None)
     out = Path(args.out) if args.out else _default_out(scenario.name)
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
                           checkpoint_every=args.checkpoint_every, on_message=log_fmu_message,
@@ -160,6 +164,12 @@ def cmd_paper(args) -> int:
     from .campaign.executor import check_workers
     from .campaign.spec import max_runs
 
+    if args.quick:
+        given = [f"--{k.replace('_', '-')}" for k in ("seeds", "sensitivity_seeds", "lawnmower_seeds",
+                                                      "workers") if getattr(args, k) is not None]
+        if given:
+            raise CliError(f"{', '.join(given)}: --quick runs no campaign, so the value(s) would "
+                           f"have no effect")
     for key in ("seeds", "sensitivity_seeds", "lawnmower_seeds"):
         if getattr(args, key) is not None and getattr(args, key) < 2:
             raise CliError(f"--{key.replace('_', '-')} must be at least 2 (an interval needs two seeds), "
@@ -173,8 +183,10 @@ def cmd_paper(args) -> int:
         if n is not None and n * controllers() > max_runs():
             raise CliError(f"--{key.replace('_', '-')} {n}: {n * controllers()} runs in one campaign, "
                            f"more than the limit of {max_runs()} ($ODIN_COSIM_MAX_RUNS)")
-    report = paper_job(Path(args.out) if args.out else None, duration=args.duration, seeds=args.seeds,
-                       sensitivity_seeds=args.sensitivity_seeds, lawnmower_seeds=args.lawnmower_seeds,
+    seeds = config.TABLE1_SEEDS if args.seeds is None else args.seeds
+    lawn = config.LAWNMOWER_SEEDS if args.lawnmower_seeds is None else args.lawnmower_seeds
+    report = paper_job(Path(args.out) if args.out else None, duration=args.duration, seeds=seeds,
+                       sensitivity_seeds=args.sensitivity_seeds, lawnmower_seeds=lawn,
                        workers=args.workers, progress=False if args.quiet else None, quick=args.quick)
     out = report["runs"][0].directory.parent
     if not args.quiet:
@@ -202,6 +214,9 @@ def cmd_export_ssp(args) -> int:
     from .interop.ssp import export_ssp
 
     out = Path(args.out)
+    if args.scheme is not None:
+        raise CliError(f"--scheme {args.scheme}: an SSP archive holds no coupling scheme (libcosim "
+                       f"and Ecos step Jacobi), so the value would have no effect")
     _check_out_file(out, ".ssp")
     scenario = _scenario(args)
     try:
@@ -231,9 +246,11 @@ def _check_out_file(out: Path, what: str) -> None:
 def cmd_crosscheck(args) -> int:
     from .interop.crosscheck import crosscheck, format_crosscheck
 
+    tools = _tools(args.tools, allow_none=False)
+    if args.keep:
+        _check_out_file(Path(args.keep), ".ssp")
     scenario = _scenario(argparse.Namespace(scenario=args.scenario, set=args.set,
                                             component=args.component))
-    tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
     result = crosscheck(scenario, args.duration, tools, keep=args.keep, rebuild_stale=True)
     print(format_crosscheck(result))
     if result["errors"]:
@@ -241,10 +258,24 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
+def _tools(text: str, allow_none: bool) -> tuple[str, ...]:
+    """``--tools``: comma-separated names of external FMI tools (orchestration.interop)."""
+    from .interop.external import TOOLS
+
+    tools = tuple(t.strip() for t in text.split(",") if t.strip())
+    unknown = [t for t in tools if t not in TOOLS]
+    if unknown:
+        raise CliError(f"--tools: unknown tool(s) {', '.join(unknown)}; choose from {', '.join(TOOLS)}")
+    if not tools and not allow_none:
+        raise CliError(f"--tools: no tool given, so there is nothing to cross-check; choose from "
+                       f"{', '.join(TOOLS)}")
+    return tools
+
+
 def cmd_bench(args) -> int:
     from .interop.bench import bench, format_bench
 
-    tools = [t for t in args.tools.split(",") if t] if args.tools else []
+    tools = list(_tools(args.tools or "", allow_none=True))
     result = bench(args.scenario, args.duration, args.repeats, tools, memory=not args.no_memory)
     print(format_bench(result))
     if args.json:
@@ -258,6 +289,11 @@ def cmd_bench(args) -> int:
 def cmd_plot(args) -> int:
     from .studies.plot import plot_runs
 
+    if args.run_dirs:
+        out = args.out if args.out is not None else args.run_dirs[0] / f"plot-{args.kind}.png"
+        if out.is_symlink():
+            raise CliError(f"--out {out}: is a symbolic link; the tool writes a new file and never "
+                           f"follows a link it did not create (remove it, or name another file)")
     res = plot_runs(args.run_dirs, args.var, kind=args.kind, out=args.out, labels=args.label or None)
     print(f"wrote {res.path}  ({res.kind}: {len(res.lines)} lines in {len(res.panels)} panels)")
     return 0
@@ -298,6 +334,15 @@ def cmd_sweep(args) -> int:
     from .campaign.executor import CampaignInterrupted, run_sweep
     from .campaign.spec import load_sweep
 
+    idle = [opt for opt, v in (("--workers", args.workers), ("--scheduler", args.scheduler),
+                               ("--tls-ca-file", args.tls_ca_file), ("--tls-cert", args.tls_cert),
+                               ("--tls-key", args.tls_key), ("--connect-timeout", args.connect_timeout),
+                               ("--no-report", args.no_report or None)) if v is not None]
+    if args.dry_run and idle:
+        raise CliError(f"{', '.join(idle)}: --dry-run runs nothing, so the value(s) would have no effect")
+    if args.connect_timeout is not None and args.scheduler is None:
+        raise CliError("--connect-timeout applies to an external scheduler (--scheduler ADDRESS); "
+                       "the local cluster needs none")
     sweep = load_sweep(args.sweep)
     out = Path(args.out) if args.out else None
     if args.dry_run:
@@ -382,8 +427,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--input", metavar="FILE.csv",
                    help="drive unconnected inputs from a CSV: column 'time', then "
                         "'instance.variable' columns (as FMPy's --input-file)")
-    p.add_argument("--input-interpolation", choices=["linear", "zoh"], default="linear",
-                   help="between the rows of --input (default: %(default)s)")
+    p.add_argument("--input-interpolation", choices=["linear", "zoh"], default=None,
+                   help="between the rows of --input (default: linear)")
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS",
                    help="save every FMU's state every SECONDS of simulated time (resume with "
                         "'odin-cosim resume RUN_DIR'; a proxy FMU that loses its backend "
@@ -415,13 +460,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override every scenario's duration [s]")
     p.add_argument("--quick", action="store_true",
                    help="the five paper runs and their report only: no seed, lawnmower or grid campaign")
-    p.add_argument("--seeds", type=int, default=config.TABLE1_SEEDS, metavar="N",
-                   help="seeds of the Table-1 seed table (default: %(default)s)")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help=f"seeds of the Table-1 seed table (default: {config.TABLE1_SEEDS})")
     p.add_argument("--sensitivity-seeds", type=int, default=None, metavar="N",
                    help="seeds of each variant of the grid (default: the grid file's, "
                         "orchestration/data/studies/readings.toml)")
-    p.add_argument("--lawnmower-seeds", type=int, default=config.LAWNMOWER_SEEDS, metavar="N",
-                   help="seeds of the lawnmower comparisons (default: %(default)s)")
+    p.add_argument("--lawnmower-seeds", type=int, default=None, metavar="N",
+                   help=f"seeds of the lawnmower comparisons (default: {config.LAWNMOWER_SEEDS})")
     p.add_argument("--workers", type=int, metavar="N", help="campaign worker processes (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_paper)

@@ -171,20 +171,46 @@ def expand(sweep: Sweep) -> list[Point]:
 
 def check_parameters(sweep: Sweep, points: list[Point]) -> None:
     """Every swept or overridden ``instance.parameter`` exists in its FMU (read from the FMU's
-    modelDescription.xml, no library loaded), and every swapped instance exists. Skipped for
-    FMUs not found here (a remote cluster may have its own); a bad *value* is the run's own
-    failure, recorded in the summary."""
+    modelDescription.xml, no library loaded), and every swapped instance exists; then the
+    first run of each controller is checked as ``odin-cosim run`` checks a scenario
+    (:func:`orchestration.core.check.check_setup`): a value that could not take effect (an
+    input the system connects, a seed no component takes) is refused for the whole
+    campaign, before anything runs. Skipped for FMUs not found here (a remote cluster may
+    have its own); a bad *value* of another point is that run's own failure, recorded in
+    the summary."""
     from ..core.ssp import read_ssd
 
     mds: dict[str, Any] = {}
     seen = set()
+    first: dict[str, Point] = {}
     for p in points:
+        first.setdefault(p.controller, p)
         key = (p.controller, tuple(p.values))
         if key in seen:
             continue
         seen.add(key)
         with read_ssd(p.scenario.system) as system:
             _check_point(sweep, p, system, mds)
+    for label, p in first.items():
+        _check_run(sweep, label, p)
+
+
+def _check_run(sweep: Sweep, label: str, p: Point) -> None:
+    """The core's check of one run's set-up (no FMU loaded): SweepError naming the sweep."""
+    from ..core.check import check_setup
+    from ..core.read import read
+
+    try:
+        setup = read(p.scenario)
+    except SystemFileError:
+        return  # an FMU not found here: the run process (maybe on another machine) checks it
+    try:
+        check_setup(setup)
+    except ScenarioError as exc:
+        raise SweepError(f"{sweep.source}: controllers.{label} (run {p.run_id}, {p.values}): "
+                         f"{exc}") from None
+    finally:
+        setup.system.close()
 
 
 def _check_point(sweep: Sweep, p: Point, system, mds: dict[str, Any]) -> None:
