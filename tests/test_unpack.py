@@ -91,12 +91,28 @@ def test_a_tampered_cache_is_found_and_unpacked_again(cache, fmu_paths, caplog, 
     assert "was changed" in caplog.text and why in caplog.text
 
 
-def test_another_interpreters_byte_code_is_left_alone(cache, fmu_paths):
+def test_the_folder_is_this_interpreters_only(cache, fmu_paths):
+    """The cache folder's name carries the bytecode tag, so no other Python shares it: byte
+    code of another interpreter in it was planted, and is refused like any added file."""
     fmu = fmu_paths["OdinPlant"]
     folder = Path(unpack(fmu)[0])
+    assert folder.name.endswith(sys.implementation.cache_tag)
     pyc = sorted(folder.rglob(f"*.{sys.implementation.cache_tag}.pyc"))[0]
     shutil.copyfile(pyc, pyc.with_name(pyc.name.replace(sys.implementation.cache_tag, "cpython-399")))
-    assert verify_unpacked(fmu, folder) is None
+    assert "is not a file of the FMU" in verify_unpacked(fmu, folder)
+
+
+def test_a_file_rewritten_with_the_same_bytes_is_found(cache, fmu_paths):
+    """Not the content is compared at each use but the file's identity since it was
+    unpacked: any write changes it (a change time cannot be set back)."""
+    fmu = fmu_paths["OdinPlant"]
+    folder = Path(unpack(fmu)[0])
+    f = sorted(folder.glob("resources/odin_model_*/params.py"))[0]
+    data = f.read_bytes()
+    st = f.stat()
+    f.write_bytes(data)
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))  # the modification time put back
+    assert "was changed since it was unpacked" in verify_unpacked(fmu, folder)
 
 
 def test_a_run_from_an_edited_cache_is_the_run_of_the_fmu(cache, tmp_path, fmu_dir):

@@ -36,11 +36,14 @@ Two things a run needs of every FMU file are done once, not once per run:
   first).
 
   **The cached copy is verified before each use** (:func:`verify_unpacked`), against the
-  FMU itself: exactly the FMU's files, each of its size and CRC-32 (from the FMU's
-  central directory), no link and no other entry, and the byte-compiled files those the
-  folder's manifest (``.odin-cosim-unpacked.json``) lists with their SHA-256. A copy that
-  differs (a resource deleted or edited, a file added) is removed and unpacked again,
-  with a warning; so run.json's SHA-256 of the FMU is what ran.
+  FMU itself and the manifest written when it was unpacked (``.odin-cosim-unpacked.json``:
+  each file's size, modification and change times and inode, taken right after zipfile
+  extracted it, checking every member's CRC-32): exactly the FMU's files (names and sizes
+  from its zip directory) and the byte code compiled there, no link, no other entry, and
+  each file unchanged since (any write to a file moves its change time to now, which no
+  user can set back). A copy that differs (a resource deleted, edited or replaced, a file
+  added) is set aside, removed and unpacked again, with a warning; so run.json's SHA-256 of
+  the FMU is what ran.
 
 Log messages of every instance reach ``on_message(instance, status, category, message)``.
 fmpy's logger proxy formats an FMI 2.0 message (printf style) in C; FMI 3.0 messages
@@ -221,7 +224,7 @@ def unpack(fmu: str | os.PathLike) -> tuple[str, bool]:
     try:
         extract_zip(fmu, tmp)
         _compile(tmp / "resources")
-        _write_manifest(tmp, sha)
+        _write_manifest(tmp, sha, fmu)
         os.rename(tmp, target)
     except OSError:
         if target.is_dir() and verify_unpacked(fmu, target, sha) is None:
@@ -249,21 +252,29 @@ def _discard(target: Path) -> None:
         shutil.rmtree(aside, ignore_errors=True)
 
 
-def _pyc_files(folder: Path) -> list[Path]:
-    """The byte-compiled files of this interpreter under ``folder`` (``__pycache__``)."""
-    tag = sys.implementation.cache_tag
-    return sorted(p for p in folder.rglob(f"*.{tag}*.pyc") if p.parent.name == "__pycache__")
+def _stat_key(st: os.stat_result) -> list[int]:
+    """What changes whenever a file's content is written: size, modification and change
+    times, inode (a change time cannot be set back by a user: any write sets it to now)."""
+    return [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
 
 
-def _write_manifest(folder: Path, sha: str) -> None:
-    pycs = {str(p.relative_to(folder)): file_sha256(p) for p in _pyc_files(folder)}
-    (folder / MANIFEST).write_bytes(json_bytes({"fmu_sha256": sha, "pyc": pycs}))
+def _write_manifest(folder: Path, sha: str, fmu: str | os.PathLike) -> None:
+    """Record every file of a folder just unpacked (and checked against the FMU: zipfile
+    verifies each member's CRC-32 as it extracts) by :func:`_stat_key`."""
+    files = {}
+    for dirpath, _dirs, names in os.walk(folder):
+        for name in names:
+            path = Path(dirpath) / name
+            files[str(path.relative_to(folder))] = _stat_key(os.lstat(path))
+    (folder / MANIFEST).write_bytes(json_bytes({"fmu_sha256": sha, "files": files}, indent=None))
 
 
 def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None) -> str | None:
-    """Why ``folder`` is not the unpacked copy of ``fmu`` (module docstring), or None."""
+    """Why ``folder`` is not the unpacked copy of ``fmu`` (module docstring), or None: the
+    FMU's files (names and sizes from its zip directory) and the byte code compiled there,
+    nothing else, no link, each file unchanged since it was unpacked (:func:`_stat_key`
+    equal to the manifest's record)."""
     import zipfile
-    import zlib
 
     folder = Path(folder)
     if folder.is_symlink() or not folder.is_dir():
@@ -274,14 +285,19 @@ def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None
         return f"no readable {MANIFEST}"
     if not isinstance(manifest, dict) or manifest.get("fmu_sha256") != (sha or file_sha256(fmu)):
         return f"{MANIFEST} is of another FMU"
-    pyc = manifest.get("pyc")
-    if not isinstance(pyc, dict):
-        return f"{MANIFEST} lists no byte-compiled files"
+    files = manifest.get("files")
+    if not isinstance(files, dict):
+        return f"{MANIFEST} lists no files"
     try:
         with zipfile.ZipFile(fmu) as z:
-            members = {i.filename.rstrip("/"): i for i in z.infolist()}
+            members = {i.filename: i.file_size for i in z.infolist() if not i.is_dir()}
     except (zipfile.BadZipFile, OSError) as exc:
         return f"the FMU cannot be read ({exc})"
+    for rel, size in members.items():
+        rec = files.get(rel)
+        if not (isinstance(rec, list) and len(rec) == 4 and rec[0] == size):
+            return f"{rel} of the FMU is not in {MANIFEST} as the FMU has it"
+    seen = set()
     for dirpath, dirnames, filenames in os.walk(folder):
         for name in dirnames + filenames:
             path = Path(dirpath) / name
@@ -289,37 +305,21 @@ def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None
             st = os.lstat(path)
             if stat.S_ISLNK(st.st_mode):
                 return f"{rel} is a symbolic link"
-            if stat.S_ISDIR(st.st_mode):
+            if stat.S_ISDIR(st.st_mode) or rel == MANIFEST:
                 continue
             if not stat.S_ISREG(st.st_mode):
                 return f"{rel} is not a regular file"
-            if rel == MANIFEST:
-                continue
-            if Path(rel).parent.name == "__pycache__":
-                if rel not in pyc:
-                    if name.endswith(".pyc") and f".{sys.implementation.cache_tag}" not in name:
-                        continue  # another interpreter's byte code: never loaded by this one
-                    return f"{rel} is not a file of the FMU"
-                if file_sha256(path) != pyc[rel]:
-                    return f"{rel} was changed"
-                continue
-            info = members.get(rel)
-            if info is None or info.is_dir():
+            rec = files.get(rel)
+            if rec is None:
                 return f"{rel} is not a file of the FMU"
-            if st.st_size != info.file_size:
-                return f"{rel} has {st.st_size} bytes, the FMU's {info.file_size}"
-            crc = 0
-            with open(path, "rb") as fh:
-                for chunk in iter(lambda: fh.read(1 << 20), b""):
-                    crc = zlib.crc32(chunk, crc)
-            if crc != info.CRC:
-                return f"{rel} was changed (its CRC-32 differs from the FMU's)"
-    for rel, info in members.items():
-        if not info.is_dir() and not (folder / rel).is_file():
-            return f"{rel} is missing"
-    for rel in pyc:
-        if not (folder / rel).is_file():
-            return f"{rel} is missing"
+            if rel not in members and not (Path(rel).parent.name == "__pycache__" and rel.endswith(".pyc")):
+                return f"{rel} is not a file of the FMU"
+            if _stat_key(st) != rec:
+                return f"{rel} was changed since it was unpacked"
+            seen.add(rel)
+    missing = sorted(set(files) - seen)
+    if missing:
+        return f"{missing[0]} is missing"
     return None
 
 
