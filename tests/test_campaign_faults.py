@@ -703,3 +703,31 @@ def test_the_fallback_run_process_imports_from_the_workers_path(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert Path(proc.stdout.strip()) == ROOT / "fmus" / "__init__.py"
+
+
+def test_a_stop_signal_during_the_runs_set_up_is_not_lost(tmp_path, monkeypatch):
+    """A SIGTERM that reaches a run process after the worker's last look at its early
+    signals, but before the run has installed its handlers (here: while the master is
+    built), stopped nothing: the run went on to its end (found by the gated signal test,
+    where such a run then waited at its gate). The run now starts from the worker's list
+    of signals and stops at its first step, "interrupted"."""
+    from orchestration.campaign import worker
+    from orchestration.campaign.executor import _task
+    from orchestration.campaign.plan import expand
+    from orchestration.core import run as run_module
+
+    p = write(tmp_path, "base = 'station-hinf'\nduration = 1.0\n[grid]\nseed = [5]\n")
+    s = load_sweep(p)
+    out = tmp_path / "out"
+    (pt,) = expand(s)
+    task = _task(s, pt, out)
+    real = run_module.build_master
+
+    def build_and_signal(*a, **k):
+        worker._EARLY.append("SIGTERM")  # what the early handler does when SIGTERM comes now
+        return real(*a, **k)
+
+    monkeypatch.setattr(run_module, "build_master", build_and_signal)
+    monkeypatch.setattr(worker, "_EARLY", [])
+    row = worker.run_task(task)
+    assert row["status"] == "interrupted" and row["error"] == "received SIGTERM" and row["steps"] == 0

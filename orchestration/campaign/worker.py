@@ -175,7 +175,10 @@ def run_task(task_path: Path, launched: float | None = None, unzip_dirs: dict[st
         scenario = dataclasses.replace(scenario, name=task["run_id"])
         if _EARLY:
             raise _Stopped(_EARLY[0])
-        res = run_scenario(scenario, run_dir, csv=False, progress=False, unzip_dirs=unzip_dirs)
+        # the signals the early handler keeps until the run installs its own: one that comes
+        # between the check above and those handlers stops the run at its first step
+        res = run_scenario(scenario, run_dir, csv=False, progress=False, unzip_dirs=unzip_dirs,
+                           received=_EARLY)
         row.update(status=res.status, error=res.error, steps=res.steps, end_time=res.end_time,
                    sim_wall_time_s=res.wall_time)
     except _Stopped as exc:

@@ -381,7 +381,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
                  resume: bool = False, inputs=None,
                  unzip_dirs: dict[str, str] | None = None,
                  rebuild_stale: bool = False, real_time: float | None = None,
-                 real_time_policy: str = "fifo") -> RunResult:
+                 real_time_policy: str = "fifo", received: list[str] | None = None) -> RunResult:
     """Run ``scenario`` and write its run directory ``out_dir`` (module docstring).
 
     ``progress``: a progress bar on stderr (default: only if stderr is a terminal);
@@ -392,7 +392,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     ``unzip_dirs``: ``{FMU file: folder}`` already unzipped (a campaign's shared copies);
     ``rebuild_stale``: rebuild the missing or stale project FMUs first (the CLI's run);
     ``real_time``: pace the steps to the wall clock at this real-time factor (:mod:`.realtime`;
-    ``real_time_policy``: its scheduling, "fifo" or "normal").
+    ``real_time_policy``: its scheduling, "fifo" or "normal");
+    ``received``: the caller's list of stop signals received so far, which its own handler
+    appends to until the run installs its handlers (they append to the same list): a
+    signal that came in between stops the run at its first step instead of being lost.
 
     The run reads the scenario's system once, checks it and plans it
     (:func:`~orchestration.core.plan.plan_scenario`) before anything is written.
@@ -419,7 +422,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, csv: bool = False,
     try:
         pacing = (real_time, real_time_policy) if real_time is not None else None
         return _run_locked(scenario, master, folder, csv, progress, checkpoint_every, resume,
-                           pacing)
+                           pacing, [] if received is None else received)
     finally:
         lock.release()
         folder.close()
@@ -472,7 +475,8 @@ def _new_run(scenario: Scenario, master: Master, folder: Folder, csv: bool,
 
 
 def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_every, resume,
-                pacing=None) -> RunResult:
+                pacing=None, received: list[str] | None = None) -> RunResult:
+    received = [] if received is None else received
     plan = master.plan
     out_dir = folder.path
     cp = None
@@ -524,7 +528,6 @@ def _run_locked(scenario, master, folder: Folder, csv, progress, checkpoint_ever
 
     # The handler only sets a flag, checked between steps: raising from it could land
     # inside an FMU's Python code, which must never see an exception.
-    received: list[str] = []
 
     def on_signal(signum, frame):
         received.append(signal.Signals(signum).name)
