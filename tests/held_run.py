@@ -1,4 +1,5 @@
-"""Run ``odin-cosim`` in a process that stops itself (SIGSTOP) after a given step.
+"""Run ``odin-cosim`` in a process that stops itself (SIGSTOP) after a given step; hold a
+campaign's run processes at a step (:class:`Gate`).
 
 Tests of concurrency and of faults need a run process in a known state: holding its run
 directory's lock, with a known number of steps computed, parts flushed or a checkpoint
@@ -77,3 +78,112 @@ if __name__ == "__main__":
     from orchestration.procs import run_and_exit
 
     run_and_exit(lambda: _main(sys.argv[1:]))
+
+
+# --------------------------------------------------------------------------- campaigns
+GATE_SITE = Path(__file__).resolve().parent / "gate"
+
+
+class Gate:
+    """Hold a campaign's run processes at a step (tests/gate/sitecustomize.py says how).
+
+    A campaign's processes see the gate if they start with its environment: :meth:`env`
+    (for ``subprocess``), or inside ``with gate.applied():`` (a cluster started there; its
+    workers keep the environment after the block). :meth:`hold` sets the step a run (or
+    every run) stops after, :meth:`wait` blocks until a run is held and returns (run name,
+    pid), :meth:`go` lets a held run go on (SIGUSR1), :meth:`wait_exit` blocks until a
+    process has ended (a pidfd: no polling). The timeouts are only a safety net: a test
+    that reaches one has failed.
+    """
+
+    def __init__(self, folder: Path, safety: float = 600.0):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.fifo = self.folder / "at"
+        os.mkfifo(self.fifo)
+        self.safety = safety
+        self._fd = os.open(self.fifo, os.O_RDWR | os.O_NONBLOCK)  # a reader and a writer: no EOF
+        self._buf = b""
+
+    def variables(self) -> dict[str, str]:
+        paths = [str(GATE_SITE), *filter(None, [os.environ.get("PYTHONPATH")])]
+        return {"PYTHONPATH": os.pathsep.join(paths), "ODIN_COSIM_TEST_GATE": str(self.folder)}
+
+    def env(self) -> dict[str, str]:
+        """The environment for a process started now (``subprocess``'s ``env``)."""
+        return {**os.environ, **self.variables()}
+
+    def applied(self):
+        """A context in which ``os.environ`` has the gate's variables."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def ctx():
+            old = {k: os.environ.get(k) for k in self.variables()}
+            os.environ.update(self.variables())
+            try:
+                yield self
+            finally:
+                for k, v in old.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+
+        return ctx()
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+    def hold(self, step: int | None, run: str = "all") -> None:
+        """Runs named ``run`` ("all": every run) that start from now on stop after ``step``
+        (None: no longer)."""
+        path = self.folder / f"{run}.step"
+        if step is None:
+            path.unlink(missing_ok=True)
+        else:
+            path.write_text(f"{step}\n")
+
+    def block_rows(self, rows: int | None) -> None:
+        """Runs that start from now on write a part every ``rows`` rows (None: by memory,
+        the recorder's default)."""
+        path = self.folder / "block_rows"
+        if rows is None:
+            path.unlink(missing_ok=True)
+        else:
+            path.write_text(f"{rows}\n")
+
+    def wait(self) -> tuple[str, int]:
+        """Block until a run is held; (its name, its pid)."""
+        import select
+
+        while b"\n" not in self._buf:
+            ready, _, _ = select.select([self._fd], [], [], self.safety)
+            if not ready:
+                raise AssertionError(f"no run reached the gate within the safety net of {self.safety:g} s")
+            try:
+                self._buf += os.read(self._fd, 4096)
+            except BlockingIOError:
+                continue
+        line, self._buf = self._buf.split(b"\n", 1)
+        name, pid = line.decode().split()
+        return name, int(pid)
+
+    @staticmethod
+    def go(pid: int) -> None:
+        os.kill(pid, signal.SIGUSR1)
+
+    def wait_exit(self, pid: int) -> None:
+        """Block until process ``pid`` (not a child of ours) has ended."""
+        import select
+
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            return
+        try:
+            ready, _, _ = select.select([fd], [], [], self.safety)
+            if not ready:
+                raise AssertionError(f"process {pid} still runs after the safety net of {self.safety:g} s")
+        finally:
+            os.close(fd)

@@ -17,7 +17,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +61,22 @@ def metrics(out: Path, rid: str) -> dict | None:
 def dataset_table(out: Path):
     return ds.dataset(out / "timeseries", format="parquet", partitioning="hive").to_table(
         columns=["run_id", "time"]).to_pandas()
+
+
+@pytest.fixture(scope="module")
+def gate_client(tmp_path_factory):
+    """A two-worker cluster whose run processes can be held at a step (tests/held_run.py,
+    ``Gate``): ``gate_client.gate``."""
+    from tests.held_run import Gate
+
+    gate = Gate(tmp_path_factory.mktemp("gate"))
+    with gate.applied():
+        c, cluster = start_client(workers=2)
+    c.gate = gate
+    yield c
+    c.close()
+    cluster.close()
+    gate.close()
 
 
 @pytest.fixture(scope="module")
@@ -253,23 +268,35 @@ def test_tls_options_checked_before_connecting(tmp_path):
     (["--scheduler", "localhost:8786"], "--scheduler localhost:8786"),
     (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler tcp://127.0.0.1:1"),
 ])
-def test_cli_bad_options_fail_fast(tmp_path, capsys, args, names):
+def test_cli_bad_options_fail_fast(tmp_path, capsys, monkeypatch, args, names):
+    """Refused before anything is planned or a cluster started (no timing: a cluster or a
+    Dask client made would fail the test)."""
+    import dask.distributed
+
     from orchestration.cli import main
 
+    def no_cluster(*a, **k):
+        raise AssertionError("a Dask cluster or client was made")
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", no_cluster)
+    monkeypatch.setattr(dask.distributed, "Client", no_cluster)
     p = write(tmp_path, "duration = 1.0\n" + PAIR + "[grid]\nseed = [1]\n")
-    t0 = time.monotonic()
     assert main(["sweep", str(p), "--out", str(tmp_path / "out"), "--quiet", *args]) == 2
-    assert time.monotonic() - t0 < 8.0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and names in err, err
     assert not (tmp_path / "out" / "runs").exists()  # nothing was planned or run
 
 
-def test_unreachable_scheduler_is_a_config_error_naming_it():
-    t0 = time.monotonic()
+def test_unreachable_scheduler_is_a_config_error_naming_it(monkeypatch):
+    """The probe finds nothing listening before Dask's client (with its retries) is made."""
+    import dask.distributed
+
+    def no_client(*a, **k):
+        raise AssertionError("a Dask client was made for an address nothing listens at")
+
+    monkeypatch.setattr(dask.distributed, "Client", no_client)
     with pytest.raises(ConfigError, match=r"^--scheduler tcp://127\.0\.0\.1:1: cannot connect"):
         start_client(scheduler="tcp://127.0.0.1:1")
-    assert time.monotonic() - t0 < 6.0
 
 
 def test_sweep_report_on_a_folder_that_is_not_a_campaign(tmp_path, capsys):
@@ -316,11 +343,19 @@ def test_a_second_start_of_a_run_waits_for_the_first_and_touches_nothing(tmp_pat
     task = _task(s, pt, out)
     run_dir = task.parent
     (run_dir / "run.json").write_text('{"status": "running"}')
-    monkeypatch.setattr(worker, "LOCK_WAIT", 0.5)
+    # a clock of the test's own: each wait of 0.1 s advances it, so the second start gives
+    # up after exactly LOCK_WAIT / 0.1 tries, whatever the machine's speed
+    clock = {"now": 0.0, "tries": 0}
+
+    def sleep(seconds):
+        clock["now"] += seconds
+        clock["tries"] += 1
+
+    monkeypatch.setattr(worker.time, "monotonic", lambda: clock["now"])
+    monkeypatch.setattr(worker.time, "sleep", sleep)
     with RunLock(run_dir):
-        t0 = time.monotonic()
         row = worker.run_task(task, launch="second")
-        assert 0.5 <= time.monotonic() - t0 < 5
+    assert clock["tries"] == round(worker.LOCK_WAIT / 0.1)
     assert row["status"] == "crashed" and row["error"].startswith("the run directory stayed locked:")
     assert f"pid {os.getpid()}" in row["error"] and row["launch"] == "second"
     assert (run_dir / "run.json").read_text() == '{"status": "running"}'
@@ -409,32 +444,8 @@ def test_truncated_parquet_is_detected_rerun_and_the_dataset_is_readable(tmp_pat
     assert summary(out).loc[victim, "table1_total_N"] == pytest.approx(before, rel=1e-12)
 
 
-def _kill_when_running(out: Path, sig=signal.SIGKILL, after_rows: bool = True, timeout: float = 60.0):
-    """Background thread: SIGKILL the first run process that holds its run's lock."""
-    killed: list[int] = []
-
-    def watch():
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end and not killed:
-            for lock in (out / "runs").glob("*/.lock") if (out / "runs").is_dir() else ():
-                try:
-                    pid = int(lock.read_text().strip())
-                except (OSError, ValueError):
-                    continue
-                if after_rows and not list((lock.parent / ".parts").glob("part-*.parquet")):
-                    continue
-                os.kill(pid, sig)
-                killed.append(pid)
-                return
-            time.sleep(0.02)
-
-    th = threading.Thread(target=watch, daemon=True)
-    th.start()
-    return th, killed
-
-
 @pytest.mark.slow
-def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
+def test_sigkilled_run_is_crashed_and_rerun(tmp_path, gate_client):
     p = write(tmp_path, """
     base = "station-hinf"
     duration = 120.0
@@ -443,10 +454,20 @@ def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
     """)
     s = load_sweep(p)
     out = tmp_path / "out"
-    th, killed = _kill_when_running(out)
-    r = run_sweep(s, out, client=client, progress=False, report=False)
+    # the run writes a part every 2048 rows and holds itself after step 2500 (one part
+    # written); SIGKILL it there
+    gate_client.gate.block_rows(2048)
+    gate_client.gate.hold(2500)
+    result = {}
+    th = threading.Thread(target=lambda: result.update(r=run_sweep(s, out, client=gate_client, progress=False,
+                                                                   report=False)))
+    th.start()
+    _, pid = gate_client.gate.wait()
+    os.kill(pid, signal.SIGKILL)
     th.join()
-    assert killed, "the run process was never seen running"
+    gate_client.gate.hold(None)
+    gate_client.gate.block_rows(None)
+    r = result["r"]
     (rid,) = r.executed
     row = summary(out).loc[rid]
     assert row["status"] == "crashed"
@@ -455,7 +476,7 @@ def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
     assert meta["status"] == "killed" and meta["rows"] > 0  # recovered: the rows up to the kill
     assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
     assert not entry_path(out, rid).exists()
-    r2 = run_sweep(s, out, client=client, progress=False, report=False)
+    r2 = run_sweep(s, out, client=gate_client, progress=False, report=False)
     assert r2.executed == [rid]
     row = summary(out).loc[rid]
     assert row["status"] == "complete" and row["rerun_reason"].startswith("was crashed: run process killed by SIGKILL")
@@ -463,34 +484,41 @@ def test_sigkilled_run_is_crashed_and_rerun(tmp_path, client):
 
 
 @pytest.mark.slow
-def test_timeout_is_crashed_with_the_reason(tmp_path, client):
+def test_timeout_is_crashed_with_the_reason(tmp_path, gate_client):
+    """The run holds itself after step 100 until a signal comes: it cannot finish inside the
+    3 s timeout however fast the machine is; the timeout's SIGTERM releases and stops it."""
     p = write(tmp_path, """
     base = "station-hinf"
-    duration = 100000.0
+    duration = 60.0
     timeout = 3.0
     [grid]
     seed = [61]
     """)
     out = tmp_path / "out"
-    t0 = time.monotonic()
-    r = run_sweep(load_sweep(p), out, client=client, progress=False, report=False)
-    assert time.monotonic() - t0 < 30
+    gate_client.gate.hold(100)
+    try:
+        r = run_sweep(load_sweep(p), out, client=gate_client, progress=False, report=False)
+    finally:
+        gate_client.gate.hold(None)
     (rid,) = r.executed
     row = summary(out).loc[rid]
     assert row["status"] == "crashed" and row["error"].startswith("timeout after 3 s"), row["error"]
     assert "the run said: interrupted: received SIGTERM" in row["error"]
     meta = json.loads((out / "runs" / rid / "run.json").read_text())
-    # (1e5 s: no machine finishes it inside the 3 s time-out) its rows so far are readable
-    assert meta["status"] == "interrupted" and 0 < meta["rows"] < 10000001
-    assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
+    # held after step 100 until the SIGTERM, which it sees after the step it was about to
+    # take (101 steps, 102 rows); on a machine slower than the timeout it stops before it
+    # gets there: never more rows, and what it has is readable
+    assert meta["status"] == "interrupted" and meta.get("rows", 0) <= 102
+    if meta.get("rows"):
+        assert pq.read_table(out / "runs" / rid / "timeseries.parquet").num_rows == meta["rows"]
     assert not entry_path(out, rid).exists()
     assert plan_resume(load_sweep(p), out).reasons[rid].startswith("was crashed: timeout after 3 s")
 
 
-def _sweep_cli(p: Path, out: Path, new_session: bool = False) -> subprocess.Popen:
+def _sweep_cli(p: Path, out: Path, new_session: bool = False, env: dict | None = None) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "orchestration.cli", "sweep", str(p), "--out", str(out),
                              "--workers", "2", "--quiet", "--no-report"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=new_session)
+                            stderr=subprocess.PIPE, text=True, start_new_session=new_session, env=env)
 
 
 @pytest.mark.slow
@@ -500,24 +528,28 @@ def test_signal_to_campaign_writes_summary_with_true_statuses(tmp_path, how):
     terminal): the summary is written after the running runs stopped, so it says what
     each run wrote: complete, interrupted, or pending (never started); no run process is
     left behind."""
+    from tests.held_run import Gate
+
     p = write(tmp_path, "duration = 60.0\n" + PAIR + "[grid]\nseed = [71, 72, 73, 74]\n")
     out = tmp_path / "out"
-    proc = _sweep_cli(p, out, new_session=how == "Ctrl-C")
-    t_end = time.monotonic() + 180
-    while time.monotonic() < t_end and proc.poll() is None:
-        done = [m for m in (out / "runs").glob("*/metrics.json")] if (out / "runs").is_dir() else []
-        running = list((out / "runs").glob("*/.lock")) if (out / "runs").is_dir() else []
-        if any(json.loads(m.read_text()).get("status") == "complete" for m in done) and running:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
-    locks = {lk.parent.name: int(lk.read_text()) for lk in (out / "runs").glob("*/.lock")
-             if lk.read_text().strip().isdigit()}
-    if how == "SIGTERM":
-        proc.send_signal(signal.SIGTERM)
-    else:
-        os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    gate = Gate(tmp_path / "gate")
+    gate.hold(100)  # every run holds itself after step 100 until a signal comes
+    proc = _sweep_cli(p, out, new_session=how == "Ctrl-C", env=gate.env())
+    try:
+        # a known state: the first run held is let go and completes; its worker then takes a
+        # third run (the other worker is busy with the second, held): two held, one complete
+        first, pid = gate.wait()
+        gate.go(pid)
+        held = dict(gate.wait() for _ in range(2))
+        assert first not in held and metrics(out, first)["status"] == "complete"
+        assert proc.poll() is None
+        if how == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=gate.safety)
+    finally:
+        gate.close()
     # exit 128 + the signal (the shell's convention): 143 for SIGTERM, 130 for Ctrl-C
     assert proc.returncode == 128 + (signal.SIGTERM if how == "SIGTERM" else signal.SIGINT), err
     assert f"stopped by {'SIGTERM' if how == 'SIGTERM' else 'SIGINT'}" in err and "summary written" in err
@@ -526,19 +558,22 @@ def test_signal_to_campaign_writes_summary_with_true_statuses(tmp_path, how):
     for rid, row in sm.iterrows():
         m = metrics(out, rid)
         assert row["status"] == (m["status"] if m else "pending"), rid
-    assert set(sm["status"]) <= {"complete", "interrupted", "pending"}
-    assert (sm["status"] == "complete").sum() >= 1
-    for rid in locks:  # the runs that were running when the signal came stopped and said so
-        assert sm.loc[rid, "status"] in ("complete", "interrupted"), (rid, sm.loc[rid, "status"])
-    for rid in sm.index[sm["status"] == "interrupted"]:  # stopped in its run, or before it began
+    assert sm.loc[first, "status"] == "complete"
+    for rid in held:  # held when the signal came: it released them, they stopped and said so
+        assert sm.loc[rid, "status"] == "interrupted", (rid, sm.loc[rid, "error"])
+        assert json.loads((out / "runs" / rid / "run.json").read_text())["status"] == "interrupted"
+    others = sm["status"].drop([first, *held])
+    if how == "SIGTERM":  # the campaign stopped its runs and cancelled the rest: none started
+        assert set(others) == {"pending"}
+    else:  # Ctrl-C reached the held runs at once too: a worker freed by one of them may start
+        # another run before the campaign's stop reaches it; that one stops "interrupted"
+        assert set(others) <= {"pending", "interrupted"}
+    for rid in others.index[others == "interrupted"]:
         run_json = out / "runs" / rid / "run.json"
         assert (json.loads(run_json.read_text())["status"] == "interrupted" if run_json.is_file()
                 else sm.loc[rid, "error"].startswith("stopped by the campaign")), sm.loc[rid, "error"]
-    for pid in locks.values():  # no orphan run process
-        with pytest.raises(ProcessLookupError):
-            for _ in range(100):
-                os.kill(pid, 0)
-                time.sleep(0.05)
+    for pid in held.values():  # no orphan run process (a pidfd: no polling)
+        gate.wait_exit(pid)
     assert not list((out / "runs").glob("*/.lock"))
     # a resume runs exactly what did not complete, with the reason
     s = load_sweep(p)
@@ -587,17 +622,16 @@ def test_campaign_on_an_external_tls_scheduler(tmp_path):
     tls = ["--tls-ca-file", str(c["ca"]), "--tls-cert", str(c["cert"]), "--tls-key", str(c["key"])]
     sched = subprocess.Popen([dask, "scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port",
                               str(port), "--no-dashboard", *tls],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     worker = None
     try:
-        for _ in range(200):
-            try:
-                import socket
-
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+        # ready when it says so (a blocking read of its log, no polling); the rest is drained
+        for line in sched.stderr:
+            if "Scheduler at:" in line:
                 break
-            except OSError:
-                time.sleep(0.1)
+        else:
+            pytest.fail(f"the scheduler ended (exit {sched.wait()}) before it listened")
+        threading.Thread(target=sched.stderr.read, daemon=True).start()
         worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
                                    "--no-dashboard", *tls], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL, env=os.environ.copy())
@@ -609,8 +643,9 @@ def test_campaign_on_an_external_tls_scheduler(tmp_path):
             start_client(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout=3)
         p = write(tmp_path, "base = 'station-hinf'\nduration = 2.0\n[grid]\nseed = [81, 82]\n")
         out = tmp_path / "out"
+        # the timeout is a safety net: the client goes on as soon as the worker has joined
         r = run_sweep(load_sweep(p), out, scheduler=address, security=sec, progress=False, report=False,
-                      connect_timeout=30)
+                      connect_timeout=600)
         assert len(r.executed) == 2 and not r.failed
         assert (summary(out)["status"] == "complete").all()
         assert dataset_table(out).groupby("run_id", observed=True).size().tolist() == [201, 201]
@@ -632,38 +667,30 @@ def test_run_stops_when_its_dask_worker_dies(tmp_path):
     from orchestration.campaign.launch import execute_task, fmu_dir_env
     from orchestration.campaign.plan import expand
 
-    p = write(tmp_path, "base = 'station-hinf'\nduration = 600.0\n[grid]\nseed = [91]\n")
+    from tests.held_run import Gate
+
+    p = write(tmp_path, "base = 'station-hinf'\nduration = 60.0\n[grid]\nseed = [91]\n")
     s = load_sweep(p)
     out = tmp_path / "out"
     (pt,) = expand(s)
     task = _task(s, pt, out)
     import dask
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no second attempt
+    gate = Gate(tmp_path / "gate")
+    gate.hold(100)  # the run holds itself after step 100: its worker is killed while it runs
+    with gate.applied(), dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no 2nd try
         c, cluster = start_client(workers=1)
     try:
         fut = c.submit(execute_task, str(task), None, fmu_dir_env(), campaign_fmus([pt]), pure=False)
-        lock = out / "runs" / pt.run_id / ".lock"
-        t_end = time.monotonic() + 60
-        while time.monotonic() < t_end and not (lock.is_file() and lock.read_text().strip()):
-            time.sleep(0.05)
-        run_pid = int(lock.read_text())
+        _, run_pid = gate.wait()
         (worker_pid,) = c.run(os.getpid).values()
         os.kill(worker_pid, signal.SIGKILL)
-        t_end = time.monotonic() + 30
-        while time.monotonic() < t_end:
-            try:
-                os.kill(run_pid, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.05)
-        else:
-            os.kill(run_pid, signal.SIGKILL)
-            pytest.fail("the run process outlived its Dask worker")
+        gate.wait_exit(run_pid)  # it stops (SIGTERM from PR_SET_PDEATHSIG releases the gate)
         del fut
     finally:
         c.close()
         cluster.close()
+        gate.close()
     m = metrics(out, pt.run_id)
     assert m["status"] == "interrupted" and m["error"] == "received SIGTERM", m
     assert json.loads((out / "runs" / pt.run_id / "run.json").read_text())["status"] == "interrupted"
