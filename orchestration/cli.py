@@ -109,6 +109,9 @@ def cmd_run(args) -> int:
     if args.input_interpolation is not None and not args.input:
         raise CliError(f"--input-interpolation {args.input_interpolation}: no --input file to "
                        f"interpolate, so the value would have no effect")
+    if args.real_time_policy is not None and args.real_time is None:
+        raise CliError(f"--real-time-policy {args.real_time_policy}: the run is not paced "
+                       f"(no --real-time), so the value would have no effect")
     scenario = _scenario(args)
     inputs = (InputTable.from_csv(args.input, args.input_interpolation or "linear")
               if args.input else None)
@@ -116,7 +119,7 @@ def cmd_run(args) -> int:
     result = run_scenario(scenario, out, csv=args.csv, progress=False if args.quiet else None,
                           checkpoint_every=args.checkpoint_every, on_message=log_fmu_message,
                           inputs=inputs, rebuild_stale=True, real_time=args.real_time,
-                          real_time_policy=args.real_time_policy)
+                          real_time_policy=args.real_time_policy or "fifo")
     return _report_run(args, result, out)
 
 
@@ -436,9 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--real-time", type=float, nargs="?", const=1.0, metavar="FACTOR",
                    help="pace the steps to the wall clock, FACTOR simulated seconds per second "
                         "(default 1: real time); run.json says how well (real_time)")
-    p.add_argument("--real-time-policy", choices=["fifo", "normal"], default="fifo",
-                   help="scheduling while paced: SCHED_FIFO priority 1 where permitted (default), "
-                        "or normal priority")
+    p.add_argument("--real-time-policy", choices=["fifo", "normal"], default=None,
+                   help="scheduling while paced (with --real-time): SCHED_FIFO priority 1 where "
+                        "permitted (default: fifo), or normal priority")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.set_defaults(func=cmd_run)
 

@@ -56,6 +56,12 @@ def test_an_interpolation_without_an_input_file_is_refused(tmp_path, capsys):
     assert "--input-interpolation zoh: no --input file" in line and not (tmp_path / "r").exists()
 
 
+def test_a_real_time_policy_without_pacing_is_refused(tmp_path, capsys):
+    line = refused(capsys, "run", "open-loop", "--duration", "0.1", "--real-time-policy", "normal",
+                   "--out", str(tmp_path / "r"))
+    assert "--real-time-policy normal: the run is not paced" in line and not (tmp_path / "r").exists()
+
+
 def test_export_ssp_refuses_a_scheme(tmp_path, capsys):
     line = refused(capsys, "export-ssp", "lawnmower-hinf", "--scheme", "gauss-seidel", "--out",
                    str(tmp_path / "x.ssp"))
