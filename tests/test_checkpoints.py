@@ -274,15 +274,17 @@ def test_any_change_of_a_field_is_refused(own_checkpoint, field, value, redigest
         if cp.get(field) == value:
             return
         cp[field] = value
+    redigested = False
     if redigest and field != "digest":
         try:
             cp["digest"] = checkpoint_digest(cp)
+            redigested = True
         except ValueError:  # Infinity: no digest can be made of it (json.loads reads one)
             pass
     why = checkpoint_problem(cp, expect)
-    if field == "saved" and redigest:
+    if field == "saved" and redigested:
         assert why is None
-    elif field == "states" and redigest and isinstance(value, dict) and sorted(value) == sorted(expect["fmus"]) \
+    elif field == "states" and redigested and isinstance(value, dict) and sorted(value) == sorted(expect["fmus"]) \
             and all(_base64(v) for v in value.values()):
         pass  # a state's content is the FMU's to refuse (fmi2SetFMUstate), not the binding's
     else:
