@@ -26,9 +26,9 @@ from tests.fmi_helpers import DirectFmu  # noqa: E402
 KEYS = ["name", "description", "system", "duration", "step", "start_time", "scheme", "seed",
         "record", "record_every", "components", "parameters", "allow_unconnected_inputs",
         "extends", "bogus"]
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10 ** 20, 10 ** 20),
-                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12))
-values = st.recursive(scalars.filter(lambda v: v is not None),
+non_null = st.one_of(st.booleans(), st.integers(-10 ** 20, 10 ** 20),
+                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12))
+values = st.recursive(non_null,
                       lambda inner: st.one_of(st.lists(inner, max_size=4),
                                               st.dictionaries(st.text(max_size=6), inner, max_size=3)),
                       max_leaves=8)
