@@ -82,6 +82,7 @@ def main(argv: list[str]) -> int:
         (results.TimeSeriesWriter, "append", "recorder: rows (with the flushes)"),
         (results, "write_part", "recorder: parts written"),
         (results, "assemble", "recorder: timeseries.parquet assembled"),
+        (results, "write_series", "recorder: timeseries.parquet written"),
         (master.Master, "close", "terminate and free"),
     ]:
         _wrap(owner, name, label)
