@@ -298,10 +298,12 @@ def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None
         if not (isinstance(rec, list) and len(rec) == 4 and rec[0] == size):
             return f"{rel} of the FMU is not in {MANIFEST} as the FMU has it"
     seen = set()
-    for dirpath, dirnames, filenames in os.walk(folder):
+    root = str(folder)
+    cut = len(root) + len(os.sep)
+    for dirpath, dirnames, filenames in os.walk(root):  # (strings: pathlib costs 5x here)
         for name in dirnames + filenames:
-            path = Path(dirpath) / name
-            rel = str(path.relative_to(folder))
+            path = os.path.join(dirpath, name)
+            rel = path[cut:]
             st = os.lstat(path)
             if stat.S_ISLNK(st.st_mode):
                 return f"{rel} is a symbolic link"
@@ -312,7 +314,7 @@ def verify_unpacked(fmu: str | os.PathLike, folder: Path, sha: str | None = None
             rec = files.get(rel)
             if rec is None:
                 return f"{rel} is not a file of the FMU"
-            if rel not in members and not (Path(rel).parent.name == "__pycache__" and rel.endswith(".pyc")):
+            if rel not in members and not (os.path.basename(dirpath) == "__pycache__" and rel.endswith(".pyc")):
                 return f"{rel} is not a file of the FMU"
             if _stat_key(st) != rec:
                 return f"{rel} was changed since it was unpacked"
