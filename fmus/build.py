@@ -37,7 +37,10 @@ come from the same sources:
    (:func:`sources_sha256`), so a stale FMU can be recognized.
 5. **The loader shim** (:mod:`fmus.native`): the FMU's binary is a small C library in
    front of pythonfmu's, which returns the status the adapter logged (fmi2Error for a
-   refused call) and loads libpython in hosts that are not Python processes.
+   refused call) and loads libpython in hosts that are not Python processes. The FMU
+   carries binaries for that one platform only (``binaries/linux64``, FMI 3.0:
+   ``binaries/x86_64-linux``): pythonfmu's stock Windows library, which has no loader
+   in front of it, is left out (:func:`supported_platform`).
 6. **Validation.** The result must pass ``fmpy.validation.validate_fmu`` with zero
    problems, or the build fails and leaves no FMU behind.
 7. **OSP-IS file.** ``<ModelName>_OspModelDescription.xml`` with the FMU's variable
@@ -333,6 +336,23 @@ def read_build_record(fmu: Path) -> dict | None:
         return None
 
 
+def supported_platform(fmi_version: str) -> str:
+    """The one platform an FMU of ``fmi_version`` carries a binary for: the one the loader
+    shim is built and tested on (``linux64``, FMI 3.0: ``x86_64-linux``; :mod:`fmus.native`)."""
+    from .native import fmi_spec
+
+    return fmi_spec(fmi_version).platform
+
+
+def _supported_entry(name: str, fmi_version: str) -> bool:
+    """False for ``binaries/<other platform>/...``: pythonfmu ships its stock library for
+    Windows too, which lacks the loader shim (no status channel: a refused call would
+    return OK there), so the FMU must not claim that platform."""
+    parts = name.split("/")
+    return not (parts[0] == "binaries" and len(parts) > 2
+                and parts[1] != supported_platform(fmi_version))
+
+
 def build_fmu(model_name: str, dest_dir: Path, fmi_version: str = "2",
               native: bool = True) -> BuiltFmu:
     """Build, complete, wrap and validate one FMU into ``dest_dir``; returns where it went.
@@ -374,6 +394,8 @@ def build_fmu(model_name: str, dest_dir: Path, fmi_version: str = "2",
         staged = tmp / f"{model_name}.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
+                if not _supported_entry(item.filename, fmi_version):
+                    continue  # another platform's stock pythonfmu library: not ours to ship
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, slave, guid, fmi_version)

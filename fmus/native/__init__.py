@@ -100,7 +100,8 @@ hand-written special cases, and the forwarders of the direct path call its hooks
 (:attr:`FmiSpec.direct_hooks`, :attr:`FmiSpec.around_hooks`). The shim is compiled with
 ``gcc -O2 -fPIC -shared`` and linked with ``-ldl``.
 
-Limits: only Linux x86-64 binaries are wrapped (``binaries/win64`` stays pythonfmu's);
+Limits: only Linux x86-64 binaries are wrapped (the build ships no other platform's
+binaries: :func:`fmus.build.supported_platform`);
 the ``.pth`` files of the baked site-packages are not processed (they are on
 ``PYTHONPATH``, not site directories); the first instantiations of two *different*
 wrapped FMUs from two threads at once, in a process without Python, are not serialized
