@@ -4,7 +4,9 @@ OSP tools (libcosim's ``OspSystemStructure.xml`` loader, the OSP validator, kopl
 read this file next to an FMU to connect models by *variable group* instead of one
 variable at a time (OSP-IS 1.0, namespace :data:`OSP_NS`).
 
-The variable lists come from :data:`odin_model.names.VECTORS` only: a vector is
+It is written for FMI 2.0 and FMI 3.0 builds alike (the same groups: the variables have
+the same names and causalities in both). The variable lists come from
+:data:`odin_model.names.VECTORS` only: a vector is
 grouped when every one of its elements is an input, or every one an output, of the
 FMU. The groups:
 
@@ -87,8 +89,9 @@ def vector_groups(vec: Vector, causality: str) -> list[Group]:
 
 def groups_for(model_description: ET.Element) -> list[Group]:
     """Groups of every interface vector that is wholly an input or an output of the FMU."""
-    causality = {sv.get("name"): sv.get("causality", "local")
-                 for sv in model_description.iter("ScalarVariable")}
+    # FMI 2.0: <ScalarVariable name= causality=>; FMI 3.0: <Float64 name= causality=> etc.
+    causality = {v.get("name"): v.get("causality", "local")
+                 for v in model_description.find("ModelVariables")}
     groups: list[Group] = []
     for vec in VECTORS.values():
         kinds = {causality.get(n) for n in vec.elements()}

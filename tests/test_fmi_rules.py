@@ -470,3 +470,47 @@ def test_fmi3_rollback_is_bit_for_bit(fmu3_dir):
         assert cont() == first
     finally:
         f.close()
+
+
+def _slave_class(model: str):
+    """The slave class of ``model``, imported from its script (the source of both builds)."""
+    import importlib.util
+
+    script = FMUS[model].script
+    spec = importlib.util.spec_from_file_location(f"_rules_{script.stem}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, model)
+
+
+@pytest.mark.parametrize("model", list(FMUS))
+def test_fmi3_builds_carry_the_description_and_default_experiment(fmu_paths, fmu3_dir, model):
+    # Expected: the slave class's `description` and `default_experiment` (the one place for
+    # them), which the FMI 2.0 build carries too: both modelDescriptions must say the same.
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    cls = _slave_class(model)
+    de = cls.default_experiment
+    want = {"startTime": de.start_time, "stopTime": de.stop_time, "stepSize": de.step_size}
+    for path in (fmu_paths[model], fmu3_dir / f"{model}.fmu"):
+        with zipfile.ZipFile(path) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+        assert root.get("description") == cls.description, path
+        got = root.find("DefaultExperiment")
+        assert got is not None, f"{path}: no DefaultExperiment"
+        assert {k: float(v) for k, v in got.attrib.items()} == want, path
+
+
+def test_fmpy_simulates_an_fmi3_build_to_its_default_stop_time(fmu3_dir):
+    # Expected: the DefaultExperiment's stopTime (10 s for the plant, its class says so);
+    # without one fmpy stops at 1 s. No stop time is given here.
+    import fmpy
+
+    path = fmu3_dir / "OdinPlant.fmu"
+    de = read_model_description(str(path)).defaultExperiment
+    assert float(de.stopTime) == _slave_class("OdinPlant").default_experiment.stop_time == 10.0
+    result = fmpy.simulate_fmu(str(path), output=["eta[1]"])
+    assert result["time"][0] == 0.0
+    assert result["time"][-1] == pytest.approx(float(de.stopTime), abs=1e-9)
+    assert np.isfinite(result["eta[1]"]).all()

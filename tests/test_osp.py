@@ -38,10 +38,13 @@ COMPONENTS = {"reference": "LawnmowerReference", "current": "OceanCurrent",
 
 
 def _md(fmu: Path) -> dict[str, dict]:
+    """Name -> causality and unit, FMI 2.0 (``<ScalarVariable><Real unit=>``) or FMI 3.0
+    (``<Float64 unit=>``)."""
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
-    return {sv.get("name"): {"causality": sv.get("causality", "local"), "unit": sv[0].get("unit")}
-            for sv in root.iter("ScalarVariable")}
+    return {v.get("name"): {"causality": v.get("causality", "local"),
+                            "unit": v[0].get("unit") if v.tag == "ScalarVariable" else v.get("unit")}
+            for v in root.find("ModelVariables")}
 
 
 def _groups(osp_file: Path) -> dict[str, tuple[str, list[tuple[str, str]]]]:
@@ -52,8 +55,15 @@ def _groups(osp_file: Path) -> dict[str, tuple[str, list[tuple[str, str]]]]:
             for g in root.find(f"{Q}VariableGroups")}
 
 
+@pytest.fixture(params=["2", "3"])
+def built(request) -> Path:
+    """The folder of the FMI 2.0 build, then of the FMI 3.0 build (both get OSP files)."""
+    return request.getfixturevalue("fmu_dir" if request.param == "2" else "fmu3_dir")
+
+
 @pytest.mark.parametrize("model", list(FMUS))
-def test_osp_file_is_well_formed_and_matches_the_fmu(fmu_dir, model):
+def test_osp_file_is_well_formed_and_matches_the_fmu(built, model):
+    fmu_dir = built
     fmu = fmu_dir / f"{model}.fmu"
     path = fmu_dir / f"{model}{SUFFIX}"
     assert osp_path(fmu) == path and path.is_file(), "the build writes it beside the FMU"
@@ -85,6 +95,17 @@ def test_osp_file_is_well_formed_and_matches_the_fmu(fmu_dir, model):
             assert unit == md[ref]["unit"] and unit in units, f"{model}: {ref} unit {unit}"
             causalities.add(md[ref]["causality"])
         assert len(causalities) == 1 and causalities <= {"input", "output"}, g.get("name")
+
+
+@pytest.mark.parametrize("model", list(FMUS))
+def test_fmi3_builds_get_the_same_groups_as_fmi2_builds(fmu_dir, fmu3_dir, model):
+    # Expected: the FMI 2.0 build's file (the variables have the same names, causalities and
+    # units in both versions, so the groups must be the same, in the same order); an empty
+    # file (what FMI 3.0 builds got before) fails the first assertion.
+    two, three = (_groups(d / f"{model}{SUFFIX}") for d in (fmu_dir, fmu3_dir))
+    assert two and list(three.items()) == list(two.items())
+    # and so the whole file, unit definitions included, byte for byte
+    assert (fmu3_dir / f"{model}{SUFFIX}").read_bytes() == (fmu_dir / f"{model}{SUFFIX}").read_bytes()
 
 
 def test_every_input_of_every_fmu_is_in_a_group(fmu_dir):

@@ -46,6 +46,14 @@ class OdinSlave(Lifecycle, FmuState, NativeStore, Store, Registry, _PySlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # The slave class states its description and default experiment (class attributes,
+        # the one place for them). pythonfmu reads them from the class; pythonfmu3's base
+        # __init__ sets both to None on the instance and writes the instance's: without
+        # this an FMI 3.0 build has no description and no DefaultExperiment.
+        for attr in ("description", "default_experiment"):
+            value = getattr(type(self), attr, None)
+            if value is not None:
+                setattr(self, attr, value)
         offer_to_shim(self)  # the loader shim's direct path waits for this object (.native)
         self.author = "odin-cosim contributors"
         self.license = "MIT"
