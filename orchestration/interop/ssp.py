@@ -26,7 +26,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pandas as pd
 
-from ..core.files import file_sha256
+from ..core.files import file_sha256, temp_beside
 from ..core.ssp import (
     NS,
     SSD_NAME,
@@ -52,8 +52,7 @@ __all__ = ["SSD_NAME", "export_ssp", "run_ssp", "swap_source"]
 def _atomic_zip(out_file: Path, members: dict[str, Path]) -> Path:
     """Write a zip of ``{archive name: file}`` to ``out_file`` via a temp file + rename."""
     out_file.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out_file.name}.", suffix=".tmp", dir=out_file.parent)
-    os.close(fd)
+    tmp = temp_beside(out_file)  # 0666 & ~umask, as any file the tool writes (core/files.py)
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             for arcname, path in members.items():

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from ..core.files import temp_beside
 from . import protocol
 from .protocol import RemoteError, parse_address
 
@@ -245,8 +246,7 @@ def build_proxy(fmu: str | os.PathLike, out: str | os.PathLike, *, connect: str 
     })
     binary = proxy_binary()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
+    tmp = temp_beside(out)  # 0666 & ~umask, as any file the tool writes (core/files.py)
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
@@ -257,7 +257,6 @@ def build_proxy(fmu: str | os.PathLike, out: str | os.PathLike, *, connect: str 
             z.writestr(CONF, conf)
             if backend:
                 z.write(fmu, f"resources/{backend}")
-        os.chmod(tmp, 0o644)
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
