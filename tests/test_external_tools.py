@@ -198,6 +198,62 @@ def test_ecos_does_not_report_fmu_errors(tmp_path, fmu_paths):
     assert (df["plant.eta[1]"] == 1.5).all() and (df["plant.eta[3]"] == -1.2).all()
 
 
+def _ecos_cli(tmp_path, ssp, stop: float, step: float, parameter_set: str) -> dict:
+    """Run the ``ecos`` executable of the ecospy wheel as docs/interop.md says: copied, made
+    executable, under ``env -i``. Its CSV as {column: [text of each value]}
+    (``plant::eta[1][REAL]`` becomes ``plant.eta[1]``)."""
+    import csv
+    import shutil
+    import stat
+    from pathlib import Path
+
+    wheel = Path(importlib.util.find_spec("ecospy").submodule_search_locations[0])
+    exe = tmp_path / "ecos"
+    if not exe.exists():
+        shutil.copyfile(wheel / "binaries" / "ecos", exe)
+        exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
+    work = tmp_path / parameter_set
+    work.mkdir()
+    proc = subprocess.run(["env", "-i", str(exe), "simulate", "--path", str(ssp), "--stepSize",
+                           repr(step), "--stopTime", repr(stop), "--parameterSet", parameter_set],
+                          cwd=work, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (out,) = work.glob("*.csv")
+    with out.open(newline="") as fh:
+        rows = list(csv.reader(fh, skipinitialspace=True))
+    columns = {}
+    for j, name in enumerate(rows[0]):
+        key = name.replace("::", ".", 1).rsplit("[", 1)[0] if "::" in name else name
+        columns[key] = [r[j] for r in rows[1:] if r]
+    return columns
+
+
+@needs_ecos
+def test_the_ecos_command_line_of_the_docs_runs_an_exported_ssp(tmp_path):
+    # Expected: the same .ssp run by ecospy (run_ecos, with the archive's parameter set),
+    # to the six decimals Ecos writes; under a set name the archive lacks (the docs' old
+    # "initialValues") the parameters are not applied, so the values differ.
+    from orchestration.core.scenario import load_scenario
+    from orchestration.core.ssp.model import PARAMETER_SET
+    from orchestration.interop.ssp import export_ssp
+
+    stop, step = 1.0, 0.05
+    ssp = export_ssp(load_scenario("lawnmower-hinf").with_overrides(duration=stop),
+                     tmp_path / "odin.ssp")
+    watched = ["plant.eta[1]", "plant.eta[2]", "plant.eta[6]", "controller.tau[1]"]
+    table = _ecos_cli(tmp_path, ssp, stop, step, PARAMETER_SET)
+    got = {k: [float(x) for x in table[k]] for k in ["time", *watched]}
+    n = round(stop / step)
+    assert got["time"] == pytest.approx([k * step for k in range(n)], abs=1e-9)
+    want = run_ecos(ssp, stop, step, variables=watched)
+    for name in watched:
+        ref = want[name].to_numpy()[:n]
+        assert np.abs(np.array(got[name]) - ref).max() <= 5.1e-7, name  # "%f": 6 decimals
+    assert np.ptp(got["plant.eta[1]"]) > 1e-3  # it moved
+    other = [float(x) for x in _ecos_cli(tmp_path, ssp, stop, step, "initialValues")["plant.eta[1]"]]
+    assert max(abs(a - b) for a, b in zip(other, got["plant.eta[1]"])) > 1e-6
+
+
 def test_tool_versions():
     versions = tool_versions()
     assert set(versions) == {"libcosimpy", "libcosim", "libcosimc", "ecospy", "ecos"}
