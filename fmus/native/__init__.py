@@ -95,8 +95,8 @@ pythonfmu lacks, the Model Exchange ones, return Error with a message), and so i
 pythonfmu3 throws a C++ exception there). The forwarders are generated at build time
 from the FMI headers fmpy ships (``<fmpy>/c-code/fmi2FunctionTypes.h``,
 ``fmi3FunctionTypes.h``), which are only included with ``-I``; the templates
-(``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``, ``shim_fast.h``) hold the
-hand-written special cases, and the forwarders of the direct path call its hooks
+(``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``, ``shim_python.h``,
+``shim_fast.h``) hold the hand-written special cases, and the forwarders of the direct path call its hooks
 (:attr:`FmiSpec.direct_hooks`, :attr:`FmiSpec.around_hooks`). The shim is compiled with
 ``gcc -O2 -fPIC -shared`` and linked with ``-ldl``.
 
