@@ -332,7 +332,9 @@ def test_parse_function_types_names_unnamed_parameters():
 def test_wrap_fmu_puts_the_shim_in_front_of_pythonfmu(fmus_pair):
     from fmpy.validation import validate_fmu
 
-    from fmus.native import INNER_SUFFIX, MANIFEST, read_manifest, wrap_fmu
+    from fmpy import read_model_description
+
+    from fmus.native import IDENTITY, INNER_SUFFIX, MANIFEST, read_manifest, wrap_fmu
 
     plain, wrapped = fmus_pair
     fmu = wrapped / "OdinPlant.fmu"
@@ -340,7 +342,10 @@ def test_wrap_fmu_puts_the_shim_in_front_of_pythonfmu(fmus_pair):
         before = {i.filename: zp.read(i) for i in zp.infolist()}
         after = {i.filename: zw.read(i) for i in zw.infolist()}
     shim, inner = "binaries/linux64/OdinPlant.so", f"binaries/linux64/OdinPlant{INNER_SUFFIX}"
-    assert set(after) == set(before) | {inner, MANIFEST}
+    assert set(after) == set(before) | {inner, MANIFEST, IDENTITY}
+    # what the shim checks an instantiation against: the modelDescription's facts (fmpy's reading)
+    md = read_model_description(str(fmu))
+    assert after[IDENTITY].decode() == f"model=OdinPlant\nguid={md.guid}\nkinds=CoSimulation\n"
     assert after[inner] == before[shim]
     assert after[shim] != before[shim] and b"PyGILState_Ensure" not in after[shim]
     assert all(after[n] == before[n] for n in before if n != shim)

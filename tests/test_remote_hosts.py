@@ -18,10 +18,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import shutil
 import subprocess
-import sys
-import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -30,6 +27,7 @@ import pytest
 from orchestration.core.scenario import load_scenario
 from orchestration.core.ssp import read_ssd
 from orchestration.remote.scenarios import with_proxies
+from tests.venvs import bare_env, bare_venv
 
 HERE = Path(__file__).resolve().parent
 DURATION, STEP = 1.0, 0.01
@@ -79,27 +77,7 @@ def bare_python(tmp_path_factory) -> Path:
     """A venv with libcosimpy and ecospy only (no numpy), from the project's base Python."""
     if not (_installed("libcosimpy") and _installed("ecospy")):
         pytest.skip("libcosimpy and ecospy are needed (pip install -e .[interop])")
-    venv = tmp_path_factory.mktemp("bare") / "venv"
-    base = Path(sys.base_prefix) / "bin" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
-    subprocess.run([str(base if base.exists() else sys.executable), "-m", "venv", "--without-pip",
-                    str(venv)], check=True, capture_output=True, timeout=300)
-    python = venv / "bin" / "python"
-    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()"
-                                "['purelib'])"], check=True, capture_output=True, text=True)
-                .stdout.strip())
-    ours = Path(sysconfig.get_paths()["purelib"])
-    for entry in ours.iterdir():
-        if entry.name.split("-")[0].lower() in ("libcosimpy", "ecospy"):
-            (shutil.copytree if entry.is_dir() else shutil.copy2)(entry, site / entry.name)
-    check = subprocess.run([str(python), "-c", "import numpy"], capture_output=True, env=_bare_env())
-    assert check.returncode != 0  # really no numpy there
-    return python
-
-
-def _bare_env() -> dict[str, str]:
-    """The host's environment: no PYTHONPATH of ours, no virtual environment of ours."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON") and k != "VIRTUAL_ENV"}
-    return env
+    return bare_venv(tmp_path_factory.mktemp("bare") / "venv", ("libcosimpy", "ecospy"))
 
 
 def _bare_run(python: Path, tool: str, ssp: Path, tmp: Path) -> dict:
@@ -107,7 +85,7 @@ def _bare_run(python: Path, tool: str, ssp: Path, tmp: Path) -> dict:
     work.mkdir(exist_ok=True)
     proc = subprocess.run([str(python), str(HERE / "bare_host.py"), tool, str(ssp), str(DURATION),
                            str(STEP), *WATCHED], capture_output=True, text=True, timeout=900,
-                          env=dict(_bare_env(), TMPDIR=str(work)), cwd=work)
+                          env=dict(bare_env(), TMPDIR=str(work)), cwd=work)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 

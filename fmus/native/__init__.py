@@ -89,6 +89,27 @@ modelIdentifier):
    names are assembled at run time), so :func:`wrap_fmu` still tells it from pythonfmu's
    library by ``PyGILState_Ensure``. FMI 3.0 builds keep pythonfmu3's path.
 
+4. **Refusals** (``shim_checks.h``). pythonfmu checks nothing of what instantiation is
+   given: it crashes the host (SIGSEGV) when the resource folder does not exist, when
+   ``resources/slavemodule.txt`` or the module it names is missing (an FMU unpacked
+   partly: fmpy's ``simulate_fmu`` unpacks ``resources/`` and ``binaries/`` only, and a
+   host may unpack less), or when the URI has an escape other than ``%20`` (it decodes
+   that one only, and fmpy writes ``+`` as ``%2B``); it returns an instance for a wrong
+   GUID and for ``fmi2ModelExchange``. So before anything is loaded the shim decodes the
+   resource location (FMI 2.0: a ``file:`` URI as RFC 8089 and 3986 say, or an absolute
+   path; FMI 3.0: a path), checks that folder and those two files, and checks the kind
+   and the GUID (FMI 3.0: instantiation token) against :data:`IDENTITY`, which
+   :func:`wrap_fmu` writes from modelDescription.xml; a refusal returns NULL with an
+   Error message naming what is wrong (both GUIDs, the folder, the file). Then, with
+   Python in the process, the shim imports the FMU's module itself, as pythonfmu is
+   about to: if that fails (numpy missing in the Python that runs the FMU) it returns
+   NULL with a Fatal message naming the module that failed, the Python (version,
+   ``sys.executable``, ``sys.prefix``; started by the shim for a native host, with which
+   path, or the host's own) and the fix (install it there; ``ODIN_COSIM_PYTHONPATH``,
+   which applies only when the shim starts Python; a proxy FMU), instead of pythonfmu's
+   exception text with a NULL category. A message pythonfmu logs with a NULL or empty
+   category gets the category of its status, one the FMU declares.
+
 FMI 2.0 is covered completely (the shim exports every ``fmi2`` function; functions
 pythonfmu lacks, the Model Exchange ones, return Error with a message), and so is FMI
 3.0 for pythonfmu3 (``fmi3InstantiateScheduledExecution`` returns NULL with a message:
@@ -96,7 +117,8 @@ pythonfmu3 throws a C++ exception there). The forwarders are generated at build 
 from the FMI headers fmpy ships (``<fmpy>/c-code/fmi2FunctionTypes.h``,
 ``fmi3FunctionTypes.h``), which are only included with ``-I``; the templates
 (``shim_fmi2.c.in``, ``shim_fmi3.c.in``, ``shim_common.h``, ``shim_python.h``,
-``shim_fast.h``) hold the hand-written special cases, and the forwarders of the direct path call its hooks
+``shim_checks.h``, ``shim_fast.h``) hold the hand-written special cases, and the
+forwarders of the direct path call its hooks
 (:attr:`FmiSpec.direct_hooks`, :attr:`FmiSpec.around_hooks`). The shim is compiled with
 ``gcc -O2 -fPIC -shared`` and linked with ``-ldl``.
 
@@ -144,6 +166,12 @@ KERNEL_SOURCES = ("odin_kernels.c", "odin_store.c")
 INNER_SUFFIX = "_pythonfmu.so"
 #: What the shim baked in, inside the FMU.
 MANIFEST = "resources/odin_cosim_native.json"
+#: What the shim checks an instantiation against (shim_checks.h): ``key=value`` lines, the
+#: modelDescription's ``model`` name, ``guid`` (FMI 3.0: instantiation token) and ``kinds``
+#: (CoSimulation, ModelExchange, ScheduledExecution: the kinds it declares). In the
+#: resources folder, since an importer need not unpack modelDescription.xml (fmpy's
+#: simulate_fmu unpacks resources/ and binaries/ only).
+IDENTITY = "resources/odin_cosim_identity.txt"
 #: The line of a template that the generated code replaces.
 GENERATED_MARKER = "@GENERATED@"
 #: Environment variables the shim reads at run time (they override what is baked in).
@@ -286,6 +314,7 @@ def config_header(baked: BakedPython) -> str:
         "ODIN_SHIM_PYTHONPATH": os.pathsep.join(baked.pythonpath),
         "ODIN_SHIM_STDLIB": baked.stdlib,
         "ODIN_SHIM_INNER_SUFFIX": INNER_SUFFIX,
+        "ODIN_SHIM_IDENTITY": IDENTITY.split("/", 1)[1],
     }
     lines = ["/* Written by fmus/native at build time: what the shim bakes in. */"]
     lines += [f"#define {k} {_c_string(v)}" for k, v in values.items()]
@@ -533,6 +562,17 @@ def _is_pythonfmu_library(data: bytes) -> bool:
     return data[:4] == b"\x7fELF" and b"PyGILState_Ensure" in data
 
 
+def identity_text(md: ET.Element) -> str:
+    """The text of :data:`IDENTITY` for a modelDescription.xml (its root element)."""
+    guid = md.get("instantiationToken" if md.get("fmiVersion", "").startswith("3") else "guid")
+    kinds = [k for k in ("CoSimulation", "ModelExchange", "ScheduledExecution")
+             if md.find(k) is not None]
+    values = {"model": md.get("modelName", ""), "guid": guid or "", "kinds": ",".join(kinds)}
+    if any("\n" in v or "\r" in v for v in values.values()):
+        raise ValueError(f"modelDescription.xml: a line break in {values}")
+    return "".join(f"{k}={v}\n" for k, v in values.items())
+
+
 def _model_identifiers(md: ET.Element) -> list[str]:
     ids = []
     for kind in ("CoSimulation", "ModelExchange", "ScheduledExecution"):
@@ -582,7 +622,7 @@ def unwrap_fmu(fmu_path: Path) -> bool:
 
         def write(zout):
             for item in infos:
-                if item.filename == MANIFEST or item.filename in restore:
+                if item.filename in (MANIFEST, IDENTITY) or item.filename in restore:
                     continue
                 data = libraries.get(item.filename)
                 zout.writestr(item, zin.read(item) if data is None else data)
@@ -599,8 +639,9 @@ def wrap_fmu(fmu_path: Path, fmi_version: str = "2") -> None:
     becomes the shim, pythonfmu's library moves to ``binaries/<platform>/<id>_pythonfmu.so``,
     and ``resources/odin_cosim_native.json`` records what the shim baked in (Python
     version, libpython, PYTHONHOME, PYTHONPATH, the environment variables that override
-    them, the shim's SHA-256). Every other entry is copied unchanged, in order, with its
-    timestamps. Wrapping a wrapped FMU again replaces the shim and keeps pythonfmu's
+    them, the shim's SHA-256), and :data:`IDENTITY` what it checks an instantiation against
+    (the GUID, the kinds the FMU declares). Every other entry is copied unchanged, in order,
+    with its timestamps. Wrapping a wrapped FMU again replaces the shim and keeps pythonfmu's
     library. The FMU is rewritten atomically (temporary file beside it, ``os.replace``).
 
     Raises ``ValueError`` if the FMU is not of ``fmi_version`` or its binary is not a
@@ -646,6 +687,7 @@ def wrap_fmu(fmu_path: Path, fmi_version: str = "2") -> None:
             "shim": [f"binaries/{spec.platform}/{i}.so" for i in ids],
             "pythonfmu_library": [f"binaries/{spec.platform}/{i}{INNER_SUFFIX}" for i in ids],
             "shim_sha256": hashlib.sha256(shim).hexdigest(),
+            "identity": IDENTITY,
             "baked": {**asdict(baked), "pythonpath": list(baked.pythonpath)},
             "environment": {
                 ENV_LIBPYTHON: "libpython to dlopen if Python is not in the process",
@@ -657,18 +699,21 @@ def wrap_fmu(fmu_path: Path, fmi_version: str = "2") -> None:
         manifest_bytes = (json.dumps(manifest, indent=2) + "\n").encode()
         md_info = zin.getinfo("modelDescription.xml")
 
+        identity_bytes = identity_text(md).encode()
+
         def write(zout):
             for item in infos:
-                if item.filename == MANIFEST:
+                if item.filename in (MANIFEST, IDENTITY):
                     continue
                 data = replaced.get(item.filename)
                 zout.writestr(item, zin.read(item.filename) if data is None else data)
                 if item.filename in inner:
                     info, library = inner[item.filename]
                     zout.writestr(info, library)
-            info = zipfile.ZipInfo(MANIFEST, date_time=md_info.date_time)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = md_info.external_attr
-            zout.writestr(info, manifest_bytes)
+            for name, data in ((MANIFEST, manifest_bytes), (IDENTITY, identity_bytes)):
+                info = zipfile.ZipInfo(name, date_time=md_info.date_time)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = md_info.external_attr
+                zout.writestr(info, data)
 
         _rewrite_zip(fmu_path, write)

@@ -12,6 +12,8 @@
  *   ODIN_SHIM_PYTHONPATH        its purelib and platlib (site-packages: numpy), ':'-separated
  *   ODIN_SHIM_STDLIB            its standard library directory (checked before initializing)
  *   ODIN_SHIM_INNER_SUFFIX      file name suffix of pythonfmu's library ("_pythonfmu.so")
+ *   ODIN_SHIM_IDENTITY          the file in resources/ an instantiation is checked against
+ *                               (shim_checks.h)
  */
 #ifndef ODIN_SHIM_COMMON_H
 #define ODIN_SHIM_COMMON_H
@@ -33,6 +35,15 @@
 static pthread_mutex_t shim_lock = PTHREAD_MUTEX_INITIALIZER;
 static void *shim_inner_handle = NULL;  /* pythonfmu's library, never unloaded */
 static char shim_error[4096];           /* why loading failed (under shim_lock) */
+
+/* How Python came into the process, for the messages of a failed import (shim_checks.h):
+ * started here (a native host) with which libpython, PYTHONHOME and site-packages, or the
+ * host's own. Set once, under shim_lock, by shim_ensure_python. */
+static int shim_started_python = 0;
+static char shim_used_libpython[1024] = "";
+static char shim_used_home[1024] = "";
+static char shim_used_path[2048] = "";  /* what was appended to PYTHONPATH */
+static int shim_used_path_from_env = 0; /* ODIN_COSIM_PYTHONPATH gave it (else baked in) */
 
 /* Set shim_error like snprintf. */
 static void shim_fail(const char *fmt, ...)
@@ -94,11 +105,14 @@ static int shim_ensure_python(void)
         const char *tried = override ? override : ODIN_SHIM_LIBPYTHON;
         char first_error[1024] = "";
         py = dlopen(tried, RTLD_NOW | RTLD_GLOBAL);
+        snprintf(shim_used_libpython, sizeof shim_used_libpython, "%s", tried);
         if (!py) {
             const char *e = dlerror();
             snprintf(first_error, sizeof first_error, "%s", e ? e : "unknown error");
             if (!override && strcmp(tried, ODIN_SHIM_LIBPYTHON_SONAME) != 0) {
                 py = dlopen(ODIN_SHIM_LIBPYTHON_SONAME, RTLD_NOW | RTLD_GLOBAL);
+                snprintf(shim_used_libpython, sizeof shim_used_libpython, "%s",
+                         ODIN_SHIM_LIBPYTHON_SONAME);
             }
         }
         if (!py) {
@@ -154,6 +168,12 @@ static int shim_ensure_python(void)
         }
     }
     init_ex(0);
+    shim_started_python = 1;
+    if (!py) snprintf(shim_used_libpython, sizeof shim_used_libpython, "the one in the process");
+    snprintf(shim_used_home, sizeof shim_used_home, "%s",
+             home ? home : (getenv("PYTHONHOME") ? getenv("PYTHONHOME") : ""));
+    snprintf(shim_used_path, sizeof shim_used_path, "%s", extra);
+    shim_used_path_from_env = extra_override != NULL;
     shim_restore_env("PYTHONHOME", saved_home);
     shim_restore_env("PYTHONPATH", saved_path);
     if (!is_init()) {

@@ -1,0 +1,354 @@
+/* What the loader shim (fmus/native) checks before it hands a call to pythonfmu: the calls
+ * that pythonfmu 0.7 and pythonfmu3 0.3.4 crash on, or accept where FMI says refuse. Included
+ * once by the generated translation unit of shim_fmi2.c.in or shim_fmi3.c.in, after
+ * shim_common.h; fmus/native/__init__.py ("Refusals") has the list and the reasons.
+ *
+ * Instantiation: the resource location must be a local folder holding the FMU's Python
+ * module (pythonfmu segfaults when it is missing), the instance kind one the FMU's
+ * modelDescription.xml declares and the GUID (FMI 3.0: instantiation token) the one it has
+ * (both as recorded in resources/ODIN_SHIM_IDENTITY at build time); then the
+ * module is imported once here, so that a failed import (numpy missing in the Python that
+ * runs the FMU) is told with its fix instead of pythonfmu's raw exception text. */
+#ifndef ODIN_SHIM_CHECKS_H
+#define ODIN_SHIM_CHECKS_H
+
+#include <ctype.h>
+#include <errno.h>
+#include <strings.h>
+#include <sys/stat.h>
+
+#include "shim_python.h"
+
+/* Messages are cut to their buffers on purpose (a path of 4 kB in a message is cut short,
+ * never written past the buffer). */
+#pragma GCC diagnostic ignored "-Wformat-truncation"
+
+#define SHIM_PATH_MAX 4096
+
+/* ---------------------------------------------------------------- the resources */
+
+static int shim_hex(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* The local path of an FMI 2.0 fmuResourceLocation into out, without a trailing '/'. FMI
+ * 2.0 (section 2.1.5) gives a URI (RFC 3986): file:///path, file://localhost/path or
+ * file:/path (RFC 8089), with percent-escapes decoded (pythonfmu decodes %20 only, and
+ * reads another folder for any other escape, e.g. fmpy's %2B for '+'). An absolute path
+ * without a scheme, which many importers pass, is taken as it is. 0, or -1 with why. */
+__attribute__((unused)) static int shim_resource_uri_path(const char *location, char *out,
+                                                         size_t n, char *why, size_t wn)
+{
+    if (!location || !*location) {
+        snprintf(why, wn, "fmuResourceLocation is %s; the FMU needs its resources folder",
+                 location ? "empty" : "NULL");
+        return -1;
+    }
+    const char *p = location;
+    size_t j = 0;
+    if (strncasecmp(location, "file:", 5) == 0) {
+        p = location + 5;
+        if (p[0] == '/' && p[1] == '/') {
+            p += 2;
+            const char *slash = strchr(p, '/');
+            size_t hl = slash ? (size_t)(slash - p) : strlen(p);
+            if (!(hl == 0 || (hl == 9 && strncasecmp(p, "localhost", 9) == 0))) {
+                snprintf(why, wn, "fmuResourceLocation %s names the host '%.*s'; only a local "
+                         "folder (file:///path) can be read", location, (int)hl, p);
+                return -1;
+            }
+            p += hl;
+        }
+        if (*p != '/') {
+            snprintf(why, wn, "fmuResourceLocation %s is not the file: URI of an absolute path",
+                     location);
+            return -1;
+        }
+        for (; *p; p++) {
+            char c = *p;
+            if (c == '?' || c == '#') {
+                snprintf(why, wn, "fmuResourceLocation %s has a query or a fragment ('%c'); a "
+                         "'%c' in a folder name is written %%%02X", location, c, c, c);
+                return -1;
+            }
+            if (c == '%') {
+                int hi = shim_hex(p[1]), lo = hi < 0 ? -1 : shim_hex(p[2]);
+                if (hi < 0 || lo < 0 || (hi == 0 && lo == 0)) {
+                    snprintf(why, wn, "fmuResourceLocation %s: '%.3s' is not a percent-escape "
+                             "of a byte of a path", location, p);
+                    return -1;
+                }
+                c = (char)(hi * 16 + lo);
+                p += 2;
+            }
+            if (j + 2 > n) goto too_long;
+            out[j++] = c;
+        }
+    } else if (location[0] == '/') {
+        for (; *p; p++) {
+            if (j + 2 > n) goto too_long;
+            out[j++] = *p;
+        }
+    } else {
+        snprintf(why, wn, "fmuResourceLocation %s is neither a file: URI nor an absolute path",
+                 location);
+        return -1;
+    }
+    while (j > 1 && out[j - 1] == '/') j--;
+    out[j] = '\0';
+    return 0;
+too_long:
+    snprintf(why, wn, "fmuResourceLocation is longer than %zu bytes", n - 1);
+    return -1;
+}
+
+/* The resources folder holds what pythonfmu reads before it runs any Python, whose absence
+ * crashes it: resources/slavemodule.txt naming a module, and that module's file. Its name
+ * into module. 0, or -1 with why. */
+static int shim_check_resources(const char *dir, char *module, size_t mn, char *why, size_t wn)
+{
+    struct stat st;
+    if (stat(dir, &st) != 0) {
+        snprintf(why, wn, "the resources folder %s does not exist (%s): the FMU was not "
+                 "unpacked whole, or the location points elsewhere", dir, strerror(errno));
+        return -1;
+    }
+    if (!S_ISDIR(st.st_mode)) {
+        snprintf(why, wn, "the resource location %s is not a folder", dir);
+        return -1;
+    }
+    char path[SHIM_PATH_MAX + 64];
+    snprintf(path, sizeof path, "%s/slavemodule.txt", dir);
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        snprintf(why, wn, "%s cannot be read (%s): the FMU's resources are incomplete", path,
+                 strerror(errno));
+        return -1;
+    }
+    char line[512] = "";
+    if (!fgets(line, sizeof line, f)) line[0] = '\0';
+    fclose(f);
+    size_t len = strlen(line);
+    while (len && isspace((unsigned char)line[len - 1])) line[--len] = '\0';
+    int ok = len > 0 && len < mn && !isdigit((unsigned char)line[0]);
+    for (size_t i = 0; ok && i < len; i++)
+        ok = isalnum((unsigned char)line[i]) || line[i] == '_' || line[i] == '.';
+    if (!ok) {
+        snprintf(why, wn, "%s does not name a Python module (first line '%.100s')", path, line);
+        return -1;
+    }
+    snprintf(module, mn, "%s", line);
+    char file[SHIM_PATH_MAX + 600];
+    int at = snprintf(file, sizeof file, "%s/", dir);
+    for (size_t i = 0; i < len && at + 5 < (int)sizeof file; i++) file[at++] = line[i] == '.' ? '/' : line[i];
+    snprintf(file + at, sizeof file - (size_t)at, ".py");
+    if (access(file, R_OK) != 0) {
+        snprintf(why, wn, "%s, the FMU's Python module named in slavemodule.txt, cannot be read "
+                 "(%s): the FMU's resources are incomplete", file, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+/* The whole file (NUL-terminated, malloc'd) or NULL with errno set (EFBIG: over max). */
+static char *shim_read_file(const char *path, size_t max)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    char *buf = NULL;
+    size_t len = 0, cap = 0;
+    for (;;) {
+        if (len + 4096 + 1 > cap) {
+            cap = cap ? 2 * cap : 65536;
+            if (cap > max + 1) cap = max + 1;
+            if (len + 1 >= cap) {
+                free(buf);
+                fclose(f);
+                errno = EFBIG;
+                return NULL;
+            }
+            char *grown = (char *)realloc(buf, cap);
+            if (!grown) {
+                free(buf);
+                fclose(f);
+                errno = ENOMEM;
+                return NULL;
+            }
+            buf = grown;
+        }
+        size_t got = fread(buf + len, 1, cap - 1 - len, f);
+        len += got;
+        if (got == 0) break;
+    }
+    int failed = ferror(f);
+    fclose(f);
+    if (failed) {
+        free(buf);
+        errno = EIO;
+        return NULL;
+    }
+    buf[len] = '\0';
+    return buf;
+}
+
+/* What an instantiation is checked against: the resources folder's identity file (written
+ * by fmus/native wrap_fmu from modelDescription.xml: model=, guid=, kinds=). */
+typedef struct {
+    char model[256];
+    char guid[512]; /* FMI 3.0: the instantiation token */
+    char kinds[128];
+} ShimIdentity;
+
+/* Read `dir`/ODIN_SHIM_IDENTITY into id: 0, or -1 with why. */
+static int shim_read_identity(const char *dir, ShimIdentity *id, char *why, size_t wn)
+{
+    char path[SHIM_PATH_MAX + 64];
+    snprintf(path, sizeof path, "%s/%s", dir, ODIN_SHIM_IDENTITY);
+    char *text = shim_read_file(path, 65536);
+    if (!text) {
+        snprintf(why, wn, "%s cannot be read (%s): the FMU's resources are incomplete", path,
+                 strerror(errno));
+        return -1;
+    }
+    memset(id, 0, sizeof *id);
+    int have = 0;
+    for (char *line = strtok(text, "\n"); line; line = strtok(NULL, "\n")) {
+        char *eq = strchr(line, '=');
+        if (!eq) continue;
+        *eq = '\0';
+        const char *value = eq + 1;
+        if (strcmp(line, "model") == 0) snprintf(id->model, sizeof id->model, "%s", value);
+        else if (strcmp(line, "guid") == 0) have = snprintf(id->guid, sizeof id->guid, "%s", value) > 0;
+        else if (strcmp(line, "kinds") == 0) snprintf(id->kinds, sizeof id->kinds, "%s", value);
+    }
+    free(text);
+    if (!have) {
+        snprintf(why, wn, "%s has no guid: the FMU's resources are damaged", path);
+        return -1;
+    }
+    if (!*id->model) snprintf(id->model, sizeof id->model, "the FMU");
+    return 0;
+}
+
+/* The FMU declares the kind (CoSimulation, ModelExchange) in its modelDescription.xml. */
+static int shim_identity_declares(const ShimIdentity *id, const char *kind)
+{
+    size_t kl = strlen(kind);
+    for (const char *p = id->kinds; (p = strstr(p, kind)); p += kl)
+        if ((p == id->kinds || p[-1] == ',') && (p[kl] == ',' || p[kl] == '\0')) return 1;
+    return 0;
+}
+
+/* The text of a Python object (str()), into out; "" if it has none. GIL held. */
+static void shim_py_text(PyObj *obj, char *out, size_t n)
+{
+    out[0] = '\0';
+    PyObj *s = obj ? shim_py.Object_Str(obj) : NULL;
+    const char *text = s ? shim_py.Unicode_AsUTF8(s) : NULL;
+    if (text) snprintf(out, n, "%s", text);
+    if (s) shim_py.DecRef(s);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+}
+
+/* Which Python runs the FMU and what fixes a failed import of `missing` there, into out. */
+static void shim_python_advice(const char *missing, char *out, size_t n)
+{
+    char version[64], executable[1024], prefix[1024];
+    shim_py_text(shim_py.Sys_GetObject("version"), version, sizeof version);
+    char *space = strchr(version, ' ');
+    if (space) *space = '\0';
+    shim_py_text(shim_py.Sys_GetObject("executable"), executable, sizeof executable);
+    shim_py_text(shim_py.Sys_GetObject("prefix"), prefix, sizeof prefix);
+    const char *what = missing && *missing ? missing : "what is missing";
+    if (shim_started_python) {
+        snprintf(out, n,
+                 "The Python that ran it, %s (sys.prefix %s), was started by the FMU's loader "
+                 "for this host, which has none (libpython %s, PYTHONHOME %s), with %s on its "
+                 "path (%s). To fix it, set ODIN_COSIM_PYTHONPATH to the site-packages "
+                 "folder(s) of a Python %s environment that has %s (':'-separated; they "
+                 "replace that path), or install %s there.",
+                 version, prefix, shim_used_libpython, *shim_used_home ? shim_used_home : "unset",
+                 *shim_used_path ? shim_used_path : "nothing",
+                 shim_used_path_from_env ? "from ODIN_COSIM_PYTHONPATH"
+                                         : "the build environment's site-packages",
+                 ODIN_SHIM_PYTHON_VERSION, what, what);
+    } else {
+        snprintf(out, n,
+                 "The Python that ran it is the host's own, %s (sys.executable %s, sys.prefix "
+                 "%s). To fix it, install %s into that Python, or put a folder that has it on "
+                 "that Python's path (PYTHONPATH); ODIN_COSIM_PYTHONPATH does not apply here "
+                 "(it is read only when the FMU's loader starts Python itself, in a host that "
+                 "has none). An FMU behind a proxy (odin-cosim proxy) runs in a Python of its "
+                 "own instead.",
+                 version, *executable ? executable : "unknown", prefix, what);
+    }
+}
+
+/* Import the FMU's Python module the way pythonfmu is about to (its resources folder first
+ * on sys.path), to tell, if that fails, which module failed, in which Python, and how to
+ * fix it (pythonfmu logs the bare exception with a NULL category). The sys.path entry put
+ * here is taken off again (pythonfmu puts its own); a module that imports stays imported,
+ * and pythonfmu's import then finds it. 0: it imports (or the C API is not there to try);
+ * -1: why says what failed. Python initialized; takes the GIL. */
+static int shim_probe_import(const char *function, const char *dir, const char *module,
+                             char *why, size_t n)
+{
+    if (!shim_py_resolve()) return 0;
+    int g = shim_py.GILState_Ensure();
+    PyObj *path = shim_py.Sys_GetObject("path"); /* borrowed */
+    PyObj *entry = path ? shim_py.Unicode_DecodeFSDefault(dir) : NULL;
+    int inserted = entry && shim_py.List_Insert(path, 0, entry) == 0;
+    PyObj *mod = inserted ? shim_py.Import_ImportModule(module) : NULL;
+    int result = 0;
+    if (!mod && inserted) {
+        PyObj *type = NULL, *value = NULL, *tb = NULL;
+        shim_py.Err_Fetch(&type, &value, &tb);
+        shim_py.Err_NormalizeException(&type, &value, &tb);
+        char kind[128], text[1024], missing[256] = "";
+        PyObj *tname = type ? shim_py.Object_GetAttrString(type, "__name__") : NULL;
+        shim_py_text(tname, kind, sizeof kind);
+        if (tname) shim_py.DecRef(tname);
+        shim_py_text(value, text, sizeof text);
+        PyObj *name = value ? shim_py.Object_GetAttrString(value, "name") : NULL; /* ImportError */
+        if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+        if (name) {
+            const char *s = shim_py.Unicode_AsUTF8(name); /* None: not a str, NULL */
+            if (s) snprintf(missing, sizeof missing, "%s", s);
+            if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+            shim_py.DecRef(name);
+        }
+        char advice[3072];
+        shim_python_advice(missing, advice, sizeof advice);
+        if (*missing && strcmp(missing, module) != 0)
+            snprintf(why, n, "%s: the FMU's Python code cannot be imported: its module '%s' "
+                     "(resources/slavemodule.txt) needs the module '%s', which failed: %s: %s. %s",
+                     function, module, missing, kind, text, advice);
+        else
+            snprintf(why, n, "%s: the FMU's Python code cannot be imported: importing its module "
+                     "'%s' (resources/slavemodule.txt) raised %s: %s. %s", function, module, kind,
+                     text, advice);
+        if (type) shim_py.DecRef(type);
+        if (value) shim_py.DecRef(value);
+        if (tb) shim_py.DecRef(tb);
+        result = -1;
+    }
+    if (mod) shim_py.DecRef(mod);
+    if (inserted) { /* take our entry off (wherever the import moved it) */
+        for (intptr_t i = 0, size = shim_py.List_Size(path); i < size; i++) {
+            if (shim_py.List_GetItem(path, i) == entry) {
+                shim_py.List_SetSlice(path, i, i + 1, NULL);
+                break;
+            }
+        }
+    }
+    if (entry) shim_py.DecRef(entry);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.GILState_Release(g);
+    return result;
+}
+
+#endif /* ODIN_SHIM_CHECKS_H */

@@ -1,0 +1,133 @@
+"""Raw FMI calls through ctypes, one case per process, for the tests of what the FMUs refuse.
+
+    python tests/raw_fmi.py CASE_JSON      # prints one JSON object on its last line
+
+Nothing but the standard library is imported (no numpy, no fmpy, no odin-cosim), so the
+same script runs in a Python without numpy (the host of issue 23). A case names the FMU's
+binary, its version and what to call; the result holds the statuses returned (0 OK ...
+4 Fatal), whether the instance is NULL, and every message the FMU logged as
+``[status, category, text]``. The tests run it in a child process and check that the
+child exits 0: a call the FMU refuses must not take the host down.
+
+Cases (``case``):
+
+* ``instantiate``: ``version`` 2 or 3, ``binary``, ``name``, ``kind`` (FMI 2: the fmuType
+  number; FMI 3: ``cs`` or ``me``), ``guid`` (FMI 3: the instantiation token),
+  ``location`` (FMI 2: the fmuResourceLocation; FMI 3: the resourcePath). The instance
+  is freed again if one was made.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import sys
+from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+
+FILL = 0xAB  # the byte a buffer is filled with, to see what the FMU wrote
+
+
+class _Fmi2Callbacks(ctypes.Structure):
+    LOGGER = ctypes.CFUNCTYPE(None, c_void_p, c_char_p, c_int, c_char_p, c_char_p)
+    _fields_ = [("logger", LOGGER), ("allocateMemory", c_void_p), ("freeMemory", c_void_p),
+                ("stepFinished", c_void_p), ("componentEnvironment", c_void_p)]
+
+
+LOG3 = ctypes.CFUNCTYPE(None, c_void_p, c_int, c_char_p, c_char_p)
+
+
+def _text(b: bytes | None):
+    return None if b is None else b.decode("utf-8", "replace")
+
+
+class Fmu:
+    """One FMU binary of FMI 2.0 or 3.0 and the messages its instances logged."""
+
+    def __init__(self, binary: str, version: str):
+        self.version = str(version)
+        self.lib = ctypes.CDLL(binary)
+        self.messages: list[list] = []
+        if self.version == "2":
+            self._cb = _Fmi2Callbacks(_Fmi2Callbacks.LOGGER(self._log2), None, None, None, None)
+            self.lib.fmi2Instantiate.restype = c_void_p
+            self.lib.fmi2Instantiate.argtypes = [c_char_p, c_int, c_char_p, c_char_p,
+                                                 POINTER(_Fmi2Callbacks), c_int, c_int]
+        else:
+            self._log = LOG3(self._log3)
+            self.lib.fmi3InstantiateCoSimulation.restype = c_void_p
+            self.lib.fmi3InstantiateCoSimulation.argtypes = [
+                c_char_p, c_char_p, c_char_p, c_int, c_int, c_int, c_int, POINTER(c_uint),
+                c_size_t, c_void_p, LOG3, c_void_p]
+            self.lib.fmi3InstantiateModelExchange.restype = c_void_p
+            self.lib.fmi3InstantiateModelExchange.argtypes = [
+                c_char_p, c_char_p, c_char_p, c_int, c_int, c_void_p, LOG3]
+        self.c = None
+
+    def _log2(self, env, name, status, category, message):
+        # FMI 2.0: the message is a printf format; with no arguments only '%%' is in it
+        text = _text(message)
+        self.messages.append([status, _text(category), text and text.replace("%%", "%")])
+
+    def _log3(self, env, status, category, message):
+        self.messages.append([status, _text(category), _text(message)])
+
+    @staticmethod
+    def _b(s):
+        return None if s is None else s.encode()
+
+    def instantiate(self, name, kind, guid, location):
+        if self.version == "2":
+            c = self.lib.fmi2Instantiate(self._b(name), int(kind), self._b(guid), self._b(location),
+                                         byref(self._cb), 0, 0)
+        elif kind == "me":
+            c = self.lib.fmi3InstantiateModelExchange(self._b(name), self._b(guid), self._b(location),
+                                                      0, 0, None, self._log)
+        else:
+            c = self.lib.fmi3InstantiateCoSimulation(self._b(name), self._b(guid), self._b(location),
+                                                     0, 0, 0, 0, None, 0, None, self._log, None)
+        self.c = c_void_p(c) if c else None
+        return self.c
+
+    def call(self, function, *args):
+        return getattr(self.lib, f"fmi{self.version}{function}")(self.c, *args)
+
+    def initialize(self) -> list[int]:
+        if self.version == "2":
+            return [self.call("SetupExperiment", 0, c_double(0.0), c_double(0.0), 0, c_double(0.0)),
+                    self.call("EnterInitializationMode"), self.call("ExitInitializationMode")]
+        return [self.call("EnterInitializationMode", 0, c_double(0.0), c_double(0.0), 0,
+                          c_double(0.0)), self.call("ExitInitializationMode")]
+
+    def step(self, t: float, h: float) -> int:
+        if self.version == "2":
+            return self.call("DoStep", c_double(t), c_double(h), 1)
+        flags = [ctypes.c_bool() for _ in range(3)]
+        last = c_double()
+        return self.call("DoStep", c_double(t), c_double(h), ctypes.c_bool(True),
+                         *[byref(f) for f in flags], byref(last))
+
+    def free(self):
+        if self.c is not None:
+            self.call("FreeInstance")
+            self.c = None
+
+
+def run(case: dict) -> dict:
+    f = Fmu(case["binary"], case.get("version", "2"))
+    result: dict = {}
+    if case["case"] == "instantiate":
+        c = f.instantiate(case.get("name", "raw"), case.get("kind", 1 if f.version == "2" else "cs"),
+                          case.get("guid"), case.get("location"))
+        result["null"] = c is None
+        f.free()
+    else:
+        raise SystemExit(f"unknown case {case['case']!r}")
+    result["messages"] = f.messages
+    return result
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(json.loads(sys.argv[1]))))
+    sys.stdout.flush()
+    os._exit(0)  # the FMUs' teardown is not what is tested here

@@ -1,0 +1,220 @@
+"""What the FMUs refuse at the edges of the standard: instantiation.
+
+Expected values: the FMI standard. FMI 2.0.4 section 2.1.5: fmi2Instantiate returns NULL
+when it cannot make an instance, ``fmuGUID`` must be the GUID of the modelDescription.xml
+it belongs to, ``fmuType`` one the FMU declares, ``fmuResourceLocation`` a URI (RFC 3986;
+``file:`` URIs as in RFC 8089, percent-escapes decoded); FMI 3.0 section 2.3.1 the same
+for the instantiation token and ``resourcePath`` (a path). Before the loader shim checked
+them (fmus/native/shim_checks.h) pythonfmu crashed the host (SIGSEGV) on a resource folder
+that does not exist, on an FMU unpacked without resources/ (a host may unpack an FMU
+partly; fmpy's simulate_fmu unpacks resources/ and binaries/ only) and on a location with
+an escape other than %20 (fmpy writes '+' as %2B), and it returned an instance for a wrong
+GUID or fmi2ModelExchange.
+
+Each case runs in a child process of its own (tests/raw_fmi.py, raw ctypes calls, the
+standard library only): the test asserts that the child exits 0 and what it observed.
+Every message's category must be one the FMU declares in LogCategories (never NULL).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from tests.venvs import bare_env, bare_venv
+
+HERE = Path(__file__).resolve().parent
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+MODEL = "OceanCurrent"
+
+
+def _child(case: dict, python: str | Path = sys.executable, env=None) -> dict:
+    proc = subprocess.run([str(python), str(HERE / "raw_fmi.py"), json.dumps(case)],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, f"the host died ({proc.returncode}):\n{proc.stderr[-3000:]}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+class Unpacked:
+    """An FMU unzipped into a folder: its binary, GUID (or token), resources, categories."""
+
+    def __init__(self, fmu: Path, folder: Path):
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(folder)
+        self.root = folder
+        md = ET.parse(folder / "modelDescription.xml").getroot()
+        self.version = md.get("fmiVersion")[0]
+        self.guid = md.get("guid") if self.version == "2" else md.get("instantiationToken")
+        self.categories = {c.get("name") for c in md.iter("Category")}
+        platform = "linux64" if self.version == "2" else "x86_64-linux"
+        self.binary = str(folder / "binaries" / platform / f"{md.get('modelName')}.so")
+        self.resources = folder / "resources"
+
+    @property
+    def location(self) -> str:
+        """What a host passes: FMI 2.0 a file URI (as fmpy makes it), FMI 3.0 a path + '/'."""
+        return self.resources.as_uri() if self.version == "2" else str(self.resources) + "/"
+
+    def instantiate(self, **args) -> dict:
+        case = {"case": "instantiate", "version": self.version, "binary": self.binary,
+                "guid": self.guid, "location": self.location, **args}
+        return _child(case)
+
+
+def _refused(fmu: Unpacked, result: dict, *words: str, status: int = ERROR) -> str:
+    """The one message of a refused instantiation: NULL, the status, a declared category,
+    every word in its text; the text."""
+    assert result["null"], result
+    worst = max(m[0] for m in result["messages"])
+    assert worst == status, result["messages"]
+    for st, category, _ in result["messages"]:
+        assert category in fmu.categories, (category, fmu.categories)
+    text = " ".join(m[2] for m in result["messages"])
+    for w in words:
+        assert w in text, (w, text)
+    return text
+
+
+@pytest.fixture(scope="module")
+def fmu2(fmu_paths, tmp_path_factory) -> Unpacked:
+    return Unpacked(fmu_paths[MODEL], tmp_path_factory.mktemp("fmu2"))
+
+
+@pytest.fixture(scope="module")
+def fmu3(fmu3_dir, tmp_path_factory) -> Unpacked:
+    return Unpacked(fmu3_dir / f"{MODEL}.fmu", tmp_path_factory.mktemp("fmu3"))
+
+
+@pytest.fixture
+def copy2(fmu_paths, tmp_path) -> Unpacked:
+    """An unpacked FMU of this test's own, to take parts away from."""
+    return Unpacked(fmu_paths[MODEL], tmp_path / "fmu")
+
+
+# ------------------------------------------------------------------ instantiation
+def test_a_good_instantiation_still_gives_an_instance(fmu2, fmu3):
+    for fmu in (fmu2, fmu3):
+        r = fmu.instantiate()
+        assert not r["null"] and not [m for m in r["messages"] if m[0] >= ERROR], r
+
+
+@pytest.mark.parametrize("location, words", [
+    ("file:///nonexistent/resources", ["/nonexistent/resources", "does not exist"]),
+    ("/nonexistent/resources", ["/nonexistent/resources", "does not exist"]),
+    ("file://otherhost/tmp/resources", ["otherhost", "local folder"]),
+    ("http://localhost/resources", ["neither a file: URI nor an absolute path"]),
+    ("resources", ["neither a file: URI nor an absolute path"]),
+    ("file:///tmp/a%zzb", ["'%zz' is not a percent-escape"]),
+    ("file:///tmp/a%00b", ["'%00' is not a percent-escape"]),
+    ("file:///tmp/a?b", ["a query or a fragment"]),
+    ("", ["fmuResourceLocation is empty"]),
+    (None, ["fmuResourceLocation is NULL"]),
+])
+def test_a_resource_location_that_is_not_a_local_folder_is_refused(fmu2, location, words):
+    _refused(fmu2, fmu2.instantiate(location=location), "fmi2Instantiate", *words)
+
+
+def test_an_fmu_unpacked_without_its_resources_is_refused(copy2):
+    # fmpy (and any host) may unpack an FMU partly; pythonfmu crashed on each of these
+    (copy2.resources / f"{open(copy2.resources / 'slavemodule.txt').read().strip()}.py").unlink()
+    _refused(copy2, copy2.instantiate(), "the FMU's Python module named in slavemodule.txt",
+             "cannot be read")
+    (copy2.resources / "slavemodule.txt").unlink()
+    _refused(copy2, copy2.instantiate(), "slavemodule.txt cannot be read", "incomplete")
+    shutil.rmtree(copy2.resources)
+    _refused(copy2, copy2.instantiate(), f"{copy2.resources} does not exist")
+
+
+def test_the_identity_file_is_needed_to_check_the_guid(copy2):
+    (copy2.resources / "odin_cosim_identity.txt").unlink()
+    _refused(copy2, copy2.instantiate(), "odin_cosim_identity.txt cannot be read")
+
+
+def test_a_location_percent_encoded_as_the_rfc_says_is_read_right(fmu_paths, tmp_path):
+    # Expected: an instance. fmpy writes a folder 'a+b c' as a%2Bb%20c (pathlib's as_uri);
+    # pythonfmu decoded %20 only and crashed on the folder it then did not find.
+    fmu = Unpacked(fmu_paths[MODEL], tmp_path / "a+b c" / "fmu")
+    assert "%2B" in fmu.location and "%20" in fmu.location
+    for location in (fmu.location, fmu.location.replace("file:///", "file://localhost/"),
+                     fmu.location.replace("file:///", "file:/"), str(fmu.resources) + "/"):
+        r = fmu.instantiate(location=location)
+        assert not r["null"], (location, r["messages"])
+
+
+def test_a_wrong_guid_is_refused_naming_both(fmu2):
+    text = _refused(fmu2, fmu2.instantiate(guid="{00000000-0000-0000-0000-000000000000}"),
+                    "the GUID given, {00000000-0000-0000-0000-000000000000}", fmu2.guid)
+    assert MODEL in text
+    _refused(fmu2, fmu2.instantiate(guid=None), "the GUID given, NULL")
+
+
+@pytest.mark.parametrize("kind, words", [(0, ["not a Model Exchange FMU", "CoSimulation only"]),
+                                         (7, ["fmuType 7 is neither"])])
+def test_a_kind_the_fmu_does_not_declare_is_refused(fmu2, kind, words):
+    _refused(fmu2, fmu2.instantiate(kind=kind), *words)
+
+
+def test_a_null_instance_name_is_refused(fmu2):
+    _refused(fmu2, fmu2.instantiate(name=None), "instanceName is NULL")
+
+
+@pytest.mark.parametrize("args, words", [
+    ({"location": "/nonexistent/resources/"}, ["/nonexistent/resources", "does not exist"]),
+    ({"location": None}, ["resourcePath is NULL"]),
+    ({"location": "/tmp/a%20b/"}, ["'%20' or 'file://'"]),
+    ({"guid": "{wrong}"}, ["the instantiation token given, {wrong}"]),
+    ({"kind": "me"}, ["fmi3InstantiateModelExchange", "not a Model Exchange FMU"]),
+])
+def test_fmi3_instantiation_refuses_the_same(fmu3, args, words):
+    _refused(fmu3, fmu3.instantiate(**args), *words)
+
+
+# ------------------------------------------------------- a Python that lacks numpy
+def test_a_host_python_without_numpy_is_told_the_fix(fmu2, tmp_path):
+    # Expected: NULL, one Fatal message in a declared category that names the module that
+    # failed (numpy), the Python that ran the FMU (the bare venv's) and the fixes: install
+    # numpy there, and that ODIN_COSIM_PYTHONPATH is for hosts without Python (the shim
+    # reads it only when it starts Python itself). Not pythonfmu's raw "findClass" text.
+    python = bare_venv(tmp_path / "venv")
+    case = {"case": "instantiate", "version": "2", "binary": fmu2.binary, "guid": fmu2.guid,
+            "location": fmu2.location}
+    r = _child(case, python, env=bare_env())
+    text = _refused(fmu2, r, "needs the module 'numpy'", "ModuleNotFoundError",
+                    f"sys.executable {python}", "install numpy into that Python",
+                    "ODIN_COSIM_PYTHONPATH does not apply here", status=FATAL)
+    assert "findClass" not in text and len(r["messages"]) == 1
+
+
+def test_a_failed_import_in_a_native_host_names_odin_cosim_pythonpath(fmu2, tmp_path):
+    # The C host of tests/c_host (no Python in the process: the shim starts it). Its path
+    # is pointed, through ODIN_COSIM_PYTHONPATH, at a folder whose numpy fails to import as
+    # a missing one does. Expected: the host's exit code 5 (NULL instance), the message
+    # names numpy, says the loader started Python and which path it got, and the fix.
+    from tests.test_native import C_HOST, _gcc, _native_env
+
+    from fmus.native import fmi_header_dir
+
+    exe = tmp_path / "host_fmi2"
+    subprocess.run([_gcc(), "-O2", f"-I{fmi_header_dir()}", "-o", str(exe),
+                    str(C_HOST / "host_fmi2.c"), "-ldl"], check=True, capture_output=True)
+    fake = tmp_path / "site" / "numpy"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'numpy'\", name='numpy')\n")
+    env = _native_env(ODIN_COSIM_PYTHONPATH=str(fake.parent))
+    proc = subprocess.run([str(exe), fmu2.binary, fmu2.location, fmu2.guid, "native", "0", "1",
+                           "0.1"], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 5, proc.stderr
+    line = next(x for x in proc.stderr.splitlines() if "cannot be imported" in x)
+    assert "status=4 category=logStatusFatal]" in line
+    for words in ("needs the module 'numpy'", "started by the FMU's loader",
+                  f"with {fake.parent} on its path (from ODIN_COSIM_PYTHONPATH)",
+                  "set ODIN_COSIM_PYTHONPATH to the site-packages"):
+        assert words in line, (words, line)
