@@ -15,6 +15,9 @@ Cases (``case``):
   number; FMI 3: ``cs`` or ``me``), ``guid`` (FMI 3: the instantiation token),
   ``location`` (FMI 2: the fmuResourceLocation; FMI 3: the resourcePath). The instance
   is freed again if one was made.
+* ``state``: an instance set up and initialized as a master does (``binary``, ``guid``,
+  ``location``), then the FMU-state operation ``op`` (see :func:`_state_ops`); the result
+  adds ``step_after``, the status of a step made afterwards (the instance still works).
 """
 
 from __future__ import annotations
@@ -113,6 +116,99 @@ class Fmu:
             self.c = None
 
 
+def _names(version: str) -> dict[str, str]:
+    """The FMU-state functions' names of this FMI version (FMI 3.0: FMUState, Deserialize)."""
+    if version == "2":
+        return {"get": "GetFMUstate", "set": "SetFMUstate", "free": "FreeFMUstate",
+                "size": "SerializedFMUstateSize", "serialize": "SerializeFMUstate",
+                "deserialize": "DeSerializeFMUstate"}
+    return {"get": "GetFMUState", "set": "SetFMUState", "free": "FreeFMUState",
+            "size": "SerializedFMUStateSize", "serialize": "SerializeFMUState",
+            "deserialize": "DeserializeFMUState"}
+
+
+def _state_ops(f: Fmu, op: str) -> dict:
+    n = _names(f.version)
+    out: dict = {}
+    state = c_void_p()
+    out["get"] = f.call(n["get"], byref(state))
+    size = c_size_t()
+    out["size"] = f.call(n["size"], state, byref(size))
+    out["needed"] = size.value
+
+    def filled(k):
+        return ctypes.create_string_buffer(bytes([FILL]) * k, k)
+
+    def serialized() -> bytes:
+        buf = filled(size.value)
+        assert f.call(n["serialize"], state, buf, c_size_t(size.value)) == 0
+        return buf.raw
+
+    if op == "serialize_small":
+        buf = filled(size.value)
+        out["status"] = f.call(n["serialize"], state, buf, c_size_t(size.value - 1))
+        out["untouched"] = buf.raw == bytes([FILL]) * size.value
+    elif op == "serialize_large":
+        extra = 64
+        buf = filled(size.value + extra)
+        out["status"] = f.call(n["serialize"], state, buf, c_size_t(size.value + extra))
+        out["tail_untouched"] = buf.raw[size.value:] == bytes([FILL]) * extra
+        out["exact"] = buf.raw[:size.value] == serialized()
+        made = c_void_p()
+        out["deserialize"] = f.call(n["deserialize"], buf, c_size_t(size.value), byref(made))
+        out["set"] = f.call(n["set"], made)
+    elif op == "serialize_null_buffer":
+        out["status"] = f.call(n["serialize"], state, None, c_size_t(size.value))
+    elif op == "size_null_state":
+        out["status"] = f.call(n["size"], None, byref(size))
+    elif op == "size_null_out":
+        out["status"] = f.call(n["size"], state, None)
+    elif op == "set_null":
+        out["status"] = f.call(n["set"], None)
+    elif op == "set_unknown":
+        out["status"] = f.call(n["set"], ctypes.cast(filled(64), c_void_p))
+    elif op == "get_null":
+        out["status"] = f.call(n["get"], None)
+    elif op == "free_null_pointer":
+        out["status"] = f.call(n["free"], None)
+    elif op == "free_null_state":
+        empty = c_void_p()
+        out["status"] = f.call(n["free"], byref(empty))
+    elif op == "double_free":
+        copy = c_void_p(state.value)
+        out["first"] = f.call(n["free"], byref(state))
+        out["nulled"] = state.value is None
+        out["status"] = f.call(n["free"], byref(copy))
+        out["set_freed"] = f.call(n["set"], copy)
+    elif op in ("deserialize_truncated", "deserialize_garbage"):
+        data = serialized()[:size.value // 2] if op == "deserialize_truncated" else b"\x00 no state"
+        made = c_void_p()
+        out["status"] = f.call(n["deserialize"], ctypes.create_string_buffer(data, len(data)),
+                               c_size_t(len(data)), byref(made))
+        out["made"] = made.value is not None
+    elif op == "deserialize_null":
+        made = c_void_p()
+        out["status"] = f.call(n["deserialize"], None, c_size_t(100), byref(made))
+        out["made"] = made.value is not None
+    elif op == "deserialize_zero":
+        made = c_void_p()
+        out["status"] = f.call(n["deserialize"], filled(8), c_size_t(0), byref(made))
+        out["made"] = made.value is not None
+    elif op == "deserialize_null_out":
+        data = serialized()
+        out["status"] = f.call(n["deserialize"], ctypes.create_string_buffer(data, len(data)),
+                               c_size_t(len(data)), None)
+    elif op == "get_replaces_the_state_given":
+        again = c_void_p(state.value)
+        out["status"] = f.call(n["get"], byref(again))
+        out["new"] = again.value not in (None, state.value)
+        out["old_set"] = f.call(n["set"], state)  # FMI: the one given back is replaced
+        out["new_set"] = f.call(n["set"], again)
+    else:
+        raise SystemExit(f"unknown op {op!r}")
+    return out
+
+
 def run(case: dict) -> dict:
     f = Fmu(case["binary"], case.get("version", "2"))
     result: dict = {}
@@ -120,6 +216,14 @@ def run(case: dict) -> dict:
         c = f.instantiate(case.get("name", "raw"), case.get("kind", 1 if f.version == "2" else "cs"),
                           case.get("guid"), case.get("location"))
         result["null"] = c is None
+        f.free()
+    elif case["case"] == "state":
+        c = f.instantiate("raw", 1 if f.version == "2" else "cs", case["guid"], case["location"])
+        if c is None:
+            raise SystemExit(f"instantiation failed: {f.messages}")
+        result["init"] = f.initialize()
+        result.update(_state_ops(f, case["op"]))
+        result["step_after"] = f.step(0.0, 0.01)
         f.free()
     else:
         raise SystemExit(f"unknown case {case['case']!r}")

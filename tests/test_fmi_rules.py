@@ -325,8 +325,17 @@ def test_a_state_of_another_fmu_or_garbage_is_refused(fmu_paths):
         foreign = a.slave.deSerializeFMUstate(data)
         assert a.slave.dll.fmi2SetFMUstate(a.slave.component, foreign) == ERROR
         assert "belongs to 'OceanCurrent'" in _last_error(a)
-        garbage = a.slave.deSerializeFMUstate(b"not a state")
-        assert a.slave.dll.fmi2SetFMUstate(a.slave.component, garbage) == ERROR
+        # bytes that are no state at all are refused already when deserialized (the loader
+        # shim asks the adapter's reading of them), and no state is made
+        from ctypes import byref, c_size_t, create_string_buffer
+
+        from fmpy.fmi2 import fmi2FMUstate
+
+        garbage, made = b"not a state", fmi2FMUstate()
+        assert a.slave.dll.fmi2DeSerializeFMUstate(
+            a.slave.component, create_string_buffer(garbage, len(garbage)), c_size_t(len(garbage)),
+            byref(made)) == ERROR
+        assert not made.value and "are not a serialized state of this FMU" in _last_error(a)
         assert a.raw_step(0.0, 0.1) == OK  # unchanged, still usable
     finally:
         a.close()

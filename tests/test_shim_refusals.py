@@ -1,15 +1,19 @@
-"""What the FMUs refuse at the edges of the standard: instantiation.
+"""What the FMUs refuse at the edges of the standard: instantiation and FMU states.
 
 Expected values: the FMI standard. FMI 2.0.4 section 2.1.5: fmi2Instantiate returns NULL
 when it cannot make an instance, ``fmuGUID`` must be the GUID of the modelDescription.xml
 it belongs to, ``fmuType`` one the FMU declares, ``fmuResourceLocation`` a URI (RFC 3986;
 ``file:`` URIs as in RFC 8089, percent-escapes decoded); FMI 3.0 section 2.3.1 the same
-for the instantiation token and ``resourcePath`` (a path). Before the loader shim checked
-them (fmus/native/shim_checks.h) pythonfmu crashed the host (SIGSEGV) on a resource folder
-that does not exist, on an FMU unpacked without resources/ (a host may unpack an FMU
-partly; fmpy's simulate_fmu unpacks resources/ and binaries/ only) and on a location with
-an escape other than %20 (fmpy writes '+' as %2B), and it returned an instance for a wrong
-GUID or fmi2ModelExchange.
+for the instantiation token and ``resourcePath`` (a path). Sections 2.1.8 (FMI 2.0) and
+2.2.6.4 (FMI 3.0): a state is one the FMU returned and did not free, ``size`` is the
+buffer's length and SerializedFMUstateSize the state's, and a call that cannot be honoured
+returns Error (fmi2Error = 3) - never OK with a wrong result, never a crash. Before the
+loader shim checked them (fmus/native/shim_checks.h) pythonfmu crashed the host (SIGSEGV)
+on a resource folder that does not exist, on an FMU unpacked without resources/ (fmpy's
+simulate_fmu unpacks resources/ and binaries/ only, a whole FMU can lack them) and on a
+location with an escape other than %20 (fmpy writes '+' as %2B); it returned an instance
+for a wrong GUID or fmi2ModelExchange, OK with a truncated state for a short buffer, OK
+with bytes read past the state's end for a long one, and crashed on NULL pointers.
 
 Each case runs in a child process of its own (tests/raw_fmi.py, raw ctypes calls, the
 standard library only): the test asserts that the child exits 0 and what it observed.
@@ -66,6 +70,10 @@ class Unpacked:
         case = {"case": "instantiate", "version": self.version, "binary": self.binary,
                 "guid": self.guid, "location": self.location, **args}
         return _child(case)
+
+    def state(self, op: str) -> dict:
+        return _child({"case": "state", "version": self.version, "binary": self.binary,
+                       "guid": self.guid, "location": self.location, "op": op})
 
 
 def _refused(fmu: Unpacked, result: dict, *words: str, status: int = ERROR) -> str:
@@ -218,3 +226,44 @@ def test_a_failed_import_in_a_native_host_names_odin_cosim_pythonpath(fmu2, tmp_
                   f"with {fake.parent} on its path (from ODIN_COSIM_PYTHONPATH)",
                   "set ODIN_COSIM_PYTHONPATH to the site-packages"):
         assert words in line, (words, line)
+
+
+# ------------------------------------------------------------------ FMU states
+STATE_CASES = [
+    # op, the status of the call, what else must hold
+    ("serialize_small", ERROR, {"untouched": True}),
+    ("serialize_large", OK, {"tail_untouched": True, "exact": True, "deserialize": OK, "set": OK}),
+    ("serialize_null_buffer", ERROR, {}),
+    ("size_null_state", ERROR, {}),
+    ("size_null_out", ERROR, {}),
+    ("set_null", ERROR, {}),
+    ("set_unknown", ERROR, {}),
+    ("get_null", ERROR, {}),
+    ("free_null_pointer", OK, {}),
+    ("free_null_state", OK, {}),
+    ("double_free", ERROR, {"first": OK, "nulled": True, "set_freed": ERROR}),
+    ("deserialize_truncated", ERROR, {"made": False}),
+    ("deserialize_garbage", ERROR, {"made": False}),
+    ("deserialize_null", ERROR, {"made": False}),
+    ("deserialize_zero", ERROR, {"made": False}),
+    ("deserialize_null_out", ERROR, {}),
+    ("get_replaces_the_state_given", OK, {"new": True, "old_set": ERROR, "new_set": OK}),
+]
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+@pytest.mark.parametrize("op, status, also", STATE_CASES, ids=[c[0] for c in STATE_CASES])
+def test_fmu_state_calls_refuse_what_they_cannot_honour(fmu2, fmu3, version, op, status, also):
+    fmu = fmu2 if version == "2" else fmu3
+    r = fmu.state(op)
+    assert r["get"] == OK and r["size"] == OK and r["needed"] > 100
+    assert r["status"] == status, r
+    for key, want in also.items():
+        assert r[key] == want, (key, r)
+    assert r["step_after"] == OK, r  # nothing changed: the instance steps on
+    errors = [m for m in r["messages"] if m[0] >= ERROR]
+    assert bool(errors) == (status == ERROR or ERROR in also.values()), r["messages"]
+    for st, category, text in r["messages"]:
+        assert category in fmu.categories and text, r["messages"]
+    if op == "serialize_small":
+        assert f"the state needs {r['needed']}" in errors[0][2] and "nothing was written" in errors[0][2]

@@ -110,6 +110,20 @@ modelIdentifier):
    exception text with a NULL category. A message pythonfmu logs with a NULL or empty
    category gets the category of its status, one the FMU declares.
 
+   FMU states: pythonfmu takes any pointer for a state (NULL or a freed one crashes it),
+   copies as many bytes as the host's ``size`` says into a serialization (a short buffer
+   gets a truncated state with OK; a long one bytes read past the state's end) and
+   deserializes any bytes into a "state" that only ``SetFMUstate`` refuses. The generated
+   forwarders of the six state functions call guards first (:attr:`FmiSpec.guard_hooks`):
+   a state must be one the library handed out (Get, DeSerialize) and did not free, the
+   pointers must be there, ``SerializeFMUstate`` writes exactly the state's bytes into a
+   buffer at least that large and refuses a smaller one (nothing written), and
+   ``DeSerializeFMUstate`` refuses bytes the adapter cannot read as a state (its
+   deserializer, a static method that cannot log, marks them ``{"invalid": why}``),
+   making no state; each refusal is Error with a message. ``FreeFMUstate`` of NULL is
+   ignored, as FMI says, and ``GetFMUstate`` into a state given back frees that one
+   (FMI: it is replaced; pythonfmu makes a new one and leaked the old).
+
 FMI 2.0 is covered completely (the shim exports every ``fmi2`` function; functions
 pythonfmu lacks, the Model Exchange ones, return Error with a message), and so is FMI
 3.0 for pythonfmu3 (``fmi3InstantiateScheduledExecution`` returns NULL with a message:
@@ -205,6 +219,9 @@ class FmiSpec:
     direct_hooks: dict = field(default_factory=dict)
     #: forwarded function -> ``<prefix>_before_<hook>(self)`` / ``_after_<hook>(self, status)``
     around_hooks: dict = field(default_factory=dict)
+    #: forwarded function -> hook ``<prefix>_guard_<hook>(self, &status, args...)`` the
+    #: forwarder calls first, on every path: 1 if it refused the call or made it itself
+    guard_hooks: dict = field(default_factory=dict)
 
 
 FMI2 = FmiSpec(
@@ -218,6 +235,9 @@ FMI2 = FmiSpec(
                   "fmi2GetInteger": "get_integer", "fmi2GetBoolean": "get_boolean",
                   "fmi2GetRealStatus": "real_status"},
     around_hooks={"fmi2Reset": "reset"},
+    guard_hooks={"fmi2GetFMUstate": "get_state", "fmi2SetFMUstate": "set_state",
+                 "fmi2FreeFMUstate": "free_state", "fmi2SerializedFMUstateSize": "state_size",
+                 "fmi2SerializeFMUstate": "serialize", "fmi2DeSerializeFMUstate": "deserialize"},
 )
 FMI3 = FmiSpec(
     version="3", types_header="fmi3FunctionTypes.h", functions_header="fmi3Functions.h",
@@ -227,6 +247,9 @@ FMI3 = FmiSpec(
     hand_written=frozenset({"fmi3GetVersion", "fmi3InstantiateModelExchange",
                             "fmi3InstantiateCoSimulation", "fmi3InstantiateScheduledExecution",
                             "fmi3FreeInstance", "fmi3SetDebugLogging"}),
+    guard_hooks={"fmi3GetFMUState": "get_state", "fmi3SetFMUState": "set_state",
+                 "fmi3FreeFMUState": "free_state", "fmi3SerializedFMUStateSize": "state_size",
+                 "fmi3SerializeFMUState": "serialize", "fmi3DeserializeFMUState": "deserialize"},
 )
 SPECS: dict[str, FmiSpec] = {"2": FMI2, "3": FMI3}
 
@@ -445,7 +468,8 @@ def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> s
     table += [f'    {p}_fn.{n} = ({n}TYPE *)dlsym(h, "{n}");' for n in declared]
     table += [f"    {p}_resolved = 1;", "    return 0;", "}", ""]
 
-    unknown = (set(spec.direct_hooks) | set(spec.around_hooks)) - (set(declared) - spec.hand_written)
+    unknown = ((set(spec.direct_hooks) | set(spec.around_hooks) | set(spec.guard_hooks))
+               - (set(declared) - spec.hand_written))
     if unknown:  # a misspelt or hand-written name would silently lose its hook
         raise NativeBuildError(f"hooks for functions that are not forwarded: {sorted(unknown)}")
     forwarders = []
@@ -467,6 +491,13 @@ def generate_source(fmi_version: str = "2", header_dir: Path | None = None) -> s
                 f"    if (!{SELF}) return {spec.status_type[:4]}Error;",
                 f'    if (!{p}_fn.{name}) return {p}_unsupported({SELF}, "{name}");',
                 f"    {SELF}->worst = 0;"]
+        guard = spec.guard_hooks.get(name)
+        if guard:
+            body += ["    {",
+                     f"        {spec.status_type} {SELF}_status;",
+                     f"        if ({p}_guard_{guard}({', '.join([SELF, '&' + SELF + '_status'] + args[1:])}))",
+                     f"            return {SELF}_status;",
+                     "    }"]
         hook = spec.direct_hooks.get(name)
         if hook:
             body += [f"    if ({SELF}->direct_on) {{",

@@ -8,7 +8,10 @@
  * modelDescription.xml declares and the GUID (FMI 3.0: instantiation token) the one it has
  * (both as recorded in resources/ODIN_SHIM_IDENTITY at build time); then the
  * module is imported once here, so that a failed import (numpy missing in the Python that
- * runs the FMU) is told with its fix instead of pythonfmu's raw exception text. */
+ * runs the FMU) is told with its fix instead of pythonfmu's raw exception text.
+ * FMU states: a state is one this FMU handed out and did not free, buffers are there and
+ * large enough (pythonfmu copies as many bytes as the host says, past the end of the state
+ * or cut short), and bytes that are not a state are refused at deserialization. */
 #ifndef ODIN_SHIM_CHECKS_H
 #define ODIN_SHIM_CHECKS_H
 
@@ -349,6 +352,82 @@ static int shim_probe_import(const char *function, const char *dir, const char *
     if (shim_py.Err_Occurred()) shim_py.Err_Clear();
     shim_py.GILState_Release(g);
     return result;
+}
+
+/* ---------------------------------------------------------------- FMU states */
+
+/* The FMU states this library handed out (Get, DeSerialize) and that were not freed, in
+ * every instance: a state the host passes must be one of them (pythonfmu takes any pointer
+ * as a Python object). A state may be used in any instance of the FMU, as pythonfmu allows. */
+static pthread_mutex_t shim_states_lock = PTHREAD_MUTEX_INITIALIZER;
+static void **shim_states = NULL;
+static size_t shim_states_n = 0, shim_states_cap = 0;
+
+static int shim_state_known(const void *state)
+{
+    int found = 0;
+    pthread_mutex_lock(&shim_states_lock);
+    for (size_t i = 0; state && !found && i < shim_states_n; i++) found = shim_states[i] == state;
+    pthread_mutex_unlock(&shim_states_lock);
+    return found;
+}
+
+static void shim_state_add(void *state)
+{
+    if (!state) return;
+    pthread_mutex_lock(&shim_states_lock);
+    if (shim_states_n == shim_states_cap) {
+        size_t cap = shim_states_cap ? 2 * shim_states_cap : 16;
+        void **grown = (void **)realloc(shim_states, cap * sizeof *grown);
+        if (grown) {
+            shim_states = grown;
+            shim_states_cap = cap;
+        }
+    }
+    if (shim_states_n < shim_states_cap) shim_states[shim_states_n++] = state;
+    pthread_mutex_unlock(&shim_states_lock);
+}
+
+static void shim_state_remove(const void *state)
+{
+    pthread_mutex_lock(&shim_states_lock);
+    for (size_t i = 0; i < shim_states_n; i++) {
+        if (shim_states[i] == state) {
+            shim_states[i] = shim_states[--shim_states_n];
+            break;
+        }
+    }
+    pthread_mutex_unlock(&shim_states_lock);
+}
+
+/* Why `state` cannot be used by `function` (into why, 1), or 0. */
+static int shim_state_refused(const char *function, const void *state, char *why, size_t n)
+{
+    if (!state) {
+        snprintf(why, n, "%s: the FMU state is NULL", function);
+        return 1;
+    }
+    if (!shim_state_known(state)) {
+        snprintf(why, n, "%s: %p is not an FMU state of this FMU (none was returned by its "
+                 "GetFMUstate or DeSerializeFMUstate, or it was freed)", function, state);
+        return 1;
+    }
+    return 0;
+}
+
+/* A state that the adapter made from bytes that are not a state of it (odin_model/
+ * fmu_support/state.py: {"invalid": why}, since its static deserializer cannot log): 1 with
+ * why, else 0. GIL taken. */
+static int shim_state_invalid(void *state, char *why, size_t n)
+{
+    if (!shim_py_resolve()) return 0;
+    int g = shim_py.GILState_Ensure();
+    PyObj *reason = shim_py.Dict_GetItemString((PyObj *)state, "invalid"); /* borrowed */
+    int invalid = reason != NULL;
+    if (invalid) shim_py_text(reason, why, n);
+    if (shim_py.Err_Occurred()) shim_py.Err_Clear();
+    shim_py.GILState_Release(g);
+    return invalid;
 }
 
 #endif /* ODIN_SHIM_CHECKS_H */
