@@ -56,7 +56,9 @@ def test_export_ssp_writes_an_archive_others_may_read(tmp_path, umask):
 
 
 def test_build_run_and_proxy_files_follow_the_umask(tmp_path):
-    umask = 0o027  # not the usual one: a mode fixed at 0644 fails too
+    # Not the usual umask: a mode fixed at 0644, or 0644 & ~umask, gives 0644 where open()
+    # gives 0664 (folders.py created its files with 0644 & ~umask until this test said so).
+    umask = 0o002
     fmus = tmp_path / "fmus"
     _cli(umask, "build", "OdinPlant", "--out", str(fmus))
     _cli(umask, "proxy", str(fmus / "OdinPlant.fmu"), "--out", str(tmp_path / "proxy" / "OdinPlant.fmu"))
@@ -73,7 +75,7 @@ def test_build_run_and_proxy_files_follow_the_umask(tmp_path):
 
 @pytest.mark.slow
 def test_campaign_report_and_plot_files_follow_the_umask(tmp_path):
-    umask = 0o027
+    umask = 0o002  # as above
     p = write(tmp_path, "duration = 0.5\n" + PAIR + "[grid]\nseed = [11]\n")
     out = tmp_path / "sweep"
     _cli(umask, "sweep", str(p), "--out", str(out), "--workers", "1", "--quiet")

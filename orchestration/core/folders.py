@@ -267,7 +267,7 @@ class Folder:
     def _temp_name(self, name: str) -> str:
         return f".{name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
 
-    def create_new(self, name: str, mode: int = 0o644) -> int:
+    def create_new(self, name: str, mode: int = 0o666) -> int:
         """A descriptor of a new file ``name`` (``O_EXCL``: never an existing entry)."""
         return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, mode,
                        dir_fd=self.fd)
@@ -296,7 +296,7 @@ class Folder:
         a link, another kind, or a hard link to another file is refused."""
         flags = os.O_RDWR | os.O_CREAT | _NOFOLLOW | _NONBLOCK | _CLOEXEC | (os.O_APPEND if append else 0)
         try:
-            fd = os.open(name, flags, 0o644, dir_fd=self.fd)
+            fd = os.open(name, flags, 0o666, dir_fd=self.fd)
         except OSError as exc:
             if exc.errno in (errno.ELOOP, errno.EISDIR, errno.ENXIO):
                 raise FolderError(f"{self.path_of(name)}: is a {self.kind(name)}; the tool writes "
