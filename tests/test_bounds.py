@@ -117,7 +117,7 @@ def test_the_fast_reader_reads_what_pythons_float_reads(tmp_path_factory, rows, 
     _csv(p, times, values, fmt)
     fast = InputTable.from_csv(p)
     with open(p, newline="") as fh:
-        cols, width = inputs._header(p, fh)
+        cols, _, width = inputs._header(p, fh)
         slow = inputs._rows(p, fh, cols, width)
     assert fast.values.tobytes() == slow[:, 1:].tobytes() and fast.times.tobytes() == slow[:, 0].tobytes()
 

@@ -210,7 +210,7 @@ def test_resume_continues_the_runs_csv_and_refuses_one_it_had_not(tmp_path, fmu_
     assert cli.main(["resume", str(out), "--quiet"]) == 0
     csv = pd.read_csv(out / "timeseries.csv")
     par = pd.read_parquet(out / "timeseries.parquet")
-    assert len(csv) == len(par) == 501 and (csv["time"].to_numpy() == par["time"].to_numpy()).all()
+    assert len(csv) == len(par) == 501 and (csv["time [s]"].to_numpy() == par["time"].to_numpy()).all()
     plain = stopped_run(tmp_path / "p", "open-loop", 5.0, 300, monkeypatch=monkeypatch)
     assert cli.main(["resume", str(plain), "--csv"]) == 2
     assert "did not write timeseries.csv" in capsys.readouterr().err

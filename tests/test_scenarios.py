@@ -276,6 +276,74 @@ def test_results_carry_units(tmp_path, fmu_dir):
     assert pd.read_parquet(res.directory / "timeseries.parquet").shape[0] == 21
 
 
+def test_csv_results_carry_the_units_of_the_parquet_fields(tmp_path, fmu_dir):
+    # Expected: the parquet file of the same run (the cross-check of docs/design.md,
+    # "Results"): every CSV header is "name [unit]" with the name and the unit of the
+    # parquet field in the same position, and the values are the parquet values, exactly
+    # (%.17g round-trips a double). A plain pandas read_csv sees numbers in every column.
+    import csv as csv_module
+
+    import pyarrow.parquet as pq
+
+    from orchestration.core.results import csv_header, split_csv_header
+
+    res = run_scenario(load_scenario("lawnmower-hinf").with_overrides(duration=0.2), tmp_path / "r",
+                       csv=True, progress=False)
+    schema = pq.read_schema(res.directory / "timeseries.parquet")
+    with (res.directory / "timeseries.csv").open(newline="") as fh:
+        header = next(csv_module.reader(fh))
+    assert len(header) == len(schema) > 100
+    for cell, field in zip(header, schema):
+        unit = field.metadata[b"unit"].decode()
+        assert split_csv_header(cell) == (field.name, unit)
+        assert cell == f"{field.name} [{unit}]" == csv_header(field.name, unit)
+    assert header[0] == "time [s]"
+    df = pd.read_csv(res.directory / "timeseries.csv")
+    assert all(pd.api.types.is_numeric_dtype(t) for t in df.dtypes)
+    df.columns = [split_csv_header(c)[0] for c in df.columns]
+    ref = pd.read_parquet(res.directory / "timeseries.parquet")
+    assert list(df.columns) == list(ref.columns) and len(df) == len(ref) == 21
+    assert (df.to_numpy(float) == ref.to_numpy(float)).all()
+
+
+def test_split_csv_header_reads_what_csv_header_writes():
+    from orchestration.core.results import csv_header, split_csv_header
+
+    for name, unit in [("time", "s"), ("plant.eta[1]", "m"), ("controller.tau[6]", "N.m"),
+                       ("reference.region_scale[4]", "1/rad2"), ("x.flag", None)]:
+        assert split_csv_header(csv_header(name, unit)) == (name, unit)
+    # a name alone, whatever brackets it has, is a name without a unit
+    assert split_csv_header("plant.eta[1]") == ("plant.eta[1]", None)
+    assert split_csv_header(" plant.eta[1] [m] ") == ("plant.eta[1]", "m")
+
+
+def test_an_input_file_may_give_units_and_they_must_be_the_inputs(tmp_path, fmu_dir):
+    # Expected: the same file without units (the thrust inputs are in N: odin_model/names.py);
+    # a unit that is not the input's is refused naming the column, never converted.
+    from orchestration.core.inputs import InputTable
+
+    rows = "0,5.0\n10,5.0\n"
+    plain, with_units = tmp_path / "a.csv", tmp_path / "b.csv"
+    plain.write_text("time,plant.thrust[1]\n" + rows)
+    with_units.write_text("time [s],plant.thrust[1] [N]\n" + rows)
+    a, b = InputTable.from_csv(plain), InputTable.from_csv(with_units)
+    assert a.columns == b.columns == ["plant.thrust[1]"] and b.units == ["N"]
+    assert (a.values == b.values).all() and (a.times == b.times).all()
+    base = load_scenario("open-loop").with_overrides(duration=0.1)
+    sc = __import__("dataclasses").replace(base, parameters={"plant": {
+        k: v for k, v in base.parameters["plant"].items() if not k.startswith("thrust[")}})
+    master = build_master(sc, inputs=b)
+    master.close()
+    bad = tmp_path / "c.csv"
+    bad.write_text("time [s],plant.thrust[1] [kN]\n" + rows)
+    with pytest.raises(Exception, match=r"column plant.thrust\[1\]: the header says 'kN', "
+                                        r"the input has 'N'"):
+        build_master(sc, inputs=InputTable.from_csv(bad))
+    bad.write_text("time [ms],plant.thrust[1]\n" + rows)
+    with pytest.raises(ScenarioError, match=r"column 'time' is in 'ms'; it must be in s"):
+        InputTable.from_csv(bad)
+
+
 def test_a_config_error_names_the_folder(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")

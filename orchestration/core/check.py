@@ -170,14 +170,16 @@ def _value_problems(setup, inst: str, values: dict[str, Any], origin, driven_by:
 
 def input_file_problems(inputs, models: dict[str, Any],
                         connections: list[Connection]) -> tuple[list[str], set]:
-    """(problems, driven): input-file columns that are not unconnected Real inputs, and the
+    """(problems, driven): input-file columns that are not unconnected Real inputs, or whose
+    header gives another unit than the input's (values are never converted), and the
     (instance, variable) pairs the file drives."""
     problems: list[str] = []
     driven: set[tuple[str, str]] = set()
     if inputs is None:
         return problems, driven
     connected = {(c.end, c.end_var) for c in connections}
-    for col in inputs.columns:
+    units = inputs.units or [None] * len(inputs.columns)
+    for col, unit in zip(inputs.columns, units):
         inst, _, var = col.partition(".")
         v = _variables(models[inst]).get(var) if inst in models else None
         where = f"input file {inputs.path}: column {col}"
@@ -185,6 +187,10 @@ def input_file_problems(inputs, models: dict[str, Any],
             problems.append(f"{where}: no such variable")
         elif v.causality != "input" or _kind(v.type) != "Real":
             problems.append(f"{where}: not a Real input (causality {v.causality}, {v.type})")
+        elif unit is not None and unit != variable_unit(v):
+            declared = repr(variable_unit(v)) if variable_unit(v) else "no unit"
+            problems.append(f"{where}: the header says {unit!r}, the input has {declared} "
+                            f"(values are not converted)")
         elif (inst, var) in connected:
             problems.append(f"{where}: the input is connected; an input file drives "
                             f"unconnected inputs only")

@@ -9,6 +9,11 @@ other column is named ``instance.variable`` (an unconnected Real input of the sy
     10.0,0.0,0.0          # a repeated time: a jump (the later row holds from there)
     60.0,0.0,0.0
 
+A header may give its unit as a run's ``timeseries.csv`` does (``time [s]``,
+``plant.thrust[1] [N]``; :func:`orchestration.core.results.csv_header`): the values are
+not converted, so a unit must be the input's own (``s`` for the time), else the file is
+refused (:func:`orchestration.core.check.input_file_problems`).
+
 At every communication point t_k (and at the start time, before initialization ends) the
 master sets each driven input to the file's value at t_k: interpolated linearly between
 rows (``"linear"``, FMPy's default for continuous inputs) or held from the last row at or
@@ -40,13 +45,18 @@ INTERPOLATIONS = ("linear", "zoh")
 _BLOCK = 1 << 14
 
 
-def _header(path: Path, fh) -> tuple[list[str], int]:
-    """(input columns, fields per row) from the header line."""
+def _header(path: Path, fh) -> tuple[list[str], list[str | None], int]:
+    """(input columns, the unit each header gives or None, fields per row) from the header
+    line (``name`` or ``name [unit]``, :func:`orchestration.core.results.split_csv_header`)."""
+    from .results import split_csv_header
+
     line = fh.readline()
-    header = [c.strip() for c in next(csv.reader([line]), [])] if line.strip() else []
-    if header[:1] != ["time"]:
+    cells = [split_csv_header(c) for c in next(csv.reader([line]), [])] if line.strip() else []
+    if not cells or cells[0][0] != "time":
         raise ScenarioError(f"{path}: the first line must be a header starting with 'time'")
-    columns = header[1:]
+    if cells[0][1] not in (None, "s"):
+        raise ScenarioError(f"{path}: column 'time' is in {cells[0][1]!r}; it must be in s")
+    columns = [name for name, _ in cells[1:]]
     if not columns:
         raise ScenarioError(f"{path}: no input columns after 'time'")
     for c in columns:
@@ -54,7 +64,7 @@ def _header(path: Path, fh) -> tuple[list[str], int]:
             raise ScenarioError(f"{path}: column {c!r} is not named instance.variable")
     if len(set(columns)) != len(columns):
         raise ScenarioError(f"{path}: a column appears twice")
-    return columns, len(header)
+    return columns, [unit for _, unit in cells[1:]], len(cells)
 
 
 def _valid(arr: np.ndarray) -> bool:
@@ -102,6 +112,8 @@ class InputTable:
     times: np.ndarray          # (n,)
     values: np.ndarray         # (n, len(columns))
     interpolation: str = "linear"
+    #: the unit each column's header gives (``name [unit]``), None where it gives none
+    units: list[str | None] | None = None
 
     @classmethod
     def from_csv(cls, path: str | Path, interpolation: str = "linear") -> "InputTable":
@@ -111,7 +123,7 @@ class InputTable:
                                 f"got {interpolation!r}")
         try:
             with path.open(newline="", encoding="utf-8") as fh:
-                columns, width = _header(path, fh)
+                columns, units, width = _header(path, fh)
                 start = fh.tell()
                 try:
                     with warnings.catch_warnings():
@@ -132,7 +144,7 @@ class InputTable:
         if not len(arr):
             raise ScenarioError(f"{path}: no rows")
         return cls(path, columns, np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1:]),
-                   interpolation)
+                   interpolation, units)
 
     def at(self, t: float) -> np.ndarray:
         """The values of every column at time ``t`` (see the module docstring)."""

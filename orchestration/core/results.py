@@ -4,7 +4,8 @@ A run directory holds::
 
     timeseries.parquet   every recorded output, column "instance.variable", plus "time";
                          each column's unit and description in its field metadata
-    timeseries.csv       the same, with --csv
+    timeseries.csv       the same, with --csv; each header says its unit: ``name [unit]``
+                         (:func:`csv_header`), so a CSV reader sees the units too
     run.json             metadata; "status": "running", "complete", "failed",
                          "interrupted" or "killed" (found by ``odin-cosim recover``)
     scenario.toml        the resolved scenario
@@ -204,6 +205,25 @@ def schema_for(columns: Sequence[str], types: Sequence[str], units: Sequence[str
     return pa.schema(fields)
 
 
+def csv_header(name: str, unit: str | None) -> str:
+    """The ``timeseries.csv`` header of a column: ``name [unit]`` (``time [s]``,
+    ``plant.eta[1] [m]``), the bare name if it has no unit (docs/design.md, "Results").
+
+    One header line, so every CSV reader still reads the values as numbers; the name is
+    recovered exactly by :func:`split_csv_header` (an FMI name has no space)."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def split_csv_header(cell: str) -> tuple[str, str | None]:
+    """(name, unit) of a header cell: ``"plant.eta[1] [m]"`` -> ``("plant.eta[1]", "m")``,
+    a cell without a `` [unit]`` suffix -> ``(cell, None)``."""
+    cell = cell.strip()
+    name, sep, rest = cell.rpartition(" [")
+    if sep and rest.endswith("]") and name.strip() and "[" not in rest[:-1] and rest[:-1].strip():
+        return name.strip(), rest[:-1].strip()
+    return cell, None
+
+
 def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
@@ -229,7 +249,8 @@ class TimeSeriesWriter:
     units, descriptions : list of str, optional
         Per column, written into the field metadata (``time`` is in s).
     csv : bool
-        Also write ``timeseries.csv`` (appended to, if it holds rows already).
+        Also write ``timeseries.csv`` (headers ``name [unit]``, :func:`csv_header`;
+        appended to, if it holds rows already).
     block : int, optional
         Rows per part (row group); default :data:`MIN_BLOCK_ROWS`. Before the first flush
         the buffer holds up to :data:`BLOCK_BYTES` of rows (at least ``block``).
@@ -266,7 +287,9 @@ class TimeSeriesWriter:
         if csv:
             self._csv_fd = self._folder.open_in_place(CSV, append=True)
             if os.fstat(self._csv_fd).st_size == 0:
-                _write_all(self._csv_fd, (",".join(self.columns) + "\n").encode())
+                units = [(f.metadata or {}).get(b"unit", b"").decode() or None for f in self.schema]
+                header = ",".join(csv_header(c, u) for c, u in zip(self.columns, units))
+                _write_all(self._csv_fd, (header + "\n").encode())
         self._sources = list(sources)
         start = 1 + sum(len(src) for src in self._sources)
         self._select = np.concatenate([[0], 1 + np.asarray(select, dtype=int)])
