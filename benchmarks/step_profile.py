@@ -373,8 +373,14 @@ def main(argv=None) -> int:
     print(f"   the FMUs' Python in one process (no FMI)   {med['python']:7.1f}")
     if "kernels" in med:
         print(f"   the kernels of a step, nothing around them {med['kernels']:7.1f}")
-        print(f"   so: FMI layer and master {med['loop'] - med['python']:.1f}, adapter "
-              f"{med['python'] - med['kernels']:.1f}, kernels {med['kernels']:.1f}")
+        if med["loop"] < med["kernels"]:  # the native store: the loop runs the C kernels
+            print(f"   so: the FMU loop (native store, C kernels) takes {med['python'] / med['loop']:.1f}x "
+                  f"less than the FMUs' Python path and {med['kernels'] / med['loop']:.1f}x less "
+                  f"than the Python kernels alone (their split is the fallback's, "
+                  f"ODIN_COSIM_NATIVE=0)")
+        else:
+            print(f"   so: FMI layer and master {med['loop'] - med['python']:.1f}, adapter "
+                  f"{med['python'] - med['kernels']:.1f}, kernels {med['kernels']:.1f}")
     sys.stdout.flush()
     os._exit(0)  # FMU libraries stay loaded: no teardown (orchestration/procs.py)
 
