@@ -27,6 +27,7 @@ from orchestration.core.master import Master
 from orchestration.core.results import part_files, read_run, recover
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
+from tests.disk_full import enospc_at
 from tests.held_run import resume_held, start_held
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,23 +45,11 @@ def _open_loop(duration):
     return load_scenario("open-loop").with_overrides(duration=duration)
 
 
-def _enospc_at(n, monkeypatch, target="write_part"):
-    """Make the n-th call of results.<target> fail as a full disk does."""
-    real = getattr(results, target)
-    calls = [0]
-
-    def full(*args, **kwargs):
-        calls[0] += 1
-        if calls[0] >= n:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(results, target, full)
 
 
 def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, monkeypatch,
                                                              small_blocks):
-    _enospc_at(3, monkeypatch)  # parts 1 and 2 written, the third finds the disk full
+    enospc_at(3, monkeypatch)  # parts 1 and 2 written, the third finds the disk full
     res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
     assert res.status == "failed" and "No space left on device" in res.error
     meta, df = read_run(tmp_path / "run")
@@ -72,8 +61,8 @@ def test_a_full_disk_keeps_every_row_written_and_says_failed(tmp_path, fmu_dir, 
 
 def test_a_disk_that_stays_full_keeps_the_parts_and_recover_joins_them(tmp_path, fmu_dir, monkeypatch,
                                                                        small_blocks):
-    _enospc_at(3, monkeypatch)
-    _enospc_at(1, monkeypatch, target="assemble")
+    enospc_at(3, monkeypatch)
+    enospc_at(1, monkeypatch, target="assemble")
     res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False)
     assert res.status == "failed" and "No space left" in res.error
     parts = part_files(tmp_path / "run")
@@ -128,7 +117,7 @@ def test_a_full_disk_under_pacing_keeps_the_parts_before_and_no_gap(tmp_path, fm
                                                                   small_blocks):
     # a paced run writes its parts in a thread: the failing part (the second) is raised at
     # the next flush or at the end; the series is the first part, whole, and nothing after
-    _enospc_at(2, monkeypatch)
+    enospc_at(2, monkeypatch)
     res = run_scenario(_open_loop(60.0), tmp_path / "run", progress=False, real_time=1e6,
                        real_time_policy="normal")
     assert res.status == "failed" and "No space left on device" in res.error

@@ -26,6 +26,7 @@ from orchestration.core import results
 from orchestration.core.results import part_files, read_run, recover
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
+from tests.disk_full import enospc_at
 
 BLOCK = 2048  # rows per part, set by the tests that count parts (the default is by memory)
 
@@ -141,23 +142,12 @@ def test_enospc_at_the_first_run_json_is_a_one_line_error(tmp_path, fmu_dir, cap
     assert [p.name for p in out.iterdir()] == []
 
 
-def _enospc_at(n, monkeypatch, target="write_part"):
-    real = getattr(results, target)
-    calls = [0]
-
-    def full(*args, **kwargs):
-        calls[0] += 1
-        if calls[0] >= n:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(results, target, full)
 
 
 def test_rows_lost_in_the_buffer_are_not_counted(tmp_path, fmu_dir, monkeypatch, small_blocks):
     """The third part finds the disk full: its 2048 rows are not in any file, so run.json
     counts the 4096 rows of the two parts that were written (and joined)."""
-    _enospc_at(3, monkeypatch)
+    enospc_at(3, monkeypatch)
     res = run_scenario(load_scenario("open-loop").with_overrides(duration=60.0), tmp_path / "run",
                        progress=False)
     meta, df = read_run(tmp_path / "run")
@@ -167,8 +157,8 @@ def test_rows_lost_in_the_buffer_are_not_counted(tmp_path, fmu_dir, monkeypatch,
 
 def test_parts_that_could_not_be_joined_are_counted_apart(tmp_path, fmu_dir, monkeypatch, capsys,
                                                           small_blocks):
-    _enospc_at(3, monkeypatch)
-    _enospc_at(1, monkeypatch, target="assemble")
+    enospc_at(3, monkeypatch)
+    enospc_at(1, monkeypatch, target="assemble")
     out = tmp_path / "run"
     assert cli.main(["run", "open-loop", "--duration", "60", "--quiet", "--out", str(out)]) == 2
     line = one_line(capsys)
@@ -221,7 +211,7 @@ def test_recover_with_a_truncated_part_joins_the_good_ones(tmp_path, fmu_dir, ca
     were not joined either. Now the readable parts before it are joined; it and the parts
     after it stay in .parts, named in run.json."""
     real_assemble = results.assemble
-    _enospc_at(1, monkeypatch, target="assemble")  # the run's own join fails: parts stay
+    enospc_at(1, monkeypatch, target="assemble")  # the run's own join fails: parts stay
     out = tmp_path / "run"
     res = run_scenario(load_scenario("open-loop").with_overrides(duration=100.0), out, progress=False)
     assert res.status == "failed" and res.rows_in_parts == 10001
