@@ -10,14 +10,13 @@ no zip in tests/test_unpack.py.
 
 from __future__ import annotations
 
-import os
-import subprocess
 import zipfile
 from pathlib import Path
 
 import pytest
 
 from orchestration import cli
+from tests.disk_full import tmpfs
 from tests.sweep_helpers import write
 
 
@@ -89,16 +88,9 @@ def test_export_ssp_out_a_folder_or_under_a_file(tmp_path, capsys, fmu_dir):
 
 @pytest.fixture
 def read_only(tmp_path):
-    """A read-only file system (a tmpfs mounted ro: root may write any folder it can reach
-    otherwise, so mode 0555 would prove nothing). Root only."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting needs root")
-    d = tmp_path / "ro"
-    d.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(d)]).returncode:
-        pytest.skip("cannot mount a tmpfs here")
-    yield d
-    subprocess.run(["umount", "-l", str(d)])
+    """A read-only file system (a tmpfs mounted ro). Root only."""
+    with tmpfs(tmp_path / "ro", "1m", read_only=True) as d:
+        yield d
 
 
 def test_outs_on_a_read_only_file_system(read_only, tmp_path, capsys, fmu_dir):

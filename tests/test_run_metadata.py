@@ -12,10 +12,10 @@ ENOSPC injected at the writer (tests/test_run_faults.py's approach).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
-import subprocess
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -26,7 +26,7 @@ from orchestration.core import results
 from orchestration.core.results import part_files, read_run, recover
 from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
-from tests.disk_full import enospc_at
+from tests.disk_full import enospc_at, tmpfs
 
 BLOCK = 2048  # rows per part, set by the tests that count parts (the default is by memory)
 
@@ -58,23 +58,8 @@ def one_line(capsys) -> str:
 @pytest.fixture
 def small_disk(tmp_path):
     """``mount(size)``: a tmpfs of ``size`` (e.g. "150k") at a fresh folder; unmounted after."""
-    mounts = []
-
-    def mount(size: str) -> Path:
-        if os.geteuid() != 0:
-            pytest.skip("mounting a small tmpfs needs root")
-        d = tmp_path / f"disk-{size}"
-        d.mkdir()
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(d)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-        mounts.append(d)
-        return d
-
-    yield mount
-    for d in mounts:
-        subprocess.run(["umount", "-l", str(d)], capture_output=True)
+    with contextlib.ExitStack() as stack:
+        yield lambda size: stack.enter_context(tmpfs(tmp_path / f"disk-{size}", size))
 
 
 # --------------------------------------------------------------------------- item 9: full disks

@@ -14,7 +14,6 @@ import json
 import logging
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import zipfile
@@ -28,6 +27,7 @@ from orchestration.core.run import run_scenario
 from orchestration.core.scenario import load_scenario
 from orchestration.core.ssp.archive import FMU_MAX_BYTES_ENV, extract_archive
 from orchestration.errors import ConfigError, SystemFileError
+from tests.disk_full import tmpfs
 
 
 @pytest.fixture
@@ -201,21 +201,13 @@ def test_an_fmu_with_a_member_the_rules_refuse(cache, fmu_paths, tmp_path, membe
 
 def test_a_full_disk_refuses_an_fmu_before_writing(tmp_path, fmu_paths, monkeypatch):
     """Room first: a 40 MB member on a 16 MB file system is refused with what it needs."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a small tmpfs needs root")
-    disk = tmp_path / "disk"
-    disk.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(disk)]).returncode:
-        pytest.skip("cannot mount a tmpfs here")
-    try:
+    with tmpfs(tmp_path / "disk", "16m") as disk:
         fmu = _copy_with(fmu_paths["OdinPlant"], tmp_path / "x.fmu", big=40 * 2**20)
         monkeypatch.setenv("ODIN_COSIM_UNPACK_CACHE", "")
         monkeypatch.setattr(tempfile, "tempdir", str(disk))
         with pytest.raises(ConfigError, match=r"x\.fmu: unpacks to .* but only .* are free"):
             unpack(fmu)
         assert not any(disk.iterdir())
-    finally:
-        subprocess.run(["umount", "-l", str(disk)])
 
 
 def test_an_ssp_with_a_member_fmu_that_is_no_zip_names_the_member(tmp_path, capsys, fmu_dir):
