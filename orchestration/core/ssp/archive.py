@@ -167,14 +167,20 @@ class Extraction:
         return f"Extraction({str(self.archive)!r} -> {str(self.path)!r}{', closed' if self.closed else ''})"
 
 
-def _open(archive: Path) -> zipfile.ZipFile:
+def _open_zip(path: Path, label: str | Path, kind: str, holding: str) -> zipfile.ZipFile:
+    """``path`` opened as a zip; SystemFileError naming ``label`` if it is none (``kind``:
+    what it should be, "an SSP archive" or "an FMU"; ``holding``: its main member)."""
     try:
-        return zipfile.ZipFile(archive)
+        return zipfile.ZipFile(path)
     except zipfile.BadZipFile as exc:
-        raise SystemFileError(f"{archive}: not an SSP archive (expected a zip file holding "
-                              f"{SSD_NAME}): {exc}") from None
+        raise SystemFileError(f"{label}: not {kind} (expected a zip file holding "
+                              f"{holding}): {exc}") from None
     except (OSError, EOFError, ValueError, NotImplementedError) as exc:
-        raise SystemFileError(f"{archive}: cannot be read as an SSP archive (zip): {exc}") from None
+        raise SystemFileError(f"{label}: cannot be read as {kind} (zip): {exc}") from None
+
+
+def _open(archive: Path) -> zipfile.ZipFile:
+    return _open_zip(archive, archive, "an SSP archive", SSD_NAME)
 
 
 def check_members(archive: Path | str, infos: list[zipfile.ZipInfo], limits: ArchiveLimits,
@@ -222,13 +228,7 @@ def check_free_space(directory: Path, need: int, archive: Path | str) -> None:
 
 def _open_named(archive: Path, label: str) -> zipfile.ZipFile:
     """An FMU (or any zip) opened; SystemFileError naming ``label`` if it is not a zip."""
-    try:
-        return zipfile.ZipFile(archive)
-    except zipfile.BadZipFile as exc:
-        raise SystemFileError(f"{label}: not an FMU (expected a zip file holding "
-                              f"{MODEL_DESCRIPTION}): {exc}") from None
-    except (OSError, EOFError, ValueError, NotImplementedError) as exc:
-        raise SystemFileError(f"{label}: cannot be read as an FMU (zip): {exc}") from None
+    return _open_zip(archive, label, "an FMU", MODEL_DESCRIPTION)
 
 
 def extract_zip(archive: str | Path, root: str | Path, limits: ArchiveLimits | None = None,
