@@ -180,8 +180,20 @@ def _state_ops(f: Fmu, op: str) -> dict:
         out["nulled"] = state.value is None
         out["status"] = f.call(n["free"], byref(copy))
         out["set_freed"] = f.call(n["set"], copy)
-    elif op in ("deserialize_truncated", "deserialize_garbage"):
-        data = serialized()[:size.value // 2] if op == "deserialize_truncated" else b"\x00 no state"
+    elif op in ("deserialize_truncated", "deserialize_garbage", "deserialize_empty_object",
+                "deserialize_other_format", "deserialize_missing_field"):
+        if op == "deserialize_truncated":
+            data = serialized()[:size.value // 2]
+        elif op == "deserialize_garbage":
+            data = b"\x00 no state"
+        elif op == "deserialize_empty_object":
+            data = b"{}"
+        elif op == "deserialize_other_format":
+            data = b'{"format": 1}'
+        else:  # a whole state with one field removed
+            whole = json.loads(serialized())
+            whole.pop("next_time")
+            data = json.dumps(whole).encode()
         made = c_void_p()
         out["status"] = f.call(n["deserialize"], ctypes.create_string_buffer(data, len(data)),
                                c_size_t(len(data)), byref(made))

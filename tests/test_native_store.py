@@ -24,6 +24,7 @@ Expected values, each from another path or from the standard:
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import os
@@ -336,7 +337,16 @@ def _state(f) -> dict:
 
 
 def _set(f, state: dict) -> int:
-    handle = f.slave.deSerializeFMUstate(json.dumps(state).encode())
+    """Deserialize ``state`` and set it: the first status that is not OK (a field that no
+    state of ours has, its format or version, is refused already by DeSerialize,
+    odin_model/fmu_support/state.py; what depends on the instance, by Set)."""
+    data = json.dumps(state).encode()
+    handle = ctypes.c_void_p()
+    status = f.slave.dll.fmi2DeSerializeFMUstate(f.slave.component, ctypes.create_string_buffer(data, len(data)),
+                                                 ctypes.c_size_t(len(data)), ctypes.byref(handle))
+    if status != OK:
+        assert handle.value is None  # no state was made
+        return status
     return f.slave.dll.fmi2SetFMUstate(f.slave.component, handle)
 
 

@@ -244,6 +244,10 @@ STATE_CASES = [
     ("double_free", ERROR, {"first": OK, "nulled": True, "set_freed": ERROR}),
     ("deserialize_truncated", ERROR, {"made": False}),
     ("deserialize_garbage", ERROR, {"made": False}),
+    # JSON objects that are no state of ours: refused at deserialization, not at the next Set
+    ("deserialize_empty_object", ERROR, {"made": False}),
+    ("deserialize_other_format", ERROR, {"made": False}),
+    ("deserialize_missing_field", ERROR, {"made": False}),
     ("deserialize_null", ERROR, {"made": False}),
     ("deserialize_zero", ERROR, {"made": False}),
     ("deserialize_null_out", ERROR, {}),

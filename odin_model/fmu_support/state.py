@@ -151,8 +151,22 @@ class FmuState:
 
     @staticmethod
     def _fmu_state_from_bytes(data) -> dict:
+        """The state in ``data``, or ``{"invalid": why}`` for bytes that are no state of an
+        odin-cosim FMU (what the loader shim refuses at deserialization,
+        ``shim_state_invalid``): not JSON, not an object, another format or version, or
+        other fields. What depends on the instance (its model, its values) is checked by
+        :meth:`_state_problem` when the state is set."""
         try:
             state = json.loads(bytes(data).decode("utf-8"))
-            return state if isinstance(state, dict) else {"invalid": "not a JSON object"}
         except Exception as exc:
             return {"invalid": f"not a serialized FMU state: {type(exc).__name__}: {exc}"}
+        if not isinstance(state, dict):
+            return {"invalid": "not a JSON object"}
+        if state.get("format") != STATE_FORMAT:
+            return {"invalid": f"its format is {state.get('format')!r}, not {STATE_FORMAT!r}"}
+        if state.get("version") != STATE_FORMAT_VERSION:
+            return {"invalid": f"format version {state.get('version')!r}, expected "
+                               f"{STATE_FORMAT_VERSION}"}
+        if set(state) != _STATE_KEYS:
+            return {"invalid": f"its fields are {sorted(state)}, expected {sorted(_STATE_KEYS)}"}
+        return state
