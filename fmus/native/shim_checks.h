@@ -219,16 +219,34 @@ static int shim_read_identity(const char *dir, ShimIdentity *id, char *why, size
     }
     memset(id, 0, sizeof *id);
     int have = 0;
-    for (char *line = strtok(text, "\n"); line; line = strtok(NULL, "\n")) {
+    int too_long = 0;
+    char *save = NULL; /* strtok_r: instances may be made in several threads at once */
+    for (char *line = strtok_r(text, "\n", &save); line; line = strtok_r(NULL, "\n", &save)) {
         char *eq = strchr(line, '=');
         if (!eq) continue;
         *eq = '\0';
         const char *value = eq + 1;
-        if (strcmp(line, "model") == 0) snprintf(id->model, sizeof id->model, "%s", value);
-        else if (strcmp(line, "guid") == 0) have = snprintf(id->guid, sizeof id->guid, "%s", value) > 0;
-        else if (strcmp(line, "kinds") == 0) snprintf(id->kinds, sizeof id->kinds, "%s", value);
+        int w = -1;
+        size_t room = 0;
+        if (strcmp(line, "model") == 0) {
+            w = snprintf(id->model, sizeof id->model, "%s", value);
+            room = sizeof id->model;
+        } else if (strcmp(line, "guid") == 0) {
+            w = snprintf(id->guid, sizeof id->guid, "%s", value);
+            room = sizeof id->guid;
+            have = w > 0;
+        } else if (strcmp(line, "kinds") == 0) {
+            w = snprintf(id->kinds, sizeof id->kinds, "%s", value);
+            room = sizeof id->kinds;
+        }
+        if (w >= 0 && (size_t)w >= room) too_long = 1; /* cut short: it would never match */
     }
     free(text);
+    if (too_long) {
+        snprintf(why, wn, "%s has a value longer than the loader reads: the FMU's resources are "
+                 "damaged", path);
+        return -1;
+    }
     if (!have) {
         snprintf(why, wn, "%s has no guid: the FMU's resources are damaged", path);
         return -1;
