@@ -174,6 +174,31 @@ def _state_ops(f: Fmu, op: str) -> dict:
     elif op == "free_null_state":
         empty = c_void_p()
         out["status"] = f.call(n["free"], byref(empty))
+    elif op == "free_from_two_threads":
+        # Two threads free one state at once, 200 times: the registry finds and removes it
+        # in one hold of its lock, so exactly one free is OK and the other refused, whatever
+        # the interleaving (before: both could pass the check and free it twice).
+        import threading
+
+        outcomes = []
+        for _ in range(200):
+            one = c_void_p()
+            assert f.call(n["get"], byref(one)) == 0
+            copies, res = [c_void_p(one.value), c_void_p(one.value)], [None, None]
+            barrier = threading.Barrier(2)
+
+            def free(k):
+                barrier.wait()
+                res[k] = f.call(n["free"], byref(copies[k]))
+
+            threads = [threading.Thread(target=free, args=(k,)) for k in (0, 1)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            outcomes.append(sorted(res))
+        out["one_ok_each_round"] = all(o == [0, 3] for o in outcomes)
+        out["status"] = max(max(o) for o in outcomes)
     elif op == "double_free":
         copy = c_void_p(state.value)
         out["first"] = f.call(n["free"], byref(state))

@@ -242,6 +242,7 @@ STATE_CASES = [
     ("free_null_pointer", OK, {}),
     ("free_null_state", OK, {}),
     ("double_free", ERROR, {"first": OK, "nulled": True, "set_freed": ERROR}),
+    ("free_from_two_threads", ERROR, {"one_ok_each_round": True}),
     ("deserialize_truncated", ERROR, {"made": False}),
     ("deserialize_garbage", ERROR, {"made": False}),
     # JSON objects that are no state of ours: refused at deserialization, not at the next Set

@@ -406,16 +406,21 @@ static void shim_state_add(void *state)
     pthread_mutex_unlock(&shim_states_lock);
 }
 
-static void shim_state_remove(const void *state)
+/* Remove `state` from the states handed out, in one hold of the lock: 1 if it was there
+ * (the caller may then free it: of two threads freeing one state, only one gets 1). */
+static int shim_state_take(const void *state)
 {
+    int taken = 0;
     pthread_mutex_lock(&shim_states_lock);
-    for (size_t i = 0; i < shim_states_n; i++) {
+    for (size_t i = 0; state && i < shim_states_n; i++) {
         if (shim_states[i] == state) {
             shim_states[i] = shim_states[--shim_states_n];
+            taken = 1;
             break;
         }
     }
     pthread_mutex_unlock(&shim_states_lock);
+    return taken;
 }
 
 /* Why `state` cannot be used by `function` (into why, 1), or 0. */
