@@ -254,6 +254,33 @@ def run(case: dict) -> dict:
                           case.get("guid"), case.get("location"))
         result["null"] = c is None
         f.free()
+    elif case["case"] == "instantiate_in_threads":
+        # Two threads instantiate at once, 2000 times each, with a GUID that is not the
+        # FMU's: the shim refuses each before Python is entered (fast, so the calls overlap
+        # in its checks), and each refusal must name the GUID of the FMU's identity file.
+        # Before, strtok let the threads read each other's lines: a garbled GUID, "no guid",
+        # or a right GUID refused.
+        import threading
+
+        hosts = [Fmu(case["binary"], f.version) for _ in range(2)]
+        made = [0, 0]
+        barrier = threading.Barrier(2)
+
+        def work(k):
+            barrier.wait()
+            for _ in range(2000):
+                if hosts[k].instantiate(f"raw{k}", 1 if f.version == "2" else "cs", "not-the-guid",
+                                        case["location"]) is not None:
+                    made[k] += 1
+                    hosts[k].free()
+
+        threads = [threading.Thread(target=work, args=(k,)) for k in (0, 1)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        result["made"] = sum(made)
+        f.messages = hosts[0].messages + hosts[1].messages
     elif case["case"] == "state":
         c = f.instantiate("raw", 1 if f.version == "2" else "cs", case["guid"], case["location"])
         if c is None:

@@ -113,6 +113,19 @@ def test_a_good_instantiation_still_gives_an_instance(fmu2, fmu3):
         assert not r["null"] and not [m for m in r["messages"] if m[0] >= ERROR], r
 
 
+def test_instantiations_in_two_threads_at_once_read_the_identity_apart(fmu2, fmu3):
+    # Expected: 4000 refusals (the GUID is wrong), each one message naming the FMU's own
+    # GUID as its identity file has it (FMI lets a host make instances in several threads).
+    for fmu in (fmu2, fmu3):
+        r = _child({"case": "instantiate_in_threads", "version": fmu.version, "binary": fmu.binary,
+                    "guid": fmu.guid, "location": fmu.location})
+        assert r["made"] == 0
+        texts = [m[2] for m in r["messages"]]
+        assert len(texts) == 4000
+        wrong = [t for t in texts if fmu.guid not in t or "not-the-guid" not in t]
+        assert wrong == [], wrong[:3]
+
+
 @pytest.mark.parametrize("location, words", [
     ("file:///nonexistent/resources", ["/nonexistent/resources", "does not exist"]),
     ("/nonexistent/resources", ["/nonexistent/resources", "does not exist"]),
