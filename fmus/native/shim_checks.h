@@ -423,19 +423,26 @@ static int shim_state_take(const void *state)
     return taken;
 }
 
-/* Why `state` cannot be used by `function` (into why, 1), or 0. */
-static int shim_state_refused(const char *function, const void *state, char *why, size_t n)
+/* Why `state` cannot be used by `function` (into why, 1), or 0; with `take`, a state that
+ * can be used is also taken out of the registry (shim_state_take: the caller frees it). */
+static int shim_state_refused_as(const char *function, const void *state, int take, char *why,
+                                 size_t n)
 {
     if (!state) {
         snprintf(why, n, "%s: the FMU state is NULL", function);
         return 1;
     }
-    if (!shim_state_known(state)) {
+    if (!(take ? shim_state_take(state) : shim_state_known(state))) {
         snprintf(why, n, "%s: %p is not an FMU state of this FMU (none was returned by its "
                  "GetFMUstate or DeSerializeFMUstate, or it was freed)", function, state);
         return 1;
     }
     return 0;
+}
+
+static int shim_state_refused(const char *function, const void *state, char *why, size_t n)
+{
+    return shim_state_refused_as(function, state, 0, why, n);
 }
 
 /* A state that the adapter made from bytes that are not a state of it (odin_model/
