@@ -188,6 +188,18 @@ ALLOCATION_PATTERN = tuple((i, j) for i in range(8) for j in ((0, 1, 5) if i < 4
 # --------------------------------------------------------------------------- RK4 (the tableau)
 
 
+def _rk4_step_names() -> dict:
+    """The distinct nonzero coefficients a of the tableau's RK4_A, each with the name of
+    a * step in the generated code (h0, h1, ...), in the order they first appear: both
+    printers name them alike."""
+    names: dict = {}
+    for row in RK4_A:
+        for a in row:
+            if a and a not in names:
+                names[a] = f"h{len(names)}"
+    return names
+
+
 def _rk4_python(rates, name: str, state: list[int], feeds: list[int], doc: str) -> str:
     """n RK4 steps of the kernel ``rates`` on the components ``state`` of a 12-vector, the
     rates' body inlined at each stage (Python calls and unpacking cost more than the
@@ -199,12 +211,8 @@ def _rk4_python(rates, name: str, state: list[int], feeds: list[int], doc: str) 
     for g in other:  # the rates may read the first few only (the locked plant: x[0:3])
         lines.append("    " + ", ".join(x.name for x in g.symbols) + f"{',' if len(g.symbols) == 1 else ''}"
                      f" = {g.name}[:{len(g.symbols)}]")
-    hA = {}
-    for row in RK4_A:
-        for a in row:
-            if a and a not in hA:
-                hA[a] = f"h{len(hA)}"
-                lines.append(f"    {hA[a]} = {a!r} * step")
+    hA = _rk4_step_names()
+    lines += [f"    {h} = {a!r} * step" for a, h in hA.items()]
     lines.append(f"    hb = step / {RK4_B_DIV!r}")
     lines.append("    for _ in range(n):")
     for st in range(len(RK4_A)):
@@ -234,12 +242,8 @@ def _rk4_c(name: str, rates: str, state: list[int], feeds: list[int], doc: str) 
     lines = [f"/* {doc} */",
              f"int odin_{name}(double *restrict s, double step, int n, const double *restrict x, "
              f"const double *restrict vc, const double *restrict c)", "{"]
-    hA = {}
-    for row in RK4_A:
-        for a in row:
-            if a and a not in hA:
-                hA[a] = f"h{len(hA)}"
-                lines.append(f"    const double {hA[a]} = {a!r} * step;")
+    hA = _rk4_step_names()
+    lines += [f"    const double {h} = {a!r} * step;" for a, h in hA.items()]
     lines.append(f"    const double hb = step / {RK4_B_DIV!r};")
     lines.append(f"    double k[{len(RK4_A)}][{n_st}], in[{len(feeds)}];")
     lines.append("    for (int step = 0; step < n; step++) {")
